@@ -1,0 +1,19 @@
+"""clsafe: Learning Constraints in Robot Trajectories, as a reproducible notebook book.
+
+The package is deliberately light to import: the heavy dependencies (torch,
+stable-baselines3, mujoco, z3, cvxpy) are imported only by the submodules that
+need them, so ``import clsafe.support`` never pulls in torch.
+
+Stages (data flows one way):
+
+* :mod:`clsafe.envs` -- the Point-Goal world with hazards (thesis §4.1).
+* :mod:`clsafe.agents` -- PPO-/TRPO-Lagrangian and their evaluation (§4.1.3).
+* :mod:`clsafe.trajectories` -- clean trajectory datasets (§4.2.1).
+* :mod:`clsafe.support` -- INCAL+-style support learning (§4.2.2-4.2.3, §5.2).
+* :mod:`clsafe.penalty` -- the neighbourhood penalty (§4.3).
+* :mod:`clsafe.book` -- profiles, the notebook runner and the artifact store.
+"""
+
+__version__ = "0.1.0"
+
+__all__ = ["__version__"]
