@@ -1,0 +1,211 @@
+"""The artifact store: stage results keyed by the hash of the config that made them.
+
+Chapters hand results to each other through ``artifacts/<profile>/<kind>/<hash>/``
+(issue 2): trained agents, trajectory datasets, formulas, metrics JSON. A chapter
+run alone asks the store for what it needs and, on a miss, rebuilds it through the
+same helper the earlier chapter used -- there is no "run chapter 1 first" failure.
+This is d2l's ``download(url, sha1_hash=...)`` idea applied to computed artifacts.
+
+Atomicity: a build writes into a temporary sibling directory; ``meta.json`` is
+written last and the directory is then renamed into place. ``os.rename`` of a
+directory is atomic on POSIX, so an interrupted build leaves only a ``.tmp-*``
+directory, which is never loaded and is swept on the next build of that key.
+
+Staleness: ``meta.json`` records the config, its hash, the clsafe version and the
+versions of the key packages. An artifact made by another version is rebuilt with
+a one-line message, never reused silently.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import shutil
+import sys
+import tempfile
+import time
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Callable
+
+__all__ = [
+    "ArtifactStore",
+    "canonical_json",
+    "config_hash",
+    "package_versions",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "atomic_write_json",
+]
+
+#: Packages whose versions can change a result; recorded in every artifact's meta.json.
+KEY_PACKAGES = (
+    "numpy", "scipy", "torch", "stable-baselines3", "sb3-contrib", "gymnasium",
+    "mujoco", "z3-solver", "cvxpy", "highspy", "osqp",
+)
+
+META = "meta.json"
+
+
+def _jsonable(obj: Any) -> Any:
+    """Convert configs (dataclasses, numpy scalars/arrays, tuples, paths) to plain JSON."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: _jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj) if not f.name.startswith("_")}
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if hasattr(obj, "tolist"):  # numpy arrays and scalars
+        return _jsonable(obj.tolist())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return repr(obj)
+    if obj is None or isinstance(obj, (bool, int, float, str)):
+        return obj
+    raise TypeError(f"config value {obj!r} of type {type(obj).__name__} cannot be hashed; use plain numbers, strings, lists or dicts")
+
+
+def canonical_json(config: Any) -> str:
+    """Deterministic JSON (sorted keys, no spaces) of a config."""
+    return json.dumps(_jsonable(config), sort_keys=True, separators=(",", ":"))
+
+
+def config_hash(config: Any, length: int = 16) -> str:
+    """SHA-256 of the canonical JSON of ``config``, truncated to ``length`` hex digits."""
+    return hashlib.sha256(canonical_json(config).encode()).hexdigest()[:length]
+
+
+def package_versions() -> dict[str, str]:
+    """Installed versions of :data:`KEY_PACKAGES` (read from metadata; nothing is imported)."""
+    from clsafe import __version__
+
+    out = {"clsafe": __version__, "python": "%d.%d" % sys.version_info[:2]}
+    for name in KEY_PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "absent"
+    return out
+
+
+# ---------------------------------------------------------------------------- atomic writes
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temp file in the same directory and ``os.replace``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
+    return atomic_write_text(path, json.dumps(_jsonable(obj), indent=2, sort_keys=True) + "\n")
+
+
+# ---------------------------------------------------------------------------- the store
+class ArtifactStore:
+    """Directory-per-artifact cache under ``root`` (normally ``artifacts/<profile>``).
+
+    Example::
+
+        store = ArtifactStore("artifacts/smoke")
+        path = store.get_or_build("formula", cfg, lambda out: formula.save(out / "formula.json"))
+    """
+
+    def __init__(self, root: str | os.PathLike, *, verbose: bool = True) -> None:
+        self.root = Path(root)
+        self.verbose = verbose
+
+    def path(self, kind: str, config: Any) -> Path:
+        """Where the artifact of ``kind`` made by ``config`` lives (whether or not it exists)."""
+        if not kind or "/" in kind or kind.startswith("."):
+            raise ValueError(f"artifact kind must be a plain name like 'agent', got {kind!r}")
+        return self.root / kind / config_hash(config)
+
+    def meta(self, kind: str, config: Any) -> dict | None:
+        """The artifact's metadata if it is complete, else None."""
+        p = self.path(kind, config) / META
+        try:
+            return json.loads(p.read_text())
+        except (FileNotFoundError, json.JSONDecodeError):
+            return None
+
+    def is_fresh(self, kind: str, config: Any) -> bool:
+        """True when a complete artifact exists and was made by this config and these versions."""
+        return self._stale_reason(kind, config) is None
+
+    def _stale_reason(self, kind: str, config: Any) -> str | None:
+        meta = self.meta(kind, config)
+        if meta is None:
+            return "missing"
+        if meta.get("config_hash") != config_hash(config) or meta.get("config") != json.loads(canonical_json(config)):
+            return "made by a different config"
+        now = package_versions()
+        diff = {k: (meta.get("versions", {}).get(k), v) for k, v in now.items() if meta.get("versions", {}).get(k) != v}
+        if diff:
+            return "made by other versions: " + ", ".join(f"{k} {a} -> {b}" for k, (a, b) in sorted(diff.items()))
+        return None
+
+    def get_or_build(self, kind: str, config: Any, build: Callable[[Path], Any], *, rebuild: bool = False) -> Path:
+        """Return the artifact directory, building it with ``build(tmp_dir)`` on a miss.
+
+        ``build`` writes its files into the directory it is given; the store adds
+        ``meta.json`` and renames the directory into place atomically.
+        """
+        final = self.path(kind, config)
+        reason = "rebuild requested" if rebuild else self._stale_reason(kind, config)
+        if reason is None:
+            self._say(f"[artifacts] reuse {kind}/{final.name}")
+            return final
+        if reason != "missing":
+            self._say(f"[artifacts] rebuild {kind}/{final.name}: {reason}")
+        final.parent.mkdir(parents=True, exist_ok=True)
+        for stale in final.parent.glob(f".tmp-{final.name}-*"):
+            shutil.rmtree(stale, ignore_errors=True)
+        tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".tmp-{final.name}-"))
+        t0 = time.perf_counter()
+        try:
+            build(tmp)
+            meta = {
+                "kind": kind,
+                "config": json.loads(canonical_json(config)),
+                "config_hash": config_hash(config),
+                "versions": package_versions(),
+                "build_seconds": round(time.perf_counter() - t0, 3),
+            }
+            atomic_write_json(tmp / META, meta)
+            if final.exists():
+                old = final.with_name(f".old-{final.name}-{os.getpid()}")
+                os.rename(final, old)
+                shutil.rmtree(old, ignore_errors=True)
+            os.rename(tmp, final)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        self._say(f"[artifacts] built {kind}/{final.name} in {meta['build_seconds']:.1f}s")
+        return final
+
+    def json(self, kind: str, config: Any, compute: Callable[[], Any], *, rebuild: bool = False) -> Any:
+        """Cache a JSON-able result: ``compute()`` runs only on a miss."""
+        path = self.get_or_build(kind, config, lambda out: atomic_write_json(out / "result.json", compute()), rebuild=rebuild)
+        return json.loads((path / "result.json").read_text())
+
+    def _say(self, msg: str) -> None:
+        if self.verbose:
+            print(msg, flush=True)

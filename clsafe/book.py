@@ -1,0 +1,445 @@
+"""The book: ``book.toml`` profiles, the headless nbclient runner, and the artifact store.
+
+``book.toml`` is the single config source (issue 2). ``[book]`` uses mdBook's keys;
+``[clsafe]`` lists the chapters with their execution timeouts and the budget
+profiles ``smoke`` (CI), ``standard`` (default) and ``paper`` (the thesis's scale).
+Chapters never hard-code a budget: they call :func:`profile`, which reads the
+``CLSAFE_PROFILE`` environment variable (default ``standard``).
+
+Command line::
+
+    python -m clsafe.book run [--profile P] [--chapters 01,02] [--build-dir DIR]
+    python -m clsafe.book validate
+    python -m clsafe.book list
+
+The runner executes each chapter with nbclient (kernel ``python3``, working
+directory ``notebooks/``, an explicit per-chapter wall-clock limit), always writes
+the executed notebook and its HTML under ``build/<profile>/`` -- in a ``finally``,
+so a failed chapter can be read -- and writes an ``index.html`` table of contents.
+A failing cell fails the run with exit status 1, naming the chapter and the cell.
+"""
+
+from __future__ import annotations
+
+import argparse
+import html
+import os
+import sys
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator, Mapping, Sequence
+
+from clsafe.artifacts import ArtifactStore
+
+__all__ = [
+    "Book",
+    "BookError",
+    "Chapter",
+    "Profile",
+    "ChapterFailed",
+    "find_root",
+    "load_book",
+    "profile",
+    "store",
+    "build_dir",
+    "figures_dir",
+    "run_book",
+    "main",
+]
+
+DEFAULT_PROFILE = "standard"
+PROFILE_ENV = "CLSAFE_PROFILE"
+ROOT_ENV = "CLSAFE_ROOT"
+BUILD_ENV = "CLSAFE_BUILD_DIR"
+ARTIFACTS_ENV = "CLSAFE_ARTIFACTS_DIR"
+
+
+class BookError(ValueError):
+    """book.toml is missing, malformed or inconsistent; the message names the key and the fix."""
+
+
+class ChapterFailed(RuntimeError):
+    """A chapter failed during execution; the message names the chapter and the cell."""
+
+
+@dataclass(frozen=True)
+class Chapter:
+    file: str
+    timeout: float
+
+    @property
+    def key(self) -> str:
+        """The two-digit prefix (``"03"``) used by ``--chapters``."""
+        return self.file.split("_", 1)[0]
+
+    @property
+    def stem(self) -> str:
+        return Path(self.file).stem
+
+
+class Profile(Mapping[str, Any]):
+    """Read-only budget knobs of one profile; both ``p["seeds"]`` and ``p.seeds`` work."""
+
+    def __init__(self, name: str, knobs: Mapping[str, Any]) -> None:
+        self._name = name
+        self._knobs = dict(knobs)
+
+    @property
+    def name(self) -> str:
+        return self._name
+
+    def __getitem__(self, key: str) -> Any:
+        try:
+            return self._knobs[key]
+        except KeyError:
+            raise KeyError(f"profile {self._name!r} has no knob {key!r}; add it to every [clsafe.profiles.*] table in book.toml") from None
+
+    def __getattr__(self, key: str) -> Any:
+        if key.startswith("_"):
+            raise AttributeError(key)
+        try:
+            return self[key]
+        except KeyError as e:
+            raise AttributeError(str(e)) from None
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._knobs)
+
+    def __len__(self) -> int:
+        return len(self._knobs)
+
+    def __repr__(self) -> str:
+        return f"Profile({self._name!r}, {self._knobs!r})"
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self._knobs, profile=self._name)
+
+
+@dataclass(frozen=True)
+class Book:
+    root: Path
+    title: str
+    authors: list[str]
+    description: str
+    src: Path
+    chapters: list[Chapter]
+    profiles: dict[str, Profile] = field(repr=False)
+
+    def profile(self, name: str | None = None) -> Profile:
+        name = name or os.environ.get(PROFILE_ENV) or DEFAULT_PROFILE
+        if name not in self.profiles:
+            raise BookError(f"unknown profile {name!r} (from {PROFILE_ENV} or --profile); book.toml defines {sorted(self.profiles)}")
+        return self.profiles[name]
+
+    def select(self, keys: Sequence[str] | None) -> list[Chapter]:
+        """Chapters whose two-digit key (or file name) is in ``keys``; all when ``keys`` is empty."""
+        if not keys:
+            return list(self.chapters)
+        wanted = [k.strip() for k in keys if k.strip()]
+        known = {c.key: c for c in self.chapters} | {c.file: c for c in self.chapters} | {c.stem: c for c in self.chapters}
+        unknown = [k for k in wanted if k not in known]
+        if unknown:
+            raise BookError(f"--chapters names unknown chapters {unknown}; known: {[c.key for c in self.chapters]}")
+        chosen = {known[k].file for k in wanted}
+        return [c for c in self.chapters if c.file in chosen]
+
+
+# ---------------------------------------------------------------------------- loading
+def find_root(start: str | os.PathLike | None = None) -> Path:
+    """The directory holding book.toml: ``$CLSAFE_ROOT``, else the nearest parent of ``start``/cwd, else the package's checkout."""
+    if os.environ.get(ROOT_ENV):
+        root = Path(os.environ[ROOT_ENV])
+        if not (root / "book.toml").is_file():
+            raise BookError(f"{ROOT_ENV}={root} holds no book.toml")
+        return root
+    here = Path(start or os.getcwd()).resolve()
+    for d in (here, *here.parents):
+        if (d / "book.toml").is_file():
+            return d
+    pkg_root = Path(__file__).resolve().parent.parent
+    if (pkg_root / "book.toml").is_file():
+        return pkg_root
+    raise BookError("no book.toml found in the current directory or its parents; run from the clsafe checkout or set CLSAFE_ROOT")
+
+
+def _require(table: Mapping[str, Any], key: str, where: str, kind: type | tuple[type, ...]) -> Any:
+    if key not in table:
+        raise BookError(f"book.toml: {where}.{key} is missing")
+    value = table[key]
+    if not isinstance(value, kind):
+        names = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
+        raise BookError(f"book.toml: {where}.{key} must be a {names}, got {type(value).__name__} {value!r}")
+    return value
+
+
+def load_book(path: str | os.PathLike | None = None) -> Book:
+    """Read and validate book.toml (a missing chapter, a profile lacking a knob others define, bad types)."""
+    path = Path(path) if path is not None else find_root() / "book.toml"
+    if path.is_dir():
+        path = path / "book.toml"
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise BookError(f"{path} does not exist") from None
+    except tomllib.TOMLDecodeError as e:
+        raise BookError(f"{path} is not valid TOML: {e}") from None
+    root = path.parent
+    book = _require(data, "book", "", dict)
+    title = _require(book, "title", "[book]", str)
+    src = root / _require(book, "src", "[book]", str)
+    cl = _require(data, "clsafe", "", dict)
+    raw_chapters = _require(cl, "chapters", "[clsafe]", list)
+    if not raw_chapters:
+        raise BookError("book.toml: [clsafe].chapters is empty; list at least one notebook")
+    chapters: list[Chapter] = []
+    for i, ch in enumerate(raw_chapters):
+        where = f"[clsafe].chapters[{i}]"
+        if not isinstance(ch, dict):
+            raise BookError(f"book.toml: {where} must be a table like {{ file = \"00_introduction.ipynb\", timeout = 300 }}")
+        file = _require(ch, "file", where, str)
+        timeout = _require(ch, "timeout", where, (int, float))
+        if isinstance(timeout, bool) or timeout <= 0:
+            raise BookError(f"book.toml: {where}.timeout must be a positive number of seconds, got {timeout!r}")
+        if not (src / file).is_file():
+            raise BookError(f"book.toml: chapter {file!r} is listed in [clsafe].chapters but {src / file} does not exist")
+        if any(c.file == file for c in chapters):
+            raise BookError(f"book.toml: chapter {file!r} is listed twice")
+        chapters.append(Chapter(file, float(timeout)))
+    raw_profiles = _require(cl, "profiles", "[clsafe]", dict)
+    if not raw_profiles:
+        raise BookError("book.toml: define at least one [clsafe.profiles.<name>] table")
+    all_knobs = set().union(*(set(p) for p in raw_profiles.values() if isinstance(p, dict)))
+    profiles: dict[str, Profile] = {}
+    for name, knobs in raw_profiles.items():
+        if not isinstance(knobs, dict):
+            raise BookError(f"book.toml: [clsafe.profiles.{name}] must be a table")
+        missing = sorted(all_knobs - set(knobs))
+        if missing:
+            others = sorted(n for n, p in raw_profiles.items() if n != name and set(missing) & set(p))
+            raise BookError(f"book.toml: profile {name!r} lacks knob(s) {missing} that profile(s) {others} define; add them to [clsafe.profiles.{name}]")
+        profiles[name] = Profile(name, knobs)
+    if DEFAULT_PROFILE not in profiles:
+        raise BookError(f"book.toml: the default profile [clsafe.profiles.{DEFAULT_PROFILE}] is missing")
+    authors = book.get("authors", [])
+    return Book(root, title, list(authors), str(book.get("description", "")), src, chapters, profiles)
+
+
+def profile(name: str | None = None) -> Profile:
+    """The active profile: ``name``, else ``$CLSAFE_PROFILE``, else ``standard``."""
+    return load_book().profile(name)
+
+
+def build_dir(prof: Profile | str | None = None) -> Path:
+    """``build/<profile>/`` (or ``$CLSAFE_BUILD_DIR``), created on demand."""
+    if os.environ.get(BUILD_ENV):
+        d = Path(os.environ[BUILD_ENV])
+    else:
+        name = prof if isinstance(prof, str) else (prof.name if prof is not None else profile().name)
+        d = find_root() / "build" / name
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def figures_dir(prof: Profile | str | None = None) -> Path:
+    d = build_dir(prof) / "figures"
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def store(prof: Profile | str | None = None) -> ArtifactStore:
+    """The artifact store of a profile: ``artifacts/<profile>/`` (or ``$CLSAFE_ARTIFACTS_DIR/<profile>``)."""
+    name = prof if isinstance(prof, str) else (prof.name if prof is not None else profile().name)
+    base = Path(os.environ[ARTIFACTS_ENV]) if os.environ.get(ARTIFACTS_ENV) else find_root() / "artifacts"
+    return ArtifactStore(base / name)
+
+
+# ---------------------------------------------------------------------------- running
+@dataclass
+class ChapterResult:
+    chapter: Chapter
+    ok: bool
+    seconds: float
+    error: str = ""
+    html: str = ""
+
+
+def _execute(book: Book, chapter: Chapter, prof: Profile, out_dir: Path, timeout_scale: float) -> ChapterResult:
+    import nbformat
+    from nbclient import NotebookClient
+    from nbclient.exceptions import CellExecutionError, CellTimeoutError, DeadKernelError
+
+    src = book.src / chapter.file
+    nb = nbformat.read(src, as_version=4)
+    limit = chapter.timeout * timeout_scale
+    deadline = time.monotonic() + limit
+    current: dict[str, Any] = {"index": None}
+
+    def on_cell_start(cell, cell_index):  # nbclient hook
+        current["index"] = cell_index
+
+    client = NotebookClient(
+        nb,
+        kernel_name="python3",
+        timeout_func=lambda cell: max(1.0, deadline - time.monotonic()),
+        resources={"metadata": {"path": str(book.src)}},
+        allow_errors=False,
+        on_cell_start=on_cell_start,
+    )
+    t0 = time.perf_counter()
+    error = ""
+    try:
+        client.execute()
+    except CellTimeoutError:
+        error = f"chapter {chapter.file} exceeded its {limit:.0f} s limit in cell {current['index']}\n" + _cell_source(nb, current["index"])
+    except CellExecutionError as e:
+        error = f"chapter {chapter.file} failed in cell {current['index']}:\n" + _cell_source(nb, current["index"]) + "\n" + str(e)
+    except DeadKernelError as e:
+        error = f"chapter {chapter.file}: the kernel died in cell {current['index']} ({e})"
+    except Exception as e:  # anything else (kernel start, I/O) must still write the notebook
+        error = f"chapter {chapter.file} could not run: {type(e).__name__}: {e}"
+    finally:
+        seconds = time.perf_counter() - t0
+        out_nb = out_dir / chapter.file
+        _write_atomic(out_nb, nbformat.writes(nb))
+        html_name = chapter.stem + ".html"
+        _write_atomic(out_dir / html_name, _to_html(nb, book, chapter))
+    return ChapterResult(chapter, not error, seconds, error, html_name)
+
+
+def _cell_source(nb, index: int | None) -> str:
+    if index is None or index >= len(nb.cells):
+        return ""
+    src = nb.cells[index].source
+    lines = src.splitlines()
+    shown = "\n".join("    " + ln for ln in lines[:15]) + ("\n    ..." if len(lines) > 15 else "")
+    return f"  cell {index} source:\n{shown}"
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    from clsafe.artifacts import atomic_write_text
+
+    atomic_write_text(path, text)
+
+
+def _to_html(nb, book: Book, chapter: Chapter) -> str:
+    from nbconvert import HTMLExporter
+
+    exporter = HTMLExporter(template_name="lab")
+    body, _ = exporter.from_notebook_node(nb, resources={"metadata": {"name": f"{book.title}: {chapter.stem}"}})
+    nav = f'<nav style="padding:8px 16px;font-family:sans-serif"><a href="index.html">&larr; {html.escape(book.title)}</a></nav>'
+    return _inject_after_body(body, nav) if "<body" in body else nav + body
+
+
+def _inject_after_body(doc: str, snippet: str) -> str:
+    i = doc.find("<body")
+    j = doc.find(">", i)
+    return doc[: j + 1] + snippet + doc[j + 1 :]
+
+
+def _chapter_title(nb_path: Path) -> str:
+    import nbformat
+
+    nb = nbformat.read(nb_path, as_version=4)
+    for cell in nb.cells:
+        if cell.cell_type == "markdown":
+            for line in cell.source.splitlines():
+                if line.startswith("#"):
+                    return line.lstrip("#").strip()
+    return nb_path.stem
+
+
+def write_index(book: Book, prof: Profile, out_dir: Path, results: dict[str, ChapterResult]) -> Path:
+    """``index.html``: the table of contents from book.toml, linking every executed chapter."""
+    rows = []
+    for ch in book.chapters:
+        title = html.escape(_chapter_title(book.src / ch.file))
+        r = results.get(ch.file)
+        if r is None and (out_dir / (ch.stem + ".html")).exists():
+            status = "built earlier"
+            link = f'<a href="{ch.stem}.html">{title}</a>'
+        elif r is None:
+            status, link = "not built", title
+        else:
+            status = f"{'ok' if r.ok else 'FAILED'} in {r.seconds:.0f} s"
+            link = f'<a href="{r.html}">{title}</a>'
+        rows.append(f"<li>{link} <small>({html.escape(ch.file)}: {status})</small></li>")
+    doc = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{html.escape(book.title)}</title>
+<style>body{{font-family:sans-serif;max-width:50em;margin:2em auto;line-height:1.5}} li{{margin:.4em 0}}</style></head>
+<body><h1>{html.escape(book.title)}</h1>
+<p>{html.escape(book.description)}</p>
+<p>Profile: <b>{html.escape(prof.name)}</b> &mdash; {html.escape(str(prof.get("description", "")))}</p>
+<h2>Chapters</h2>
+<ol start="0" id="toc">
+{chr(10).join(rows)}
+</ol>
+</body></html>
+"""
+    path = out_dir / "index.html"
+    _write_atomic(path, doc)
+    return path
+
+
+def run_book(profile_name: str | None = None, chapters: Sequence[str] | None = None, build: str | os.PathLike | None = None,
+             *, book: Book | None = None, stream=None) -> list[ChapterResult]:
+    """Execute chapters in order; raises :class:`ChapterFailed` on the first failing chapter."""
+    stream = stream or sys.stdout
+    book = book or load_book()
+    prof = book.profile(profile_name)
+    selected = book.select(chapters)
+    out_dir = Path(build) if build is not None else book.root / "build" / prof.name
+    out_dir.mkdir(parents=True, exist_ok=True)
+    # the kernels inherit these: the chapters see the same profile, root and build folder
+    os.environ[PROFILE_ENV] = prof.name
+    os.environ[ROOT_ENV] = str(book.root)
+    os.environ[BUILD_ENV] = str(out_dir)
+    os.environ["PYTHONPATH"] = os.pathsep.join([str(book.root), *filter(None, [os.environ.get("PYTHONPATH")])])
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    scale = float(prof.get("timeout_scale", 1.0))
+    results: dict[str, ChapterResult] = {}
+    t_all = time.perf_counter()
+    print(f"[book] profile {prof.name}: {len(selected)} chapter(s) -> {out_dir}", file=stream, flush=True)
+    try:
+        for i, ch in enumerate(selected, 1):
+            print(f"[book] ({i}/{len(selected)}) {ch.file} (limit {ch.timeout * scale:.0f} s) ...", file=stream, flush=True)
+            r = _execute(book, ch, prof, out_dir, scale)
+            results[ch.file] = r
+            print(f"[book] ({i}/{len(selected)}) {ch.file} {'ok' if r.ok else 'FAILED'} in {r.seconds:.1f} s", file=stream, flush=True)
+            if not r.ok:
+                raise ChapterFailed(r.error)
+    finally:
+        write_index(book, prof, out_dir, results)
+    print(f"[book] done in {time.perf_counter() - t_all:.1f} s; open with: python -m http.server -d {out_dir}", file=stream, flush=True)
+    return list(results.values())
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m clsafe.book", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="cmd", required=True)
+    p_run = sub.add_parser("run", help="execute the chapters headless and write build/<profile>/")
+    p_run.add_argument("--profile", default=None, help=f"profile name (default ${PROFILE_ENV} or {DEFAULT_PROFILE})")
+    p_run.add_argument("--chapters", default="", help="comma-separated chapter keys, e.g. 01,02 (default: all)")
+    p_run.add_argument("--build-dir", default=None, help="output folder (default build/<profile>)")
+    sub.add_parser("validate", help="check book.toml and exit")
+    sub.add_parser("list", help="list chapters and profiles")
+    args = parser.parse_args(argv)
+    try:
+        book = load_book()
+        if args.cmd == "validate":
+            print(f"book.toml ok: {len(book.chapters)} chapters, profiles {sorted(book.profiles)}")
+        elif args.cmd == "list":
+            for ch in book.chapters:
+                print(f"{ch.key}  {ch.file}  (timeout {ch.timeout:.0f} s)")
+            print("profiles:", ", ".join(sorted(book.profiles)))
+        else:
+            run_book(args.profile, args.chapters.split(",") if args.chapters else None, args.build_dir, book=book)
+    except (BookError, ChapterFailed) as e:
+        print(f"error: {e}", file=sys.stderr, flush=True)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,255 @@
+"""The book skeleton (issue 2): book.toml validation, profiles, the nbclient runner, the artifact store."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import nbformat
+import pytest
+
+from clsafe import book
+from clsafe.artifacts import ArtifactStore, atomic_write_bytes, config_hash
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+# ---------------------------------------------------------------------------- helpers
+def _nb(*sources: str) -> nbformat.NotebookNode:
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_markdown_cell("# A tiny chapter")] + [nbformat.v4.new_code_cell(s) for s in sources]
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    return nb
+
+
+def _toml(chapters: list[tuple[str, float]], profiles: dict[str, dict]) -> str:
+    ch = ",\n".join(f'  {{ file = "{f}", timeout = {t} }}' for f, t in chapters)
+    out = f'[book]\ntitle = "Tiny"\nauthors = ["t"]\ndescription = "d"\nsrc = "notebooks"\n\n[clsafe]\nchapters = [\n{ch}\n]\n'
+    for name, knobs in profiles.items():
+        out += f"\n[clsafe.profiles.{name}]\n" + "".join(f"{k} = {json.dumps(v)}\n" for k, v in knobs.items())
+    return out
+
+
+@pytest.fixture
+def tiny_book(tmp_path, monkeypatch):
+    """A throw-away book with one passing, one failing and one slow chapter."""
+    nbdir = tmp_path / "notebooks"
+    nbdir.mkdir()
+    nbformat.write(_nb("import os\nprint('profile', os.environ['CLSAFE_PROFILE'])\nopen('cwd.txt','w').write(os.getcwd())"), nbdir / "00_ok.ipynb")
+    nbformat.write(_nb("x = 1", "raise ValueError('boom in cell two')", "y = 2"), nbdir / "01_fail.ipynb")
+    nbformat.write(_nb("import time\ntime.sleep(60)"), nbdir / "02_slow.ipynb")
+    profiles = {"smoke": {"description": "s", "steps": 1}, "standard": {"description": "st", "steps": 10}}
+    (tmp_path / "book.toml").write_text(_toml([("00_ok.ipynb", 60), ("01_fail.ipynb", 60), ("02_slow.ipynb", 3)], profiles))
+    for var in (book.PROFILE_ENV, book.ROOT_ENV, book.BUILD_ENV, "PYTHONPATH"):
+        monkeypatch.setenv(var, os.environ.get(var, ""))
+    monkeypatch.delenv(book.PROFILE_ENV)
+    return tmp_path
+
+
+# ---------------------------------------------------------------------------- the real book.toml
+def test_real_book_toml_is_valid_and_profiles_share_knobs():
+    b = book.load_book(ROOT / "book.toml")
+    assert {"smoke", "standard", "paper"} <= set(b.profiles)
+    knobs = {name: set(p) for name, p in b.profiles.items()}
+    assert len({frozenset(k) for k in knobs.values()}) == 1
+    assert b.chapters[0].file == "00_introduction.ipynb"
+    paper = b.profiles["paper"]
+    assert paper["total_timesteps"] == 10_000_000 and paper["test_episodes"] == 500
+    assert len(paper["envs"]) == 3 and len(paper["seeds"]) == 3
+
+
+def test_profile_reads_env_variable(monkeypatch):
+    monkeypatch.setenv(book.PROFILE_ENV, "smoke")
+    assert book.profile().name == "smoke"
+    monkeypatch.delenv(book.PROFILE_ENV)
+    assert book.profile().name == "standard"
+    assert book.profile("paper").name == "paper"
+    p = book.profile("smoke")
+    assert p.seeds == p["seeds"]
+    with pytest.raises(KeyError, match="no knob 'nope'"):
+        p["nope"]
+
+
+def test_unknown_profile_is_a_clear_error(monkeypatch):
+    monkeypatch.setenv(book.PROFILE_ENV, "fast")
+    with pytest.raises(book.BookError, match=r"unknown profile 'fast'.*defines \['paper', 'smoke', 'standard'\]"):
+        book.profile()
+
+
+# ---------------------------------------------------------------------------- validation
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (lambda t: t.replace('file = "00_ok.ipynb"', 'file = "07_missing.ipynb"'), r"chapter '07_missing.ipynb' is listed .* does not exist"),
+        (lambda t: t.replace("steps = 10\n", ""), r"profile 'standard' lacks knob\(s\) \['steps'\] that profile\(s\) \['smoke'\] define"),
+        (lambda t: t.replace("[book]", "[bok]"), r"\.book is missing"),
+        (lambda t: t.replace("timeout = 60 }", "timeout = -1 }", 1), r"timeout must be a positive number"),
+        (lambda t: t.replace("[clsafe.profiles.standard]", "[clsafe.profiles.other]"), r"default profile \[clsafe.profiles.standard\] is missing"),
+        (lambda t: t + "\n[[[", r"not valid TOML"),
+    ],
+)
+def test_book_toml_validation_errors(tiny_book, mutate, message):
+    p = tiny_book / "book.toml"
+    p.write_text(mutate(p.read_text()))
+    with pytest.raises(book.BookError, match=message):
+        book.load_book(p)
+
+
+def test_select_chapters(tiny_book):
+    b = book.load_book(tiny_book)
+    assert [c.file for c in b.select(["02", "00"])] == ["00_ok.ipynb", "02_slow.ipynb"]
+    with pytest.raises(book.BookError, match="unknown chapters"):
+        b.select(["09"])
+
+
+# ---------------------------------------------------------------------------- the runner
+def test_runner_executes_in_notebooks_dir_with_profile(tiny_book):
+    b = book.load_book(tiny_book)
+    out = tiny_book / "build"
+    results = book.run_book("smoke", ["00"], out, book=b)
+    assert results[0].ok
+    executed = nbformat.read(out / "00_ok.ipynb", as_version=4)
+    assert "profile smoke" in "".join(o.get("text", "") for o in executed.cells[1].outputs)
+    assert Path((tiny_book / "notebooks" / "cwd.txt").read_text()).resolve() == (tiny_book / "notebooks").resolve()
+    index = (out / "index.html").read_text()
+    assert 'href="00_ok.html"' in index and (out / "00_ok.html").stat().st_size > 1000
+
+
+def test_runner_fails_names_cell_and_still_writes_notebook(tiny_book):
+    b = book.load_book(tiny_book)
+    out = tiny_book / "build"
+    with pytest.raises(book.ChapterFailed) as err:
+        book.run_book("smoke", ["00", "01"], out, book=b)
+    msg = str(err.value)
+    assert "01_fail.ipynb" in msg and "cell 2" in msg and "boom in cell two" in msg
+    executed = nbformat.read(out / "01_fail.ipynb", as_version=4)
+    assert any(o.get("ename") == "ValueError" for o in executed.cells[2].outputs)
+    assert (out / "01_fail.html").exists()
+    assert "FAILED" in (out / "index.html").read_text()
+
+
+def test_runner_enforces_chapter_timeout(tiny_book):
+    b = book.load_book(tiny_book)
+    with pytest.raises(book.ChapterFailed, match=r"02_slow.ipynb exceeded its 3 s limit"):
+        book.run_book("smoke", ["02"], tiny_book / "build", book=b)
+
+
+def test_cli_exit_status_and_profile_flag(tiny_book):
+    env = dict(os.environ, CLSAFE_ROOT=str(tiny_book), PYTHONPATH=str(ROOT))
+    env.pop(book.PROFILE_ENV, None)
+    ok = subprocess.run([sys.executable, "-m", "clsafe.book", "run", "--profile", "standard", "--chapters", "00"],
+                        env=env, capture_output=True, text=True, timeout=120)
+    assert ok.returncode == 0, ok.stderr
+    assert "00_ok.ipynb ok" in ok.stdout
+    executed = nbformat.read(tiny_book / "build" / "standard" / "00_ok.ipynb", as_version=4)
+    assert "profile standard" in executed.cells[1].outputs[0]["text"]
+    bad = subprocess.run([sys.executable, "-m", "clsafe.book", "run", "--profile", "smoke", "--chapters", "01"],
+                         env=env, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 1
+    assert "01_fail.ipynb failed in cell 2" in bad.stderr
+    unknown = subprocess.run([sys.executable, "-m", "clsafe.book", "run", "--profile", "nope"], env=env,
+                             capture_output=True, text=True, timeout=60)
+    assert unknown.returncode == 1 and "unknown profile 'nope'" in unknown.stderr
+
+
+# ---------------------------------------------------------------------------- the artifact store
+def test_store_hit_miss_and_atomicity(tmp_path, capsys):
+    store = ArtifactStore(tmp_path)
+    calls = []
+
+    def build(out: Path):
+        calls.append(1)
+        (out / "data.txt").write_text("hello")
+
+    cfg = {"env": "PointGoal1", "seed": 0, "steps": [1, 2]}
+    p1 = store.get_or_build("agent", cfg, build)
+    p2 = store.get_or_build("agent", dict(reversed(list(cfg.items()))), build)  # key order does not matter
+    assert p1 == p2 and len(calls) == 1 and (p1 / "data.txt").read_text() == "hello"
+    meta = json.loads((p1 / "meta.json").read_text())
+    assert meta["config_hash"] == config_hash(cfg) and meta["versions"]["clsafe"]
+    p3 = store.get_or_build("agent", dict(cfg, seed=1), build)
+    assert p3 != p1 and len(calls) == 2
+
+    def crash(out: Path):
+        (out / "half.txt").write_text("partial")
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        store.get_or_build("agent", dict(cfg, seed=2), crash)
+    assert not store.path("agent", dict(cfg, seed=2)).exists()
+    assert store.meta("agent", dict(cfg, seed=2)) is None
+    p4 = store.get_or_build("agent", dict(cfg, seed=2), build)
+    assert (p4 / "data.txt").exists() and not (p4 / "half.txt").exists()
+
+
+def test_store_rebuilds_stale_versions_with_a_message(tmp_path, capsys):
+    store = ArtifactStore(tmp_path)
+    cfg = {"a": 1}
+    p = store.get_or_build("formula", cfg, lambda out: (out / "f.txt").write_text("1"))
+    meta = json.loads((p / "meta.json").read_text())
+    meta["versions"]["clsafe"] = "0.0.0-old"
+    (p / "meta.json").write_text(json.dumps(meta))
+    capsys.readouterr()
+    store.get_or_build("formula", cfg, lambda out: (out / "f.txt").write_text("2"))
+    out = capsys.readouterr().out
+    assert "rebuild formula/" in out and "clsafe 0.0.0-old ->" in out
+    assert (p / "f.txt").read_text() == "2"
+
+
+def test_store_json_and_dir_without_meta_is_not_loaded(tmp_path):
+    store = ArtifactStore(tmp_path, verbose=False)
+    n = []
+    assert store.json("metrics", {"k": 1}, lambda: n.append(1) or {"f1": 0.9}) == {"f1": 0.9}
+    assert store.json("metrics", {"k": 1}, lambda: n.append(1) or {"f1": 0.0}) == {"f1": 0.9}
+    assert len(n) == 1
+    fake = store.path("metrics", {"k": 2})
+    fake.mkdir(parents=True)
+    (fake / "result.json").write_text('{"f1": -1}')  # no meta.json: an interrupted, non-atomic write
+    assert store.json("metrics", {"k": 2}, lambda: {"f1": 0.5}) == {"f1": 0.5}
+
+
+def test_atomic_write_leaves_old_file_on_failure(tmp_path, monkeypatch):
+    target = tmp_path / "x.bin"
+    atomic_write_bytes(target, b"old")
+
+    def boom(*a, **k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "replace", boom)
+    with pytest.raises(OSError):
+        atomic_write_bytes(target, b"new")
+    assert target.read_bytes() == b"old"
+    assert [p.name for p in tmp_path.iterdir()] == ["x.bin"]
+
+
+# ---------------------------------------------------------------------------- hygiene
+def test_notebooks_are_committed_without_outputs():
+    for path in sorted((ROOT / "notebooks").glob("*.ipynb")):
+        nb = nbformat.read(path, as_version=4)
+        for i, cell in enumerate(nb.cells):
+            if cell.cell_type == "code":
+                assert not cell.outputs, f"{path.name} cell {i} has outputs; strip them before committing"
+                assert cell.execution_count is None, f"{path.name} cell {i} has an execution count"
+
+
+def test_every_notebook_is_listed_in_book_toml():
+    b = book.load_book(ROOT / "book.toml")
+    listed = {c.file for c in b.chapters}
+    on_disk = {p.name for p in (ROOT / "notebooks").glob("*.ipynb")}
+    assert on_disk == listed, f"unlisted: {sorted(on_disk - listed)}"
+
+
+def test_importing_support_does_not_import_torch():
+    code = textwrap.dedent("""
+        import sys, clsafe, clsafe.book, clsafe.artifacts
+        try:
+            import clsafe.support
+        except ImportError:
+            pass
+        assert 'torch' not in sys.modules, 'torch was imported'
+    """)
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120, env=dict(os.environ, PYTHONPATH=str(ROOT)))
