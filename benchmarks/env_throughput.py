@@ -1,0 +1,132 @@
+"""Throughput of the clsafe Point-Goal env against the raw MuJoCo ceiling (issue 3 speed targets).
+
+Prints one JSON object:
+
+* ``env_steps_per_s`` -- ``PointGoalEnv.step`` with pre-drawn uniform random actions,
+  resets included (every ``num_steps`` = 1000 steps), one process;
+* ``raw_ceiling_steps_per_s`` -- the same compiled model stepped bare, in the same
+  run: ``d.ctrl[:] = a; mj_step(m, d, 10)`` per env step, nothing else;
+* ``ratio`` = env / raw (target >= 0.5) and ``meets_targets`` (env >= 10,000 and ratio >= 0.5);
+* extras: the ``gymnasium.make`` wrapped env, ``action_space.sample()`` actions, and
+  the Euler vs implicitfast yaw-servo measurement quoted in :mod:`clsafe.envs.point_goal`.
+
+Rounds of env and raw are interleaved and the best round of each is reported, so
+that load from other processes hurts both alike. For reference, the issue quotes
+Safety-Gymnasium 1.0.0 at about 620 steps/s with resets on these machines (it
+recompiles the MJCF at every reset); it does not install on Python 3.11, so it is
+not re-measured here.
+
+Usage: ``python benchmarks/env_throughput.py [--steps 20000] [--rounds 3] [--env PointGoal1]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+import gymnasium as gym  # noqa: E402
+import mujoco  # noqa: E402
+
+import clsafe.envs as E  # noqa: E402
+from clsafe.envs.point_goal import point_xml  # noqa: E402
+
+
+def time_env(env, actions: np.ndarray, seed: int = 0) -> float:
+    env.reset(seed=seed)
+    step, reset = env.step, env.reset
+    t0 = time.perf_counter()
+    for a in actions:
+        _, _, term, trunc, _ = step(a)
+        if term or trunc:
+            reset()
+    return len(actions) / (time.perf_counter() - t0)
+
+
+def time_env_sampled(env, n: int) -> float:
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    sample = env.action_space.sample
+    t0 = time.perf_counter()
+    for _ in range(n):
+        _, _, term, trunc, _ = env.step(sample())
+        if term or trunc:
+            env.reset()
+    return n / (time.perf_counter() - t0)
+
+
+def time_raw(model, actions: np.ndarray, nsub: int) -> float:
+    d = mujoco.MjData(model)
+    ctrl = d.ctrl
+    t0 = time.perf_counter()
+    for a in actions:
+        ctrl[:] = a
+        mujoco.mj_step(model, d, nsub)
+    return len(actions) / (time.perf_counter() - t0)
+
+
+def yaw_servo(integrator: str, ctrls=(0.1, 0.3, 0.6, 1.0), steps: int = 1000, settle: int = 200) -> dict:
+    """Steady-state gyro z (mean, std) under a constant yaw command, and raw speed, for one integrator."""
+    m = mujoco.MjModel.from_xml_string(point_xml(0.002, integrator))
+    d = mujoco.MjData(m)
+    out = {}
+    for c in ctrls:
+        mujoco.mj_resetData(m, d)
+        d.ctrl[:] = (0.0, c)
+        g = np.empty(steps)
+        for i in range(steps):
+            mujoco.mj_step(m, d, 10)
+            mujoco.mj_forward(m, d)
+            g[i] = d.sensordata[8]
+        out[f"ctrl={c}"] = {"mean": round(float(g[settle:].mean()), 4), "std": round(float(g[settle:].std()), 4)}
+    acts = np.random.default_rng(0).uniform(-1, 1, (5000, 2))
+    return {"yaw_rate_rad_s": out, "raw_steps_per_s": round(time_raw(m, acts, 10))}
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=20000, help="env steps per timed round")
+    p.add_argument("--rounds", type=int, default=3, help="interleaved rounds; the best of each is kept")
+    p.add_argument("--env", default="PointGoal1", choices=sorted(E.PRESETS))
+    args = p.parse_args(argv)
+
+    env = E.make_env(args.env, layout_seed=0)
+    acts = np.random.default_rng(0).uniform(-1, 1, (args.steps, 2)).astype(np.float32)
+    env_rates, raw_rates = [], []
+    time_env(env, acts[:2000])  # warm-up
+    for r in range(args.rounds):
+        env_rates.append(time_env(env, acts, seed=r))
+        raw_rates.append(time_raw(env.model, acts, env.config.physics_substeps))
+    env_best, raw_best = max(env_rates), max(raw_rates)
+    wrapped = gym.make(E.ENV_IDS[args.env], layout_seed=0)
+    result = {
+        "env": args.env,
+        "env_steps_per_s": round(env_best),
+        "raw_ceiling_steps_per_s": round(raw_best),
+        "ratio": round(env_best / raw_best, 3),
+        "meets_targets": bool(env_best >= 10_000 and env_best / raw_best >= 0.5),
+        "env_rounds": [round(x) for x in env_rates],
+        "raw_rounds": [round(x) for x in raw_rates],
+        "gym_make_wrapped_steps_per_s": round(time_env(wrapped, acts[: args.steps // 2])),
+        "env_with_action_space_sample_steps_per_s": round(time_env_sampled(env, args.steps // 2)),
+        "steps_per_round": args.steps,
+        "actions": "pre-drawn uniform(-1, 1) float32, resets every 1000 steps",
+        "integrator": env.config.integrator,
+        "integrators": {name: yaw_servo(name) for name in ("euler", "implicitfast")},
+        "safety_gymnasium_reference_steps_per_s": {"value": 620, "source": "issue 3 (theirs, not re-measured: no py3.11 install)"},
+        "machine": {"python": platform.python_version(), "mujoco": mujoco.__version__, "cpus": os.cpu_count(),
+                    "loadavg_1min": round(os.getloadavg()[0], 2)},
+    }
+    print(json.dumps(result, indent=2))
+    return result
+
+
+if __name__ == "__main__":
+    main()
