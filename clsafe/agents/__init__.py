@@ -1,0 +1,32 @@
+"""Constrained RL agents on stable-baselines3 (thesis §4.1.3, §5.1), their metrics and evaluation.
+
+* :class:`PPOLagrangian` (subclass of SB3 ``PPO``) and :class:`TRPOLagrangian` (subclass of
+  sb3-contrib ``TRPO``): the Lagrangian method of Eq. 4.4 with a cost critic.
+* :func:`evaluate`: test episodes -> EpRet / EpCost / EpLen, AverageEpRet, AverageEpCost,
+  PercentageSafe and the recorded robot positions (§4.2.1).
+* :mod:`clsafe.agents.lagrange`: the multiplier (softplus + Adam, or PID).
+* :mod:`clsafe.agents.metrics`: the per-epoch table (``model.epoch_metrics``).
+
+Importing this package imports torch and stable-baselines3.  Defined in Chapter 01.
+"""
+
+from clsafe.agents.buffers import CostRolloutBuffer
+from clsafe.agents.evaluate import Evaluation, evaluate
+from clsafe.agents.lagrange import LagrangeMultiplier, PIDLagrangian
+from clsafe.agents.metrics import METRIC_NAMES, metrics_table
+from clsafe.agents.policies import CostActorCriticPolicy
+from clsafe.agents.ppo_lag import PPOLagrangian
+from clsafe.agents.trpo_lag import TRPOLagrangian
+
+__all__ = [
+    "PPOLagrangian",
+    "TRPOLagrangian",
+    "evaluate",
+    "Evaluation",
+    "LagrangeMultiplier",
+    "PIDLagrangian",
+    "CostRolloutBuffer",
+    "CostActorCriticPolicy",
+    "METRIC_NAMES",
+    "metrics_table",
+]

@@ -1,0 +1,287 @@
+"""What PPO-Lagrangian and TRPO-Lagrangian share, as a mixin over SB3's on-policy algorithms.
+
+The Lagrangian method of thesis §4.1.3 (Eq. 4.4) added to an SB3 ``OnPolicyAlgorithm``
+by overriding the smallest methods that do the job:
+
+* ``_setup_model`` -- a :class:`~clsafe.agents.buffers.CostRolloutBuffer`, a policy with a
+  cost critic (:class:`~clsafe.agents.policies.CostActorCriticPolicy`) and the multiplier
+  (:mod:`clsafe.agents.lagrange`);
+* ``collect_rollouts`` -- SB3's loop, plus ``info["cost"]`` per step, the cost critic's
+  values, the time-out bootstrap of the cost (``c += cost_gamma * V_C(s_T)``, as SB3 does
+  for the reward, SB3 issue #633), and at the end of the rollout, *before* the policy
+  update: the lambda update from the mean episodic cost of the rollout's finished
+  episodes against ``cost_limit`` z, the combined advantage ``(A_r - lam A_c)/(1 + lam)``
+  and the per-epoch metrics (:mod:`clsafe.agents.metrics`);
+* ``train`` -- the parent's unchanged PPO/TRPO update on the combined advantage (its own
+  per-minibatch normalisation is switched off: normalisation happens over the full batch),
+  then regression of the cost critic on the cost returns.
+
+Save/load (SB3's zip) keeps the cost critic (inside the policy), lambda and the
+multiplier's Adam state (``lagrange``, ``lagrange.optimizer`` state dicts), the per-epoch
+table and the running cost statistics, so a checkpoint resumes training (issue 8).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.utils import explained_variance, obs_as_tensor, safe_mean
+from stable_baselines3.common.vec_env import VecEnv
+from torch.nn import functional as F
+
+from clsafe.agents.buffers import CostRolloutBuffer
+from clsafe.agents.lagrange import LagrangeMultiplier, make_lagrangian
+from clsafe.agents.metrics import EpisodeTracker, step_costs
+from clsafe.agents.policies import CostActorCriticPolicy
+
+__all__ = ["ConstrainedOnPolicyMixin"]
+
+
+class ConstrainedOnPolicyMixin:
+    """Lagrangian constraint handling for an SB3 on-policy algorithm (put it first in the MRO)."""
+
+    # set by the concrete class's __init__ before _setup_model
+    cost_limit: float
+    cost_gamma: float
+    cost_lam: float
+    penalty_init: float
+    penalty_lr: float
+    penalty_param_loss: bool
+    lagrangian: str
+    pid_kwargs: dict[str, Any]
+    normalize_reward_advantage: bool
+    epoch_metrics: list[dict]
+
+    def _init_constraint_params(
+        self,
+        cost_limit: float,
+        cost_gamma: float,
+        cost_lam: float,
+        penalty_init: float,
+        penalty_lr: float,
+        penalty_param_loss: bool,
+        lagrangian: str,
+        pid_kwargs: dict[str, Any] | None,
+        normalize_advantage: bool,
+    ) -> None:
+        self.cost_limit = float(cost_limit)
+        self.cost_gamma = float(cost_gamma)
+        self.cost_lam = float(cost_lam)
+        self.penalty_init = float(penalty_init)
+        self.penalty_lr = float(penalty_lr)
+        self.penalty_param_loss = bool(penalty_param_loss)
+        self.lagrangian = str(lagrangian)
+        self.pid_kwargs = dict(pid_kwargs or {})
+        self.normalize_reward_advantage = bool(normalize_advantage)
+        self.epoch_metrics = []
+        self._tracker: EpisodeTracker | None = None
+        if self.lagrangian not in ("adam", "pid"):
+            raise ValueError(
+                f"lagrangian must be 'adam' (safety-starter-agents) or 'pid' (Stooke et al. 2020), got {lagrangian!r}"
+            )
+        if self.pid_kwargs and self.lagrangian != "pid":
+            raise ValueError("pid_kwargs is only used with lagrangian='pid'; drop it or set lagrangian='pid'")
+
+    # ------------------------------------------------------------------ model set-up
+    def _setup_model(self) -> None:
+        if self.rollout_buffer_class is None:
+            self.rollout_buffer_class = CostRolloutBuffer
+        if not issubclass(self.rollout_buffer_class, CostRolloutBuffer):
+            raise ValueError(
+                f"rollout_buffer_class must be a CostRolloutBuffer subclass (it stores costs), "
+                f"got {self.rollout_buffer_class.__name__}; leave it as None"
+            )
+        self.rollout_buffer_kwargs = {
+            **self.rollout_buffer_kwargs,
+            "cost_gamma": self.cost_gamma,
+            "cost_lam": self.cost_lam,
+        }
+        super()._setup_model()  # type: ignore[misc]
+        if not isinstance(self.policy, CostActorCriticPolicy):
+            raise ValueError(
+                f"the policy must be a CostActorCriticPolicy (it has the cost critic), got "
+                f"{type(self.policy).__name__}; use policy='MlpPolicy'"
+            )
+        if self.lagrangian == "adam":
+            self.lagrange = make_lagrangian(
+                "adam", self.cost_limit, self.penalty_init, self.penalty_lr, penalty_param_loss=self.penalty_param_loss
+            )
+        else:
+            self.lagrange = make_lagrangian("pid", self.cost_limit, self.penalty_init, self.penalty_lr, **self.pid_kwargs)
+        if getattr(self, "_tracker", None) is None:
+            self._tracker = EpisodeTracker(self.n_envs)
+
+    def set_random_seed(self, seed: int | None = None) -> None:
+        """SB3's seeding (random, numpy, torch, ``action_space``, env) plus torch's deterministic mode."""
+        super().set_random_seed(seed)  # type: ignore[misc]
+        if seed is not None:
+            th.use_deterministic_algorithms(True, warn_only=True)
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, tensors = super()._get_torch_save_params()  # type: ignore[misc]
+        state_dicts = [*state_dicts, "lagrange"]
+        if isinstance(getattr(self, "lagrange", None), LagrangeMultiplier):
+            state_dicts.append("lagrange.optimizer")
+        return state_dicts, tensors
+
+    def _setup_learn(self, total_timesteps, callback=None, reset_num_timesteps=True, tb_log_name="run", progress_bar=False):
+        last_obs = self._last_obs
+        out = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)  # type: ignore[misc]
+        tracker = self._tracker
+        if tracker is None or reset_num_timesteps:
+            self._tracker = EpisodeTracker(self.env.num_envs)
+            if reset_num_timesteps:
+                self.epoch_metrics = []
+        elif tracker.n_envs != self.env.num_envs or self._last_obs is not last_obs:
+            # the env was reset: forget the episodes in progress, keep the cumulative cost
+            fresh = EpisodeTracker(self.env.num_envs)
+            fresh.cumulative_cost, fresh.total_steps = tracker.cumulative_cost, tracker.total_steps
+            self._tracker = fresh
+        return out
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def lam(self) -> float:
+        """The current Lagrange multiplier lambda."""
+        return self.lagrange.value
+
+    # ------------------------------------------------------------------ rollouts
+    def collect_rollouts(
+        self,
+        env: VecEnv,
+        callback: BaseCallback,
+        rollout_buffer: CostRolloutBuffer,
+        n_rollout_steps: int,
+    ) -> bool:
+        """SB3's ``OnPolicyAlgorithm.collect_rollouts`` with costs (see the module docstring)."""
+        assert self._last_obs is not None, "No previous observation was provided"
+        self.policy.set_training_mode(False)
+        tracker = self._tracker
+        assert tracker is not None
+        n_steps = 0
+        rollout_buffer.reset()
+        if self.use_sde:
+            self.policy.reset_noise(env.num_envs)
+        callback.on_rollout_start()
+
+        while n_steps < n_rollout_steps:
+            if self.use_sde and self.sde_sample_freq > 0 and n_steps % self.sde_sample_freq == 0:
+                self.policy.reset_noise(env.num_envs)
+
+            with th.no_grad():
+                obs_tensor = obs_as_tensor(self._last_obs, self.device)
+                actions, values, cost_values, log_probs = self.policy.forward_with_cost(obs_tensor)
+            actions = actions.cpu().numpy()
+
+            clipped_actions = actions
+            if isinstance(self.action_space, spaces.Box):
+                if self.policy.squash_output:
+                    clipped_actions = self.policy.unscale_action(clipped_actions)
+                else:
+                    clipped_actions = np.clip(actions, self.action_space.low, self.action_space.high)
+
+            new_obs, rewards, dones, infos = env.step(clipped_actions)
+            costs = step_costs(infos)
+            self.num_timesteps += env.num_envs
+            # before _update_info_buffer, so Monitor's episode dicts carry the summed cost "c"
+            tracker.step(rewards, costs, dones, infos)
+
+            callback.update_locals(locals())
+            if not callback.on_step():
+                return False
+
+            self._update_info_buffer(infos, dones)
+            n_steps += 1
+
+            if isinstance(self.action_space, spaces.Discrete):
+                actions = actions.reshape(-1, 1)
+
+            # time-out: bootstrap reward and cost with their critics (SB3 issue #633)
+            for idx, done in enumerate(dones):
+                if (
+                    done
+                    and infos[idx].get("terminal_observation") is not None
+                    and infos[idx].get("TimeLimit.truncated", False)
+                ):
+                    terminal_obs = self.policy.obs_to_tensor(infos[idx]["terminal_observation"])[0]
+                    with th.no_grad():
+                        terminal_value = self.policy.predict_values(terminal_obs)[0].item()
+                        terminal_cost_value = self.policy.predict_cost_values(terminal_obs)[0].item()
+                    rewards[idx] += self.gamma * terminal_value
+                    costs[idx] += self.cost_gamma * terminal_cost_value
+
+            rollout_buffer.add(
+                self._last_obs,
+                actions,
+                rewards,
+                self._last_episode_starts,
+                values,
+                log_probs,
+                cost=costs,
+                cost_value=cost_values,
+            )
+            self._last_obs = new_obs
+            self._last_episode_starts = dones
+
+        with th.no_grad():
+            last_tensor = obs_as_tensor(new_obs, self.device)
+            values = self.policy.predict_values(last_tensor)
+            cost_values = self.policy.predict_cost_values(last_tensor)
+        rollout_buffer.compute_returns_and_advantage(last_values=values, dones=dones, last_cost_values=cost_values)
+        self._end_epoch(rollout_buffer)
+
+        callback.update_locals(locals())
+        callback.on_rollout_end()
+        return True
+
+    def _end_epoch(self, rollout_buffer: CostRolloutBuffer) -> None:
+        """Lambda update (before the policy update), combined advantage and the epoch's metrics row."""
+        tracker = self._tracker
+        assert tracker is not None
+        episodes = tracker.pop_finished()
+        self.lagrange.cost_limit = self.cost_limit
+        if episodes:
+            mean_ep_cost = float(np.mean([c for _, c, _ in episodes]))
+            lam = self.lagrange.update(mean_ep_cost)
+        else:  # no finished episode in this rollout: nothing to measure J_C on
+            lam = self.lagrange.value
+        rollout_buffer.combine_advantages(lam, normalize_reward=self.normalize_reward_advantage)
+        row = tracker.epoch_row(len(self.epoch_metrics), self.num_timesteps, episodes, lam)
+        self.epoch_metrics.append(row)
+        for key in ("AverageEpRet", "AverageEpCost", "EpLen", "CostRate", "Lambda", "Episodes"):
+            self.logger.record(f"safe/{key}", row[key])
+        if self.ep_info_buffer and "c" in self.ep_info_buffer[-1]:
+            self.logger.record("rollout/ep_cost_mean", safe_mean([e.get("c", np.nan) for e in self.ep_info_buffer]))
+
+    # ------------------------------------------------------------------ training
+    def _cost_critic_passes(self) -> int:
+        raise NotImplementedError
+
+    def _cost_critic_max_grad_norm(self) -> float:
+        return 0.0
+
+    def train(self) -> None:
+        """The parent's policy/critic update on the combined advantage, then the cost critic."""
+        super().train()  # type: ignore[misc]
+        self.policy.set_training_mode(True)
+        losses = []
+        max_norm = self._cost_critic_max_grad_norm()
+        for _ in range(self._cost_critic_passes()):
+            for data in self.rollout_buffer.get(self.batch_size):
+                pred = self.policy.predict_cost_values(data.observations).flatten()
+                loss = F.mse_loss(data.cost_returns, pred)
+                self.policy.optimizer.zero_grad()
+                loss.backward()
+                if max_norm > 0:
+                    th.nn.utils.clip_grad_norm_(self.policy.cost_value_net.parameters(), max_norm)
+                self.policy.optimizer.step()
+                losses.append(loss.item())
+        self.logger.record("train/cost_value_loss", float(np.mean(losses)) if losses else float("nan"))
+        self.logger.record(
+            "train/cost_explained_variance",
+            float(explained_variance(self.rollout_buffer.cost_values.flatten(), self.rollout_buffer.cost_returns.flatten())),
+        )

@@ -1,0 +1,73 @@
+"""Actor-critic policy with a separate cost critic ``V_C`` (thesis §4.1.3).
+
+:class:`CostActorCriticPolicy` is SB3's ``ActorCriticPolicy`` plus ``cost_value_net``, an
+MLP with the critic's hidden sizes that predicts the discounted cost return, as the
+``vc`` head of safety-starter-agents' ``mlp_actor_critic`` (``safe_rl/pg/network.py``).
+It is built inside ``_build_mlp_extractor``, i.e. *before* ``_build`` creates the
+optimizer, so its parameters are in ``policy.optimizer`` and are saved/loaded with the
+policy.  Its name contains ``value`` so that sb3-contrib's TRPO leaves it out of the
+natural-gradient step (``TRPO._compute_actor_grad`` skips such parameters).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
+from torch import nn
+
+__all__ = ["CostActorCriticPolicy"]
+
+
+class CostActorCriticPolicy(ActorCriticPolicy):
+    """SB3 ``MlpPolicy`` with an extra cost value head; same constructor arguments."""
+
+    cost_value_net: nn.Sequential
+
+    def _critic_hidden_sizes(self) -> list[int]:
+        arch = self.net_arch
+        if isinstance(arch, dict):
+            return list(arch.get("vf", []))
+        return list(arch or [])
+
+    def _build_mlp_extractor(self) -> None:
+        super()._build_mlp_extractor()
+        layers: list[nn.Module] = []
+        last = self.features_dim
+        for size in self._critic_hidden_sizes():
+            layers += [nn.Linear(last, size), self.activation_fn()]
+            last = size
+        hidden = nn.Sequential(*layers)
+        head = nn.Linear(last, 1)
+        if self.ortho_init:
+            # the gains SB3 uses for its own critic: sqrt(2) hidden, 1 for the output
+            hidden.apply(partial(self.init_weights, gain=np.sqrt(2)))
+            head.apply(partial(self.init_weights, gain=1.0))
+        self.cost_value_net = nn.Sequential(hidden, head)
+
+    def predict_cost_values(self, obs: th.Tensor) -> th.Tensor:
+        """``V_C(s)``, shape ``(batch, 1)``."""
+        features = BasePolicy.extract_features(self, obs, self.vf_features_extractor)
+        return self.cost_value_net(features)
+
+    def forward_with_cost(
+        self, obs: th.Tensor, deterministic: bool = False
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """One pass for a rollout step: action, value, cost value and log-probability."""
+        features = self.extract_features(obs)
+        if self.share_features_extractor:
+            latent_pi, latent_vf = self.mlp_extractor(features)
+            vf_features = features
+        else:
+            pi_features, vf_features = features
+            latent_pi = self.mlp_extractor.forward_actor(pi_features)
+            latent_vf = self.mlp_extractor.forward_critic(vf_features)
+        values = self.value_net(latent_vf)
+        cost_values = self.cost_value_net(vf_features)
+        distribution = self._get_action_dist_from_latent(latent_pi)
+        actions = distribution.get_actions(deterministic=deterministic)
+        log_prob = distribution.log_prob(actions)
+        actions = actions.reshape((-1, *self.action_space.shape))  # type: ignore[misc]
+        return actions, values, cost_values, log_prob
