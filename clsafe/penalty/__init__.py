@@ -7,6 +7,7 @@ Introduced in Chapter 05, "Training with prior knowledge".
 * :class:`NeighbourhoodPenalty` -- gymnasium wrapper, ``r_p = r - p`` (Eq. 4.10);
 * :class:`VecNeighbourhoodPenalty` -- stable-baselines3 VecEnv wrapper, one batched
   formula evaluation per step (§5.3);
+* :func:`compile_formula` -- a learned formula as stacked arrays, for a fast per-step call;
 * :class:`ConstantPenalty` (the thesis's P = 0.1) and :class:`AdaptivePenalty`
   (beyond the thesis: P follows the recent episode cost), built by
   :func:`make_coefficient`, which checks ``P < R_s and P < R_d`` (§4.3.2).
@@ -27,6 +28,7 @@ from clsafe.penalty.coefficient import (
     check_penalty_rule,
     make_coefficient,
 )
+from clsafe.penalty.compiled import CompiledFormula, compile_formula
 from clsafe.penalty.neighbourhood import (
     NEIGHBOURHOOD_SIZE,
     OUTER_RING_ROTATION,
@@ -45,6 +47,7 @@ __all__ = [
     "OUTER_RING_ROTATION",
     "POINTS_PER_RING",
     "AdaptivePenalty",
+    "CompiledFormula",
     "ConstantPenalty",
     "NeighbourhoodPenalty",
     "NeighbourhoodScorer",
@@ -52,6 +55,7 @@ __all__ = [
     "check_P",
     "check_formula",
     "check_penalty_rule",
+    "compile_formula",
     "make_coefficient",
     "neighbourhood",
     "neighbourhood_offsets",

@@ -37,6 +37,7 @@ from typing import Any, Callable
 import numpy as np
 
 from clsafe.penalty.coefficient import check_P
+from clsafe.penalty.compiled import compile_formula
 
 __all__ = [
     "POINTS_PER_RING",
@@ -177,14 +178,29 @@ class NeighbourhoodScorer:
     allocates. This is the "evaluation in batch of the neighborhood datapoints" the
     thesis credits for its 10-15% overhead (§5.3).
 
+    A formula with the structure of :class:`clsafe.support.Formula` (``parts`` of
+    areas, halfspaces and clauses) is compiled once by
+    :func:`clsafe.penalty.compiled.compile_formula` into a stacked evaluator that
+    needs about ten numpy operations per call instead of several per clause; the
+    compiled evaluator is checked against the formula's own ``__call__`` first, and
+    any formula it cannot reproduce is called as it is.
+
     Args:
         formula: the learned chi-hat, see :func:`check_formula`.
         d_s: the mean step distance of the first agent (ring radii ``d_s``, ``2 d_s``).
+        compile: compile a Formula-like formula (default True); False always calls it.
+
+    Attributes:
+        evaluator: what is called at each step (the compiled formula or ``formula``).
+        compiled: whether ``evaluator`` is a compiled formula.
     """
 
-    def __init__(self, formula: Any, d_s: float) -> None:
+    def __init__(self, formula: Any, d_s: float, compile: bool = True) -> None:
         self.formula = check_formula(formula)
         self.d_s = check_step_distance(d_s)
+        fast = compile_formula(self.formula) if compile else None
+        self.compiled = fast is not None
+        self.evaluator = fast if fast is not None else self.formula
         self.offsets = neighbourhood_offsets(self.d_s)
         self._buffer = np.empty((0, NEIGHBOURHOOD_SIZE, 2), dtype=np.float64)
 
@@ -203,7 +219,7 @@ class NeighbourhoodScorer:
             raise ValueError(f"xy must be a (B, 2) batch of robot positions, got shape {xy.shape}")
         b = xy.shape[0]
         flat = self.points(xy).reshape(b * NEIGHBOURHOOD_SIZE, 2)
-        safe = self.formula(flat)
+        safe = self.evaluator(flat)
         if not isinstance(safe, np.ndarray):
             safe = np.asarray(safe)
         if safe.shape != (b * NEIGHBOURHOOD_SIZE,) or safe.dtype != np.bool_:

@@ -41,7 +41,7 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
 
     Args:
         venv: the vectorised env; every step's info must hold the robot position.
-        formula, d_s, P, reward_goal, reward_distance, position_key: as
+        formula, d_s, P, reward_goal, reward_distance, position_key, compile: as
             :class:`clsafe.penalty.NeighbourhoodPenalty`; R_s / R_d default to the
             first env's ``config`` (via ``venv.get_attr("config")``), else 1.0.
     """
@@ -56,9 +56,10 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
         reward_goal: float | None = None,
         reward_distance: float | None = None,
         position_key: str = "robot_xy",
+        compile: bool = True,
     ) -> None:
         super().__init__(venv)
-        self.scorer = NeighbourhoodScorer(formula, d_s)
+        self.scorer = NeighbourhoodScorer(formula, d_s, compile=compile)
         cfg_goal, cfg_dist = rewards_from_config(_venv_config(venv))
         self.reward_goal = cfg_goal if reward_goal is None else reward_goal
         self.reward_distance = cfg_dist if reward_distance is None else reward_distance

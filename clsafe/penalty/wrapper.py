@@ -74,6 +74,8 @@ class NeighbourhoodPenalty(gym.Wrapper):
             (§4.3.2). Default: read from ``env.unwrapped.config`` when it exists,
             else the thesis's 1.0 (§5.1).
         position_key: the info key of the robot's (x, y) position.
+        compile: evaluate a :class:`clsafe.support.Formula` through its checked, stacked
+            compilation (:mod:`clsafe.penalty.compiled`; same answers, ~10x faster per step).
     """
 
     def __init__(
@@ -86,9 +88,10 @@ class NeighbourhoodPenalty(gym.Wrapper):
         reward_goal: float | None = None,
         reward_distance: float | None = None,
         position_key: str = "robot_xy",
+        compile: bool = True,
     ) -> None:
         super().__init__(env)
-        self.scorer = NeighbourhoodScorer(formula, d_s)
+        self.scorer = NeighbourhoodScorer(formula, d_s, compile=compile)
         cfg_goal, cfg_dist = rewards_from_config(getattr(env.unwrapped, "config", None))
         self.reward_goal = cfg_goal if reward_goal is None else reward_goal
         self.reward_distance = cfg_dist if reward_distance is None else reward_distance

@@ -1,0 +1,118 @@
+"""The compiled (stacked-array) formula used by the penalty agrees with the formula itself (Eq. 5.2)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from clsafe.penalty import NeighbourhoodPenalty, NeighbourhoodScorer, compile_formula
+
+
+@dataclass
+class FakePart:
+    """The structure of clsafe.support.Part, evaluated the slow, obvious way (a reference)."""
+
+    area: tuple | None
+    halfspaces: np.ndarray
+    clauses: tuple
+
+    def __call__(self, p):
+        ok = np.ones(len(p), dtype=bool)
+        if self.area is not None:
+            x0, y0, x1, y1 = self.area
+            ok &= (p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y0) & (p[:, 1] <= y1)
+        for c in self.clauses:
+            sat = np.zeros(len(p), dtype=bool)
+            for i in c:
+                a, b_, b = self.halfspaces[i]
+                sat |= a * p[:, 0] + b_ * p[:, 1] <= b
+            ok &= sat
+        return ok
+
+
+class FakeFormula:
+    def __init__(self, parts):
+        self.parts = tuple(parts)
+
+    def __call__(self, p):
+        out = np.zeros(len(p), dtype=bool)
+        for part in self.parts:
+            out |= part(p)
+        return out
+
+
+def random_formula(rng, n_parts=6):
+    parts = []
+    for j in range(n_parts):
+        h = int(rng.integers(1, 7))
+        hs = np.column_stack([rng.normal(size=(h, 2)), rng.normal(size=h)])
+        clauses = []
+        lo = 1 if j == 0 else 0  # the unbounded part gets real clauses, so chi-hat is not trivially True
+        for _ in range(int(rng.integers(lo, 5))):  # zero clauses: True in the area
+            width = int(rng.integers(lo, h + 1))  # width 0: an empty clause is False
+            clauses.append(tuple(int(i) for i in rng.choice(h, size=width, replace=False)))
+        if j == 0:
+            area = None
+        else:
+            x0, y0 = rng.uniform(-2, 1, size=2)
+            area = (float(x0), float(y0), float(x0 + rng.uniform(0.3, 2)), float(y0 + rng.uniform(0.3, 2)))
+        parts.append(FakePart(area, hs, tuple(clauses)))
+    return FakeFormula(parts)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_compiled_matches_random_formulas(seed):
+    rng = np.random.default_rng(seed)
+    f = random_formula(rng, n_parts=int(rng.integers(1, 8)))
+    c = compile_formula(f)
+    assert c is not None
+    pts = rng.uniform(-3, 3, size=(20000, 2))
+    np.testing.assert_array_equal(c(pts), f(pts))
+    assert 0 < f(pts).mean() < 1
+
+
+def test_compiled_edge_cases():
+    hs = np.array([[1.0, 0.0, 0.0]])
+    pts = np.random.default_rng(0).uniform(-1, 1, size=(500, 2))
+    cases = {
+        "no parts (False)": FakeFormula([]),
+        "no clauses, no area (True)": FakeFormula([FakePart(None, hs, ())]),
+        "empty clause (False)": FakeFormula([FakePart(None, hs, ((),))]),
+        "closed box": FakeFormula([FakePart((0.0, 0.0, 0.5, 0.5), hs, ())]),
+    }
+    box_pts = np.array([[0.0, 0.0], [0.5, 0.5], [0.5, 0.25], [0.5000001, 0.2]])
+    for name, f in cases.items():
+        c = compile_formula(f)
+        assert c is not None, name
+        np.testing.assert_array_equal(c(pts), f(pts), err_msg=name)
+        np.testing.assert_array_equal(c(box_pts), f(box_pts), err_msg=name)
+
+
+def test_formula_that_cannot_be_reproduced_is_called_as_it_is():
+    class Odd(FakeFormula):  # claims parts but answers something else: open boxes
+        def __call__(self, p):
+            return super().__call__(p) & (p[:, 0] != 0.0)
+
+    f = Odd([FakePart((0.0, -1.0, 1.0, 1.0), np.zeros((0, 3)), ())])
+    s = NeighbourhoodScorer(f, 0.05)
+    assert not s.compiled and s.evaluator is f
+    assert compile_formula(lambda p: p[:, 0] < 0) is None  # a plain callable has no parts
+    assert NeighbourhoodScorer(random_formula(np.random.default_rng(1)), 0.05).compiled
+
+
+def test_real_formula_compiles_and_wrapper_paths_agree():
+    support = pytest.importorskip("clsafe.support.formula")
+    rng = np.random.default_rng(3)
+    fake = random_formula(rng, n_parts=5)
+    real = support.Formula(tuple(support.Part(p.area, p.halfspaces, p.clauses) for p in fake.parts))
+    pts = rng.uniform(-3, 3, size=(20000, 2))
+    np.testing.assert_array_equal(real(pts), fake(pts))  # the reference above is the same chi-hat
+    fast = NeighbourhoodScorer(real, 0.1)
+    slow = NeighbourhoodScorer(real, 0.1, compile=False)
+    assert fast.compiled and not slow.compiled
+    xy = rng.uniform(-2.5, 2.5, size=(400, 2))
+    counts = fast.unsafe_counts(xy)
+    np.testing.assert_array_equal(counts, slow.unsafe_counts(xy))
+    assert 0 < np.count_nonzero(counts) < len(xy)
