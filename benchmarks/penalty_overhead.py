@@ -9,9 +9,11 @@ alternating the order over ``--repeats`` rounds, and prints one JSON object:
   (target >= 0.95);
 * ``rollout_*``: the same comparison for stepping the VecEnv with random actions
   only (no learning), where the overhead is most visible;
-* ``formula_call_us``: one formula call on ``n_envs * 32`` points, and the same
-  formula compiled to stacked arrays (``stacked_call_us``), the evaluation we
-  recommend for ``clsafe.support.Formula.__call__``.
+* ``formula_call_us``: one call of the formula itself on ``n_envs * 32`` points;
+  ``stacked_call_us``: the same formula as :class:`StackedCNF` (one matmul);
+  ``scorer_step_us``: what the wrapper spends per step (offsets, the compiled
+  formula of :mod:`clsafe.penalty.compiled` when ``penalty_compiled_formula``,
+  the count), the evaluation we recommend for ``clsafe.support.Formula.__call__``.
 
 The formula has 16 sub-areas (a 4 x 4 grid over the extents, as Algorithm 4 gives
 for Env-3, §5.2.1) x 4 clauses x 4 halfspaces: each clause excludes one square
@@ -207,6 +209,10 @@ def main(argv=None) -> dict:
 
     pts = np.random.default_rng(args.seed).uniform(-2.5, 2.5, size=(args.n_envs * 32, 2))
     agree = bool(np.array_equal(formula(pts), stacked(pts)))
+    from clsafe.penalty import NeighbourhoodScorer
+
+    scorer = NeighbourhoodScorer(formula, args.d_s)
+    xy = pts[: args.n_envs]
 
     train = {False: [], True: []}
     roll = {False: [], True: []}
@@ -236,8 +242,10 @@ def main(argv=None) -> dict:
         "rollout_steps_per_s_without": round(rmed[False], 1),
         "rollout_steps_per_s_with": round(rmed[True], 1),
         "rollout_ratio": round(rmed[True] / rmed[False], 4),
+        "penalty_compiled_formula": scorer.compiled,
         "formula_call_us": round(time_call(formula, pts), 2),
         "stacked_call_us": round(time_call(stacked, pts), 2),
+        "scorer_step_us": round(time_call(scorer.unsafe_counts, xy), 2),
         "stacked_agrees_with_formula": agree,
         "raw": {"train_without": train[False], "train_with": train[True],
                 "rollout_without": roll[False], "rollout_with": roll[True]},
