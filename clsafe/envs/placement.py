@@ -77,17 +77,27 @@ def make_layout(config: "EnvConfig | str | dict | None" = None, layout_seed: int
     fixed = cfg._frozen_locations
     n = cfg.hazards_num
     keep = np.array([cfg.robot_keepout, cfg.goal_keepout] + [cfg.hazards_keepout] * n)
+    x0, y0, x1, y1 = ext
+    lo = np.stack([x0 + keep, y0 + keep], axis=1)[:, None, :]   # (objects, 1, 2)
+    span = np.stack([x1 - x0 - 2 * keep, y1 - y0 - 2 * keep], axis=1)[:, None, :]
+    min_d2 = (keep[:, None] + keep[None, :] + m) ** 2              # (objects, objects)
     for _ in range(LAYOUT_TRIES):
+        # the 100 draws of every object for this try, in one call (uniform in the extents shrunk by its keepout)
+        cand_all = lo + span * rng.random((2 + n, PLACEMENT_TRIES, 2))
         placed = np.empty((2 + n, 2))
         ok = True
         for i in range(2 + n):
-            min_dist = keep[:i] + keep[i] + m
             if i >= 2 and i - 2 < len(fixed):  # explicit location (engine.py: a 1e-9 placement box)
                 cand = fixed[i - 2:i - 1]
             else:
-                cand = _draw(rng, ext, keep[i], PLACEMENT_TRIES)
-            j = _first_valid(cand, placed[:i], min_dist)
-            if j < 0:
+                cand = cand_all[i]
+            if i == 0:
+                placed[0] = cand[0]
+                continue
+            d = cand[:, None, :] - placed[None, :i, :]
+            good = np.all((d * d).sum(axis=2) >= min_d2[i, :i], axis=1)
+            j = int(good.argmax())
+            if not good[j]:
                 ok = False
                 break
             placed[i] = cand[j]
