@@ -491,3 +491,21 @@ def test_import_does_not_pull_in_torch():
         "assert 'torch' not in sys.modules and 'stable_baselines3' not in sys.modules"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_draw_neighbourhood_colours_the_hand_counted_points():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from clsafe.penalty import draw_neighbourhood
+
+    fig, ax = plt.subplots()
+    out = draw_neighbourhood(ax, halfspace(0.5), (0.0, 0.0), 1.0, P=0.1)
+    assert out["unsafe"] == 11 and int((~out["safe"]).sum()) == 11  # the c = 0.5 d_s case above
+    assert out["penalty"] == pytest.approx(0.1 * 11 / 32)
+    offsets = [c.get_offsets() for c in ax.collections]
+    assert [len(o) for o in offsets] == [21, 11, 1]
+    assert np.all(np.asarray(offsets[1])[:, 0] > 0.5)
+    plt.close(fig)
