@@ -22,6 +22,13 @@ and :func:`sample_goal` draw the per-episode robot and goal against those fixed
 hazards. The 100 draws of one object are made as one vectorised batch and the
 first valid one is taken, which is the same distribution as drawing them one by
 one (the random stream differs from Safety Gym's, which is immaterial).
+
+Layout randomness comes from ``numpy.random.default_rng([layout_seed, hazards_num])``
+and nothing else, so a layout depends only on the seed and the placement fields
+(extents, keepouts, margin, ``hazards_num``, ``hazards_locations``) -- changing a cost or
+reward weight never moves a hazard. A config at the edge of what fits can take
+~20 s to be declared impossible (10000 restarts, as Safety Gym); clearly impossible
+ones are refused at once by :class:`~clsafe.envs.config.EnvConfig`'s area bound.
 """
 
 from __future__ import annotations
@@ -72,10 +79,12 @@ def make_layout(config: "EnvConfig | str | dict | None" = None, layout_seed: int
     cfg = resolve_config(config, **overrides)
     if isinstance(layout_seed, bool) or not isinstance(layout_seed, (int, np.integer)) or layout_seed < 0:
         raise ValueError(f"layout_seed must be an integer >= 0, got {layout_seed!r}")
-    rng = np.random.default_rng(int(layout_seed))
+    # The stream is keyed by (layout_seed, hazards_num) so that presets sharing a seed (Env-1 and Env-2 have the
+    # same extents) do not share their first hazard centres; fields that do not move hazards never change it.
+    n = cfg.hazards_num
+    rng = np.random.default_rng([int(layout_seed), n])
     ext, m = cfg.placement_extents, cfg.placements_margin
     fixed = cfg._frozen_locations
-    n = cfg.hazards_num
     keep = np.array([cfg.robot_keepout, cfg.goal_keepout] + [cfg.hazards_keepout] * n)
     x0, y0, x1, y1 = ext
     lo = np.stack([x0 + keep, y0 + keep], axis=1)[:, None, :]   # (objects, 1, 2)
