@@ -509,3 +509,11 @@ def test_draw_neighbourhood_colours_the_hand_counted_points():
     assert [len(o) for o in offsets] == [21, 11, 1]
     assert np.all(np.asarray(offsets[1])[:, 0] > 0.5)
     plt.close(fig)
+
+
+def test_formula_over_three_columns_fails_clearly():
+    w = np.array([1.0, 1.0, 1.0])
+    env = NeighbourhoodPenalty(WalkEnv(), lambda p: p @ w <= 1.0, 0.05)  # expects (x, y, z) rows
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"formula failed on an \(32, 2\) array of \(x, y\) points"):
+        env.step(np.zeros(2))

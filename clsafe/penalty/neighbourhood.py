@@ -165,7 +165,7 @@ def neighbourhood_penalty(formula: Any, xy: Any, d_s: float, P: float = 0.1) -> 
     """
     coef = check_P(P)
     p, single = _as_positions(xy)
-    counts = NeighbourhoodScorer(formula, d_s).unsafe_counts(p)
+    counts = NeighbourhoodScorer(formula, d_s, compile=False).unsafe_counts(p)
     pen = coef * counts / NEIGHBOURHOOD_SIZE
     return float(pen[0]) if single else pen
 
@@ -219,7 +219,13 @@ class NeighbourhoodScorer:
             raise ValueError(f"xy must be a (B, 2) batch of robot positions, got shape {xy.shape}")
         b = xy.shape[0]
         flat = self.points(xy).reshape(b * NEIGHBOURHOOD_SIZE, 2)
-        safe = self.evaluator(flat)
+        try:
+            safe = self.evaluator(flat)
+        except (IndexError, ValueError, TypeError) as exc:
+            raise ValueError(
+                f"formula failed on an ({b * NEIGHBOURHOOD_SIZE}, 2) array of (x, y) points "
+                f"({type(exc).__name__}: {exc}); the penalty needs a formula over the robot's (x, y) only"
+            ) from exc
         if not isinstance(safe, np.ndarray):
             safe = np.asarray(safe)
         if safe.shape != (b * NEIGHBOURHOOD_SIZE,) or safe.dtype != np.bool_:
