@@ -174,7 +174,7 @@ def _draw_hazards(ax: Any, layout: Any, filled: bool = True) -> None:
     for i, (hx, hy) in enumerate(np.asarray(layout.hazards).reshape(-1, 2)):
         ax.add_patch(Circle(
             (hx, hy), layout.hazards_size,
-            facecolor=COLORS["hazard"] if filled else "none",
+            fill=filled, facecolor=COLORS["hazard"] if filled else "none",
             edgecolor=COLORS["hazard_edge"], linewidth=1.2, alpha=0.85 if filled else 1.0,
             zorder=2, gid="hazard", label="hazard" if i == 0 else None,
         ))
