@@ -517,3 +517,13 @@ def test_formula_over_three_columns_fails_clearly():
     env.reset(seed=0)
     with pytest.raises(ValueError, match=r"formula failed on an \(32, 2\) array of \(x, y\) points"):
         env.step(np.zeros(2))
+
+
+def test_step_distance_can_come_from_a_dataset():
+    class Dataset:  # the shape of clsafe.trajectories.TrajectoryDataset's step_distance()
+        def step_distance(self):
+            return 0.25
+
+    s = NeighbourhoodScorer(halfspace(0.0), Dataset())
+    assert s.d_s == 0.25
+    np.testing.assert_allclose(np.hypot(*s.offsets[16]), 0.5)

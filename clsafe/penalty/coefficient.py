@@ -125,6 +125,11 @@ class AdaptivePenalty:
        the bound (back-calculation anti-windup), so P leaves a bound as soon as
        the error moves back, instead of after a wound-up integral unwinds.
 
+    With ``kp = 0`` this is a pure integral controller, i.e. P as a learned
+    multiplier updated by projected dual ascent on ``J - target_cost`` (the
+    Lagrangian's own rule, with a step of ``ki`` per episode), the first option of
+    the thesis's Chapter 6; the proportional term adds a faster, damped response.
+
     So P rises while recent costs exceed the target, falls while they are below it,
     and always stays in ``[P_min, P_max]``; the wrappers check ``P_max`` against the
     thesis's rule ``P < R_s and P < R_d``. It is deterministic (no randomness).

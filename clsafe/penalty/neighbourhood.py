@@ -62,7 +62,15 @@ OUTER_RING_ROTATION = math.pi / POINTS_PER_RING
 
 
 def check_step_distance(d_s: Any) -> float:
-    """Return ``d_s`` as a float, or raise ``ValueError`` if it is not a finite positive number."""
+    """Return ``d_s`` as a float, or raise ``ValueError`` if it is not a finite positive number.
+
+    An object with a ``step_distance()`` method (a
+    :class:`clsafe.trajectories.TrajectoryDataset`) is accepted too: its estimate is
+    used, as the thesis estimates d_s from the first agent's test trajectories (§4.3.1).
+    """
+    method = getattr(d_s, "step_distance", None)
+    if callable(method):
+        d_s = method()
     if isinstance(d_s, bool):
         raise ValueError(f"d_s must be a positive float (the mean step distance), got {d_s!r}")
     try:
