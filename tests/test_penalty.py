@@ -527,3 +527,14 @@ def test_step_distance_can_come_from_a_dataset():
     s = NeighbourhoodScorer(halfspace(0.0), Dataset())
     assert s.d_s == 0.25
     np.testing.assert_allclose(np.hypot(*s.offsets[16]), 0.5)
+
+
+def test_step_distance_from_a_real_trajectory_dataset():
+    from clsafe.trajectories import TrajectoryDataset
+
+    # one episode recorded every 2 steps along a straight line, 0.06 per record -> d_s = 0.03
+    pos = np.column_stack([np.arange(5) * 0.06, np.zeros(5)])
+    ds = TrajectoryDataset(pos, np.zeros(5, dtype=int), np.arange(1, 10, 2),
+                           {"extents": [-1, -1, 1, 1], "record_every": 2})
+    env = NeighbourhoodPenalty(WalkEnv(), halfspace(0.0), ds)
+    assert env.d_s == pytest.approx(0.03)
