@@ -10,13 +10,14 @@ Prints one JSON object:
 * extras: the ``gymnasium.make`` wrapped env, ``action_space.sample()`` actions, and
   the Euler vs implicitfast yaw-servo measurement quoted in :mod:`clsafe.envs.point_goal`.
 
-Rounds of env and raw are interleaved and the best round of each is reported, so
-that load from other processes hurts both alike. For reference, the issue quotes
+Each round times the env and then the raw loop back to back, so load from other
+processes hurts both alike; ``ratio`` is the median over rounds of the per-round
+ratio, and the steps/s figures are the medians over rounds (all rounds are listed). For reference, the issue quotes
 Safety-Gymnasium 1.0.0 at about 620 steps/s with resets on these machines (it
 recompiles the MJCF at every reset); it does not install on Python 3.11, so it is
 not re-measured here.
 
-Usage: ``python benchmarks/env_throughput.py [--steps 20000] [--rounds 3] [--env PointGoal1]``
+Usage: ``python benchmarks/env_throughput.py [--steps 10000] [--rounds 5] [--env PointGoal1]``
 """
 
 from __future__ import annotations
@@ -92,8 +93,8 @@ def yaw_servo(integrator: str, ctrls=(0.1, 0.3, 0.6, 1.0), steps: int = 1000, se
 
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--steps", type=int, default=20000, help="env steps per timed round")
-    p.add_argument("--rounds", type=int, default=3, help="interleaved rounds; the best of each is kept")
+    p.add_argument("--steps", type=int, default=10000, help="env steps per timed round")
+    p.add_argument("--rounds", type=int, default=5, help="interleaved env/raw rounds (medians are reported)")
     p.add_argument("--env", default="PointGoal1", choices=sorted(E.PRESETS))
     args = p.parse_args(argv)
 
@@ -104,16 +105,18 @@ def main(argv=None) -> dict:
     for r in range(args.rounds):
         env_rates.append(time_env(env, acts, seed=r))
         raw_rates.append(time_raw(env.model, acts, env.config.physics_substeps))
-    env_best, raw_best = max(env_rates), max(raw_rates)
+    env_med, raw_med = float(np.median(env_rates)), float(np.median(raw_rates))
+    ratio = float(np.median(np.array(env_rates) / np.array(raw_rates)))
     wrapped = gym.make(E.ENV_IDS[args.env], layout_seed=0)
     result = {
         "env": args.env,
-        "env_steps_per_s": round(env_best),
-        "raw_ceiling_steps_per_s": round(raw_best),
-        "ratio": round(env_best / raw_best, 3),
-        "meets_targets": bool(env_best >= 10_000 and env_best / raw_best >= 0.5),
+        "env_steps_per_s": round(env_med),
+        "raw_ceiling_steps_per_s": round(raw_med),
+        "ratio": round(ratio, 3),
+        "meets_targets": bool(env_med >= 10_000 and ratio >= 0.5),
         "env_rounds": [round(x) for x in env_rates],
         "raw_rounds": [round(x) for x in raw_rates],
+        "ratio_rounds": [round(a / b, 3) for a, b in zip(env_rates, raw_rates)],
         "gym_make_wrapped_steps_per_s": round(time_env(wrapped, acts[: args.steps // 2])),
         "env_with_action_space_sample_steps_per_s": round(time_env_sampled(env, args.steps // 2)),
         "steps_per_round": args.steps,

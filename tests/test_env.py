@@ -309,3 +309,13 @@ def test_rgb_array_render_is_headless_numpy():
     assert not np.array_equal(env.render(), img)  # the robot moved in the picture
     with pytest.warns(UserWarning, match="render_mode=None"):
         assert E.make_env("PointGoal1").render() is None
+
+
+def test_hand_placed_robot_gets_a_goal_clear_of_it():
+    env = pinned_env()
+    cfg = env.config
+    for s in range(20):
+        _, info = env.reset(seed=s, options={"robot_xy": (0.6, -0.6)})
+        np.testing.assert_allclose(info["robot_xy"], (0.6, -0.6))
+        assert np.linalg.norm(info["goal_xy"] - info["robot_xy"]) >= cfg.robot_keepout + cfg.goal_keepout
+        assert env.layout.is_safe(info["goal_xy"])[0]

@@ -269,6 +269,10 @@ class PointGoalEnv(gym.Env):
                 raise ValueError(f"robot_yaw must be a finite angle in radians, got {opts['robot_yaw']!r}")
         if opts.get("goal_xy") is not None:
             goal = _as_xy("goal_xy", opts["goal_xy"])
+        elif opts.get("robot_xy") is not None:  # keep the random goal clear of the hand-placed robot
+            goal = sample_goal(self.config, robot, self.layout.hazards, self.np_random)
+            if goal is None:
+                raise ValueError(f"no goal fits the keepouts around robot_xy={robot.tolist()}; pass goal_xy as well")
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         d.qpos[0], d.qpos[1], d.qpos[2] = robot[0], robot[1], yaw
@@ -289,12 +293,15 @@ class PointGoalEnv(gym.Env):
             raise RuntimeError("call reset() before step(): the episode has not started or has ended (truncated)")
         ctrl = self._ctrl
         try:
-            np.clip(action, -1.0, 1.0, out=ctrl)
+            ctrl[:] = action
         except (ValueError, TypeError):
             raise ValueError(f"action must be 2 numbers (forward, turn) in [-1, 1], got {action!r}") from None
-        if not math.isfinite(ctrl[0] + ctrl[1]):
-            ctrl[:] = 0.0
-            raise ValueError(f"action must be finite, got {action!r}")
+        a0, a1 = ctrl.tolist()
+        if not (-1.0 <= a0 <= 1.0 and -1.0 <= a1 <= 1.0):  # rare path; NaN fails every comparison
+            if not (math.isfinite(a0) and math.isfinite(a1)):
+                ctrl[:] = 0.0
+                raise ValueError(f"action must be finite, got {action!r}")
+            ctrl[0], ctrl[1] = max(-1.0, min(1.0, a0)), max(-1.0, min(1.0, a1))  # engine.py clips to ctrlrange
         m, d = self.model, self.data
         mujoco.mj_step(m, d, self._nsub)
         mujoco.mj_forward(m, d)  # sensors and positions of the post-step state (as engine.py)
