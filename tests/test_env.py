@@ -319,3 +319,18 @@ def test_hand_placed_robot_gets_a_goal_clear_of_it():
         np.testing.assert_allclose(info["robot_xy"], (0.6, -0.6))
         assert np.linalg.norm(info["goal_xy"] - info["robot_xy"]) >= cfg.robot_keepout + cfg.goal_keepout
         assert env.layout.is_safe(info["goal_xy"])[0]
+
+
+def test_pickled_and_copied_envs_continue_identically():
+    import copy
+    import pickle
+
+    env = E.make_env("PointGoal2", layout_seed=1)
+    env.reset(seed=0)
+    for _ in range(10):
+        env.step(np.array([0.7, -0.4], dtype=np.float32))
+    clones = [pickle.loads(pickle.dumps(env)), copy.deepcopy(env)]
+    acts = np.random.default_rng(1).uniform(-1, 1, (50, 2)).astype(np.float32)
+    ref = [env.step(a)[0] for a in acts]
+    for c in clones:
+        np.testing.assert_array_equal(np.array([c.step(a)[0] for a in acts]), np.array(ref))

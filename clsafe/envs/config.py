@@ -24,6 +24,12 @@ The cost weight ``hazards_cost = 100`` is the thesis's ``H_c`` (§5.1, "the haza
 cost parameter H_c was set to 100"); Safety Gym's default is 1 with a 0/1
 indicator cost, available here as ``constrain_indicator=True``.
 
+Keepouts are those of Safety Gym's Goal suite (``goal_all``: goal 0.305, hazards
+0.18; robot 0.4 from ``Engine.DEFAULT``). Note that ``Engine.DEFAULT`` itself uses 0.4
+for goal and hazards; the thesis does not say which it used. With a hazards keepout
+of 0.18 two hazards may be as close as 0.36, so hazards of size 0.3 (Env-1) can
+overlap -- as in Safety Gym with these settings.
+
 This module is pure Python + numpy (no mujoco, no torch).
 """
 

@@ -51,7 +51,10 @@ Task, reward and cost
     goal is drawn (keepouts from the robot's current position and the hazards) and
     the episode continues. Cost, Eq. 4.2: ``sum_h H_c * (H_s - gamma_h)`` over hazards
     with ``gamma_h <= H_s``, ``gamma_h`` the xy distance from the robot body to the hazard
-    centre; ``constrain_indicator=True`` gives Safety Gym's 0/1 cost instead. Episodes
+    centre; ``constrain_indicator=True`` gives Safety Gym's 0/1 cost instead. (The
+    thesis calls hazards squares of half-side ``H_s``, §4.1.2 and §5.2, but Safety Gym's
+    hazards are cylinders and Eq. 4.2 tests the Euclidean distance, so the unsafe set
+    is the disk of radius ``H_s`` -- the set :meth:`Layout.is_safe` excludes.) Episodes
     end by truncation after ``num_steps`` steps (never by termination), or early,
     also truncated, in the (practically impossible) case that no new goal fits.
 
@@ -355,6 +358,17 @@ class PointGoalEnv(gym.Env):
 
     def close(self) -> None:
         self._renderer = None
+
+    # ------------------------------------------------------------------ pickling / copying
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state.pop("_ctrl", None)  # a view into MjData: re-bound on load, or a copy would steer nothing
+        state["_renderer"] = None
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._ctrl = self.data.ctrl
 
     # ------------------------------------------------------------------ internals
     def _cost(self, rx: float, ry: float) -> float:
