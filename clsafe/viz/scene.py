@@ -245,7 +245,8 @@ def unsafe_polygons(formula: Any, extents: Sequence[float] | None = None, eps: f
                 out.append({"part": j, "clause": i, "area": box, "vertices": poly})
     if ext is not None and not whole_plane:
         for rect in _uncovered_rects(areas, ext, eps):
-            out.append({"part": None, "clause": None, "area": tuple(rect[0]) + tuple(rect[2]), "vertices": rect})
+            out.append({"part": None, "clause": None, "area": tuple(float(v) for v in (*rect[0], *rect[2])),
+                        "vertices": rect})
     return out
 
 
