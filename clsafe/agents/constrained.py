@@ -7,7 +7,7 @@ by overriding the smallest methods that do the job:
   cost critic (:class:`~clsafe.agents.policies.CostActorCriticPolicy`) and the multiplier
   (:mod:`clsafe.agents.lagrange`);
 * ``collect_rollouts`` -- SB3's loop, plus ``info["cost"]`` per step, the cost critic's
-  values, the time-out bootstrap of the cost (``c += cost_gamma * V_C(s_T)``, as SB3 does
+  values (one batched pass over the rollout's states at its end), the time-out bootstrap of the cost (``c += cost_gamma * V_C(s_T)``, as SB3 does
   for the reward, SB3 issue #633), and at the end of the rollout, *before* the policy
   update: the lambda update from the mean episodic cost of the rollout's finished
   episodes against ``cost_limit`` z, the combined advantage ``(A_r - lam A_c)/(1 + lam)``
@@ -174,7 +174,7 @@ class ConstrainedOnPolicyMixin:
 
             with th.no_grad():
                 obs_tensor = obs_as_tensor(self._last_obs, self.device)
-                actions, values, cost_values, log_probs = self.policy.forward_with_cost(obs_tensor)
+                actions, values, log_probs = self.policy(obs_tensor)
             actions = actions.cpu().numpy()
 
             clipped_actions = actions
@@ -222,7 +222,6 @@ class ConstrainedOnPolicyMixin:
                 values,
                 log_probs,
                 cost=costs,
-                cost_value=cost_values,
             )
             self._last_obs = new_obs
             self._last_episode_starts = dones
@@ -231,12 +230,25 @@ class ConstrainedOnPolicyMixin:
             last_tensor = obs_as_tensor(new_obs, self.device)
             values = self.policy.predict_values(last_tensor)
             cost_values = self.policy.predict_cost_values(last_tensor)
+            # V_C of every stored state in one batched pass: the policy is fixed during the
+            # rollout, so this equals a per-step evaluation and keeps the step loop as SB3's
+            rollout_buffer.cost_values[:] = self._batched_cost_values(rollout_buffer.observations)
         rollout_buffer.compute_returns_and_advantage(last_values=values, dones=dones, last_cost_values=cost_values)
         self._end_epoch(rollout_buffer)
 
         callback.update_locals(locals())
         callback.on_rollout_end()
         return True
+
+    def _batched_cost_values(self, observations: np.ndarray, chunk: int = 65_536) -> np.ndarray:
+        """``V_C`` of ``(n_steps, n_envs, *obs_shape)`` observations, shape ``(n_steps, n_envs)``."""
+        n_steps, n_envs = observations.shape[:2]
+        flat = observations.reshape(n_steps * n_envs, *observations.shape[2:])
+        out = np.empty(n_steps * n_envs, dtype=np.float32)
+        for start in range(0, len(flat), chunk):
+            obs = obs_as_tensor(flat[start : start + chunk], self.device)
+            out[start : start + chunk] = self.policy.predict_cost_values(obs).cpu().numpy().reshape(-1)
+        return out.reshape(n_steps, n_envs)
 
     def _end_epoch(self, rollout_buffer: CostRolloutBuffer) -> None:
         """Lambda update (before the policy update), combined advantage and the epoch's metrics row."""

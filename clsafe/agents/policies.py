@@ -51,23 +51,3 @@ class CostActorCriticPolicy(ActorCriticPolicy):
         """``V_C(s)``, shape ``(batch, 1)``."""
         features = BasePolicy.extract_features(self, obs, self.vf_features_extractor)
         return self.cost_value_net(features)
-
-    def forward_with_cost(
-        self, obs: th.Tensor, deterministic: bool = False
-    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
-        """One pass for a rollout step: action, value, cost value and log-probability."""
-        features = self.extract_features(obs)
-        if self.share_features_extractor:
-            latent_pi, latent_vf = self.mlp_extractor(features)
-            vf_features = features
-        else:
-            pi_features, vf_features = features
-            latent_pi = self.mlp_extractor.forward_actor(pi_features)
-            latent_vf = self.mlp_extractor.forward_critic(vf_features)
-        values = self.value_net(latent_vf)
-        cost_values = self.cost_value_net(vf_features)
-        distribution = self._get_action_dist_from_latent(latent_pi)
-        actions = distribution.get_actions(deterministic=deterministic)
-        log_prob = distribution.log_prob(actions)
-        actions = actions.reshape((-1, *self.action_space.shape))  # type: ignore[misc]
-        return actions, values, cost_values, log_prob

@@ -1,0 +1,106 @@
+"""Training throughput of PPOLagrangian on Env-1 against plain SB3 PPO with identical settings (issue 5).
+
+Prints one JSON object.  For each configuration (number of env processes, DummyVecEnv
+or SubprocVecEnv, torch threads) both algorithms train ``--total`` env steps on
+``clsafe/PointGoal1-v0`` with the same ``n_steps``, ``batch_size``, ``n_epochs``, network
+and seed; env steps per second of wall time (rollouts *and* updates) are measured.
+Rounds of the two algorithms are interleaved and the best round of each is kept, so that
+load from other processes hurts both alike.
+
+* ``configs`` -- every configuration: ``ppo_lag_steps_per_s``, ``ppo_steps_per_s``, ``ratio``;
+* ``fastest`` -- the configuration with the highest PPOLagrangian steps/s;
+* ``targets`` -- ratio >= 0.85 and >= 2500 steps/s, and whether the fastest meets them.
+
+Usage: ``python benchmarks/train_throughput.py [--total 20000] [--epoch 10000] [--rounds 2]
+[--envs 1,4,8] [--vec dummy,subproc] [--threads 1,2]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+import torch as th  # noqa: E402
+from stable_baselines3 import PPO  # noqa: E402
+from stable_baselines3.common.env_util import make_vec_env  # noqa: E402
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv  # noqa: E402
+
+import clsafe.envs  # noqa: E402,F401  (registers clsafe/PointGoal1-v0)
+from clsafe.agents import PPOLagrangian  # noqa: E402
+
+ENV_ID = "clsafe/PointGoal1-v0"
+
+
+def _run(algo: str, n_envs: int, vec: str, total: int, epoch: int, batch_size: int, n_epochs: int) -> float:
+    vec_cls = SubprocVecEnv if vec == "subproc" else DummyVecEnv
+    kwargs = {"start_method": "fork"} if vec == "subproc" else None
+    env = make_vec_env(ENV_ID, n_envs=n_envs, seed=0, vec_env_cls=vec_cls, vec_env_kwargs=kwargs)
+    common = dict(n_steps=max(epoch // n_envs, 2), batch_size=batch_size, n_epochs=n_epochs, gamma=0.99,
+                  gae_lambda=0.97, target_kl=0.01, seed=0, device="cpu", verbose=0)
+    model = PPOLagrangian("MlpPolicy", env, **common) if algo == "ppo_lag" else PPO("MlpPolicy", env, **common)
+    t0 = time.perf_counter()
+    model.learn(total)
+    dt = time.perf_counter() - t0
+    steps = model.num_timesteps
+    env.close()
+    return steps / dt
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--total", type=int, default=20_000, help="env steps per training run")
+    ap.add_argument("--epoch", type=int, default=10_000, help="env steps per epoch (n_steps * n_envs)")
+    ap.add_argument("--batch-size", type=int, default=1000)
+    ap.add_argument("--n-epochs", type=int, default=10)
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--envs", default="1,4,8")
+    ap.add_argument("--vec", default="dummy,subproc")
+    ap.add_argument("--threads", default="1,2")
+    args = ap.parse_args()
+
+    configs = []
+    for threads in [int(v) for v in args.threads.split(",")]:
+        for vec in args.vec.split(","):
+            for n_envs in [int(v) for v in args.envs.split(",")]:
+                if vec == "subproc" and n_envs == 1:
+                    continue
+                configs.append((threads, vec, n_envs))
+
+    results = []
+    for threads, vec, n_envs in configs:
+        th.set_num_threads(threads)
+        best = {"ppo_lag": 0.0, "ppo": 0.0}
+        for _ in range(args.rounds):
+            for algo in ("ppo", "ppo_lag"):
+                best[algo] = max(best[algo], _run(algo, n_envs, vec, args.total, args.epoch, args.batch_size, args.n_epochs))
+        results.append({
+            "torch_threads": threads, "vec_env": vec, "n_envs": n_envs,
+            "ppo_lag_steps_per_s": round(best["ppo_lag"], 1), "ppo_steps_per_s": round(best["ppo"], 1),
+            "ratio": round(best["ppo_lag"] / best["ppo"], 3),
+        })
+        print(json.dumps(results[-1]), file=sys.stderr, flush=True)
+
+    fastest = max(results, key=lambda r: r["ppo_lag_steps_per_s"])
+    out = {
+        "benchmark": "train_throughput",
+        "env": ENV_ID,
+        "settings": {"total_steps": args.total, "steps_per_epoch": args.epoch, "batch_size": args.batch_size,
+                     "n_epochs": args.n_epochs, "net_arch": "SB3 default [64, 64]", "rounds": args.rounds},
+        "configs": results,
+        "fastest": fastest,
+        "targets": {"ratio": 0.85, "steps_per_s": 2500,
+                    "met": fastest["ratio"] >= 0.85 and fastest["ppo_lag_steps_per_s"] >= 2500},
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "torch": th.__version__,
+                    "load_avg_1m": os.getloadavg()[0]},
+    }
+    print(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
