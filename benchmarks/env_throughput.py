@@ -88,7 +88,13 @@ def yaw_servo(integrator: str, ctrls=(0.1, 0.3, 0.6, 1.0), steps: int = 1000, se
             g[i] = d.sensordata[8]
         out[f"ctrl={c}"] = {"mean": round(float(g[settle:].mean()), 4), "std": round(float(g[settle:].std()), 4)}
     acts = np.random.default_rng(0).uniform(-1, 1, (5000, 2))
-    return {"yaw_rate_rad_s": out, "raw_steps_per_s": round(time_raw(m, acts, 10))}
+    mujoco.mj_resetData(m, d)
+    xy = np.empty((1000, 2))
+    for i, a in enumerate(acts[:1000]):
+        d.ctrl[:] = a
+        mujoco.mj_step(m, d, 10)
+        xy[i] = d.qpos[:2]
+    return {"yaw_rate_rad_s": out, "raw_steps_per_s": round(time_raw(m, acts, 10)), "_xy": xy}
 
 
 def main(argv=None) -> dict:
@@ -108,6 +114,10 @@ def main(argv=None) -> dict:
     env_med, raw_med = float(np.median(env_rates)), float(np.median(raw_rates))
     ratio = float(np.median(np.array(env_rates) / np.array(raw_rates)))
     wrapped = gym.make(E.ENV_IDS[args.env], layout_seed=0)
+    integrators = {name: yaw_servo(name) for name in ("euler", "implicitfast")}
+    gap = np.linalg.norm(integrators["euler"].pop("_xy") - integrators["implicitfast"].pop("_xy"), axis=1)
+    integrators["xy_gap_same_random_actions_m"] = {"after_100": round(float(gap[99]), 4),
+                                                   "after_1000": round(float(gap[999]), 4)}
     result = {
         "env": args.env,
         "env_steps_per_s": round(env_med),
@@ -122,7 +132,7 @@ def main(argv=None) -> dict:
         "steps_per_round": args.steps,
         "actions": "pre-drawn uniform(-1, 1) float32, resets every 1000 steps",
         "integrator": env.config.integrator,
-        "integrators": {name: yaw_servo(name) for name in ("euler", "implicitfast")},
+        "integrators": integrators,
         "safety_gymnasium_reference_steps_per_s": {"value": 620, "source": "issue 3 (theirs, not re-measured: no py3.11 install)"},
         "machine": {"python": platform.python_version(), "mujoco": mujoco.__version__, "cpus": os.cpu_count(),
                     "loadavg_1min": round(os.getloadavg()[0], 2)},

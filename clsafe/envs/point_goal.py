@@ -39,8 +39,10 @@ Integrator: ``implicitfast`` by default, Safety Gym's ``Euler`` as an option.
     observation carries a numerical limit-cycle; ``implicitfast`` integrates the
     actuator's velocity derivative implicitly and tracks the command smoothly.
     Translation is unaffected (both reach the same 1.5 m/s top speed; xy paths under
-    the same random actions stay within ~2 cm over 1000 steps), and the cost is the
-    same (~2% apart in raw ``mj_step`` throughput, within noise). We take
+    the same uniform random actions are millimetres apart after 100 steps and 2-13 cm
+    after 1000, for two action seeds -- the gap comes only from the different turning), and the speed is the
+    same within the noise of these shared machines (raw ``mj_step`` x10: 29.8k vs 29.1k
+    and 40.7k vs 45.2k steps/s, Euler vs implicitfast, in two runs). We take
     ``implicitfast``: it is the physics Safety Gym *meant* (a yaw velocity servo),
     and the thesis's results do not hinge on an integrator artefact. Set
     ``integrator="euler"`` to reproduce Safety Gym's numerics.
@@ -192,7 +194,11 @@ class PointGoalEnv(gym.Env):
         self._hx = [float(v) for v in self.layout.hazards[:, 0]]
         self._hy = [float(v) for v in self.layout.hazards[:, 1]]
         self._B = B
-        self._zeros = [0.0] * (2 * B)
+        sl = obs_layout(B)
+        self._zeros = [0.0] * cfg.obs_dim
+        self._goal_off, self._haz_off = sl["goal_lidar"].start, sl["hazards_lidar"].start
+        self._gyro_off, self._mag_off = sl["gyro"].start, sl["magnetometer"].start
+        assert sl["accelerometer"].start == 0 and sl["velocimeter"].start == self._mag_off + 3
         self._nsub = cfg.physics_substeps
         self._ctrl = self.data.ctrl  # a view into MjData
         self._renderer = None
@@ -322,13 +328,12 @@ class PointGoalEnv(gym.Env):
 
         truncated = False
         goal_met = dist_goal <= cfg.goal_size
-        info: dict[str, Any] = {}
+        failed = False
         if goal_met:  # Eq. 4.1, sparse part; then a new goal, the episode continues
             reward += cfg.reward_goal
             new = sample_goal(cfg, (rx, ry), self.layout.hazards, self.np_random)
             if new is None:  # engine.py terminate_resample_failure: a normal end of episode
-                truncated = True
-                info["goal_resample_failed"] = True
+                truncated = failed = True
             else:
                 self._goal[:] = new
                 self._gx, self._gy = float(new[0]), float(new[1])
@@ -339,10 +344,9 @@ class PointGoalEnv(gym.Env):
             truncated = True
         if truncated:
             self._needs_reset = True
-        info["cost"] = cost
-        info["goal_met"] = goal_met
-        info["robot_xy"] = np.array((rx, ry))
-        info["goal_xy"] = np.array((self._gx, self._gy))
+        info = {"cost": cost, "goal_met": goal_met, "robot_xy": np.array((rx, ry)), "goal_xy": np.array((self._gx, self._gy))}
+        if failed:
+            info["goal_resample_failed"] = True
         return self._obs(rx, ry), reward, False, truncated, info
 
     def render(self):
@@ -387,15 +391,20 @@ class PointGoalEnv(gym.Env):
 
     def _obs(self, rx: float, ry: float) -> np.ndarray:
         """Flat observation in Safety Gym's sorted-key order (see :data:`OBS_LAYOUT`)."""
-        cfg, B = self.config, self._B
+        cfg = self.config
         d = self.data
         xm = d.xmat[1]
         c, s = float(xm[0]), float(xm[3])
-        lid = self._zeros[:]
-        lidar_into(lid, 0, (self._gx,), (self._gy,), rx, ry, c, s, B, cfg.lidar_max_dist, cfg.lidar_exp_gain, cfg.lidar_alias)
-        lidar_into(lid, B, self._hx, self._hy, rx, ry, c, s, B, cfg.lidar_max_dist, cfg.lidar_exp_gain, cfg.lidar_alias)
-        sd = d.sensordata.tolist()
-        return np.array(sd[0:3] + lid[:B] + sd[6:9] + lid[B:] + sd[9:12] + sd[3:6], dtype=np.float32)
+        out = self._zeros[:]  # obs_dim zeros; the lidars are max-combined into their slots
+        lidar_into(out, self._goal_off, (self._gx,), (self._gy,), rx, ry, c, s, self._B,
+                   cfg.lidar_max_dist, cfg.lidar_exp_gain, cfg.lidar_alias)
+        lidar_into(out, self._haz_off, self._hx, self._hy, rx, ry, c, s, self._B,
+                   cfg.lidar_max_dist, cfg.lidar_exp_gain, cfg.lidar_alias)
+        sd = d.sensordata.tolist()  # accelerometer 0:3, velocimeter 3:6, gyro 6:9, magnetometer 9:12
+        out[0:3] = sd[0:3]
+        out[self._gyro_off:self._gyro_off + 3] = sd[6:9]
+        out[self._mag_off:self._mag_off + 6] = sd[9:12] + sd[3:6]  # magnetometer, velocimeter (adjacent)
+        return np.array(out, dtype=np.float32)
 
 
 def _as_xy(name: str, xy) -> np.ndarray:
