@@ -1,0 +1,334 @@
+"""LEARN FORMULA and LEARN SUPPORT: the incremental INCAL+ scheme (thesis §4.2.2, Algorithm 2).
+
+* :func:`learn_formula` -- one ``CNF(k, h)`` that classifies labelled examples exactly
+  (the "LEARN FORMULA" call of Algorithm 2), on the ``"z3"`` or ``"milp"`` backend
+  (:mod:`clsafe.support.backends`).
+* :func:`learn_support` -- Algorithm 2 on positive-only data ``X``: bootstrap negatives
+  from the complement of the union of boxes ``B_theta`` (Eq. 4.5, 4.6), learn from a
+  random tenth of ``S = X u Neg``, add at most ``n/2`` misclassified examples per round,
+  and raise ``(k, h)`` along the cost ``w_k k + w_h h`` (Eq. 4.8) when the solver
+  answers *unsat*.
+
+Defaults are the thesis's §5.2 "Parameters Setting": ``mu0 = 1.5``, ``alpha = 0.2``,
+``nb = 1``, ``k0 = 1``, ``h0 = 4``, ``w_k = 3``, ``w_h = 1``, initial subset ``|X| / 10``.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from typing import Any, Sequence
+
+import numpy as np
+
+from .backends import BACKENDS, MARGIN, make_solver
+from .formula import Formula, check_extents, check_points
+
+__all__ = [
+    "learn_formula",
+    "learn_support",
+    "nn_distance",
+    "theta_for",
+    "in_boxes",
+    "bootstrap_negatives",
+    "complexity_schedule",
+]
+
+
+def _check_timeout(timeout: float, name: str = "timeout") -> float:
+    try:
+        t = float(timeout)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a positive number of seconds, got {timeout!r}") from None
+    if not t > 0 or not math.isfinite(t):
+        raise ValueError(f"{name} must be a positive, finite number of seconds, got {timeout!r}")
+    return t
+
+
+def _check_backend(backend: str) -> str:
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    return backend
+
+
+def check_inside(X: np.ndarray, extents: Sequence[float], name: str = "X") -> None:
+    """Raise ValueError if any row of ``X`` lies outside ``extents`` (boundary allowed)."""
+    x0, y0, x1, y1 = extents
+    out = (X[:, 0] < x0) | (X[:, 0] > x1) | (X[:, 1] < y0) | (X[:, 1] > y1)
+    if out.any():
+        rows = np.flatnonzero(out)[:5].tolist()
+        raise ValueError(
+            f"{name} has {int(out.sum())} points outside the extents {tuple(extents)} (first rows {rows}); "
+            "clip or drop them, or pass wider extents"
+        )
+
+
+# ---------------------------------------------------------------------------------- LEARN FORMULA
+
+
+def learn_formula(examples: Any, labels: Any, k: int, h: int, backend: str = "z3", timeout: float = 60.0,
+                  seed: int = 0, **options) -> Formula | None:
+    """LEARN FORMULA (Algorithm 2, line 10): a ``CNF(k, h)`` true on every positive example.
+
+    Args:
+        examples: ``(N, 2)`` positions.
+        labels: ``(N,)`` booleans, True = positive (safe).
+        k, h: number of clauses and of halfspaces (INCAL's ``conjunction_count`` and
+            ``half_space_count``).
+        backend: ``"z3"`` (INCAL's SMT encoding) or ``"milp"`` (cvxpy + HiGHS).
+        timeout: seconds for the solver call.
+        seed: solver random seed.
+        options: backend options (z3: ``symmetries``, ``negations``; both: ``margin``).
+
+    Returns:
+        A single-part :class:`Formula` (``area=None``) that classifies every example as
+        labelled (each example at least ``margin / 2`` from every boundary), or ``None``
+        when no such formula exists (unsat) or none was found in time.
+    """
+    P = check_points(examples, "examples", allow_empty=False)
+    y = np.asarray(labels).reshape(-1)
+    if len(y) != len(P):
+        raise ValueError(f"labels must have one entry per example: {len(y)} labels for {len(P)} examples")
+    if y.dtype != bool:
+        if not np.isin(y, (0, 1)).all():
+            raise ValueError("labels must be booleans (True = positive / safe) or 0/1")
+        y = y.astype(bool)
+    if int(k) < 1 or int(h) < 1:
+        raise ValueError(f"k and h must be >= 1, got k={k}, h={h}")
+    timeout = _check_timeout(timeout)
+    _check_backend(backend)
+    t0 = time.monotonic()
+    solver = make_solver(backend, int(k), int(h), seed=seed, **options)
+    solver.add(P, y)
+    res = solver.solve(timeout - (time.monotonic() - t0))
+    if res.status != "sat":
+        return None
+    return Formula.cnf(res.halfspaces, res.clauses, meta={"k": int(k), "h": int(h), "backend": backend})
+
+
+# ---------------------------------------------------------------------------------- negatives
+
+
+def nn_distance(X: np.ndarray, extents: Sequence[float]) -> float:
+    """Eq. 4.5, normalised for the variable domains: ``d = max_x1 min_{x2 != x1} L2(x1, x2)``.
+
+    Coordinates are first scaled to ``[0, 1]`` by the extents, so ``d`` is a fraction of
+    the domain width; :func:`theta_for` maps it back per axis.
+    """
+    from scipy.spatial import cKDTree
+
+    X = check_points(X, "X", allow_empty=False)
+    if len(X) < 2:
+        raise ValueError("Eq. 4.5 needs at least 2 points in X to measure nearest-neighbour distances")
+    x0, y0, x1, y1 = check_extents(extents)
+    U = (X - (x0, y0)) / (x1 - x0, y1 - y0)
+    dist, _ = cKDTree(U).query(U, k=2)
+    return float(dist[:, 1].max())
+
+
+def theta_for(d: float, mu: float, extents: Sequence[float]) -> tuple[float, float]:
+    """``theta = mu * d`` in the units of each axis (Algorithm 2, line 3)."""
+    x0, y0, x1, y1 = extents
+    return (mu * d * (x1 - x0), mu * d * (y1 - y0))
+
+
+def in_boxes(points: np.ndarray, centres: np.ndarray, theta: tuple[float, float]) -> np.ndarray:
+    """True where a point lies in the union of boxes ``b(p)`` of Eq. 4.6 around ``centres``."""
+    from scipy.spatial import cKDTree
+
+    if len(centres) == 0 or len(points) == 0:
+        return np.zeros(len(points), dtype=bool)
+    scale = np.asarray(theta, dtype=np.float64)
+    dist, _ = cKDTree(centres / scale).query(points / scale, k=1, p=np.inf)
+    return dist <= 1.0
+
+
+def bootstrap_negatives(X: np.ndarray, extents: Sequence[float], theta: tuple[float, float], n_draws: int,
+                        rng: np.random.Generator) -> np.ndarray:
+    """INCAL+'s negatives (Algorithm 2, line 6): ``n_draws = nb |X|`` uniform points in the
+    extents, kept where they fall outside every box ``b(p)``, ``p`` in ``X`` (Eq. 4.6)."""
+    x0, y0, x1, y1 = extents
+    draws = rng.uniform((x0, y0), (x1, y1), size=(int(n_draws), 2))
+    return draws[~in_boxes(draws, X, theta)]
+
+
+# ---------------------------------------------------------------------------------- (k, h) schedule
+
+
+def complexity_schedule(k0: int = 1, h0: int = 4, w_k: float = 3.0, w_h: float = 1.0):
+    """Yield ``(k, h)`` by increasing cost ``w_k k + w_h h`` (Eq. 4.8), ties by smaller k.
+
+    INCAL's ``DoubleSearchStrategy``: a frontier seeded with ``(k0, h0)``; popping
+    ``(k, h)`` pushes ``(k + 1, h)`` and ``(k, h + 1)``. Pairs with ``h < k`` are skipped
+    (without negations a clause needs a halfspace of its own to add anything).
+    """
+    if int(k0) < 1 or int(h0) < 1:
+        raise ValueError(f"k0 and h0 must be >= 1, got k0={k0}, h0={h0}")
+    if not (w_k > 0 and w_h > 0):
+        raise ValueError(f"w_k and w_h must be > 0, got w_k={w_k}, w_h={w_h}")
+    frontier = [(w_k * k0 + w_h * h0, k0, h0)]
+    seen = {(k0, h0)}
+    while frontier:
+        _, k, h = heapq.heappop(frontier)
+        if h >= k:
+            yield k, h
+        for nk, nh in ((k + 1, h), (k, h + 1)):
+            if (nk, nh) not in seen:
+                seen.add((nk, nh))
+                heapq.heappush(frontier, (w_k * nk + w_h * nh, nk, nh))
+
+
+# ---------------------------------------------------------------------------------- LEARN SUPPORT
+
+
+def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: float = 60.0, tolerance: float = 0.2,
+                  nb: float = 1.0, backend: str = "z3", seed: int = 0, *, k0: int = 1, h0: int = 4,
+                  w_k: float = 3.0, w_h: float = 1.0, initial_fraction: float = 0.1, d: float | None = None,
+                  max_k: int | None = None, max_h: int | None = None, margin: float = MARGIN,
+                  symmetries: str = "", negations: bool = False, polish: int = 20,
+                  refine: bool = False, refine_position: float = 0.5,
+                  stats: dict | None = None) -> Formula | None:
+    """LEARN SUPPORT (Algorithm 2): a ``CNF(k, h)`` covering ``X`` but not the far-away region.
+
+    Args:
+        X: ``(N, 2)`` positive-only positions, inside ``extents``.
+        extents: ``(xmin, ymin, xmax, ymax)``, the variable domains (Safety Gym's
+            ``placement_extents``).
+        mu: threshold multiplier; ``theta = mu * d`` (Eq. 4.5, 4.6). Thesis default 1.5.
+        timeout: seconds for the whole call; each solver call gets what is left.
+        tolerance: alpha; a formula is accepted when it misclassifies at most
+            ``alpha |X|`` positives and at most ``alpha |Neg|`` negatives. This per-class
+            reading of "right on ``|S| - alpha |S|`` instances" is stricter than the total
+            count (it implies it) and stops the all-safe formula from being accepted
+            when negatives are few. A pair ``(alpha_pos, alpha_neg)`` sets the two
+            separately. Thesis default 0.2.
+        nb: negatives bootstrap coefficient: ``nb |X|`` uniform draws (thesis default 1).
+        backend: ``"z3"`` (default) or ``"milp"``.
+        seed: seeds the negatives, the subsets and the solver.
+        k0, h0, w_k, w_h: start and weights of Eq. 4.8 (thesis: 1, 4, 3, 1).
+        initial_fraction: size of the first subset ``D`` as a fraction of ``|X|`` (1/10).
+        d: precomputed Eq. 4.5 distance (normalised); computed from ``X`` if None.
+        max_k, max_h: optional caps on the schedule.
+        margin, symmetries, negations: backend options (:mod:`clsafe.support.backends`).
+        polish: beyond the thesis: once a formula is accepted, keep adding misclassified
+            examples for up to ``polish`` more rounds at the same ``(k, h)`` and return the
+            formula with the fewest errors on ``S`` (stops early at zero errors, at unsat or
+            at the deadline). ``0`` is the thesis's Algorithm 2 (return at acceptance).
+        refine, refine_position: beyond the thesis: re-solve the accepted formula's
+            coefficients as a max-margin QP on ``S`` (:func:`clsafe.support.refine.refine_formula`).
+        stats: if a dict is given, it is filled with ``k``, ``h``, ``rounds``, ``n_neg``,
+            ``levels`` (``[(k, h, status)]``) and ``status`` ("found", "timeout", "exhausted").
+
+    Returns:
+        The formula (single part, ``area=None``; ``meta`` holds ``theta``, ``mu``, ``k``,
+        ``h``) or ``None`` if none was found within ``timeout``.
+    """
+    t0 = time.monotonic()
+    X = check_points(X, "X", allow_empty=False)
+    extents = check_extents(extents)
+    check_inside(X, extents)
+    timeout = _check_timeout(timeout)
+    _check_backend(backend)
+    if not (isinstance(mu, (int, float, np.floating)) and mu > 0 and math.isfinite(mu)):
+        raise ValueError(f"mu must be a positive number, got {mu!r}")
+    tol_pos, tol_neg = (tolerance, tolerance) if np.isscalar(tolerance) else tuple(tolerance)
+    if not (0 <= tol_pos < 1 and 0 <= tol_neg < 1):
+        raise ValueError(f"tolerance must be in [0, 1) (or a (positives, negatives) pair of such), got {tolerance!r}")
+    if not nb > 0:
+        raise ValueError(f"nb must be > 0 (it sets nb*|X| negative draws), got {nb!r}")
+    if not 0 < initial_fraction <= 1:
+        raise ValueError(f"initial_fraction must be in (0, 1], got {initial_fraction!r}")
+    deadline = t0 + timeout
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 4242]))
+    if d is None:
+        d = nn_distance(X, extents)
+    theta = theta_for(d, float(mu), extents)
+    n_draws = max(1, int(round(nb * len(X))))
+    st = stats if stats is not None else {}
+    st.update(levels=[], rounds=0, status="exhausted", theta=theta)
+    opts: dict[str, Any] = {"margin": margin}
+    if backend == "z3":
+        opts.update(symmetries=symmetries, negations=negations)
+
+    if max_h is not None:
+        max_k = max_h if max_k is None else min(max_k, max_h)
+    cap_cost = w_k * max_k + w_h * max_h if (max_k is not None and max_h is not None) else math.inf
+    for k, h in complexity_schedule(k0, h0, w_k, w_h):
+        if w_k * k + w_h * h > cap_cost:
+            break
+        if (max_k is not None and k > max_k) or (max_h is not None and h > max_h):
+            continue
+        if time.monotonic() >= deadline:
+            st["status"] = "timeout"
+            return None
+        neg = bootstrap_negatives(X, extents, theta, n_draws, rng)
+        S = np.vstack([X, neg])
+        lab = np.concatenate([np.ones(len(X), bool), np.zeros(len(neg), bool)])
+        n_pos_allowed = int(math.floor(tol_pos * len(X)))
+        n_neg_allowed = int(math.floor(tol_neg * len(neg)))
+        n = max(1, int(math.ceil(initial_fraction * len(X))))
+        n = min(n, len(S))
+        active = np.zeros(len(S), dtype=bool)
+        first = rng.choice(len(S), size=n, replace=False)
+        active[first] = True
+        solver = make_solver(backend, k, h, seed=seed, **opts)
+        solver.add(S[first], lab[first])
+        best, best_wrong, polish_left = None, 0, 0
+
+        def _found() -> Formula:
+            f, wrong = best
+            st["levels"].append((k, h, "sat"))
+            st.update(status="found", k=k, h=h, n_neg=len(neg), errors=int(wrong.sum()), negatives=neg)
+            meta = {"theta": list(theta), "mu": float(mu), "d": float(d), "k": k, "h": h,
+                    "backend": backend, "seed": int(seed), "n_pos": len(X), "n_neg": int(len(neg)),
+                    "errors_pos": int(wrong[: len(X)].sum()), "errors_neg": int(wrong[len(X):].sum())}
+            f = Formula(f.parts, meta)
+            if refine:
+                from .refine import refine_formula
+
+                f = refine_formula(f, X, neg, position=refine_position)
+            return f
+
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 and best is not None:
+                return _found()
+            if remaining <= 0:
+                st["levels"].append((k, h, "timeout"))
+                st["status"] = "timeout"
+                return None
+            res = solver.solve(remaining)
+            st["rounds"] += 1
+            if res.status != "sat" and best is not None:
+                return _found()
+            if res.status == "unknown":
+                st["levels"].append((k, h, "timeout"))
+                st["status"] = "timeout"
+                return None
+            if res.status == "unsat":
+                st["levels"].append((k, h, "unsat"))
+                break
+            f = Formula.cnf(res.halfspaces, res.clauses)
+            wrong = f(S) != lab
+            n_wrong = int(wrong.sum())
+            if best is None and wrong[: len(X)].sum() <= n_pos_allowed and wrong[len(X):].sum() <= n_neg_allowed:
+                best, best_wrong = (f, wrong), n_wrong  # accepted (Algorithm 2, line 11)
+                polish_left = int(polish)
+            elif best is not None and n_wrong <= best_wrong:
+                best, best_wrong = (f, wrong), n_wrong
+                polish_left -= 1
+            elif best is not None:
+                polish_left -= 1
+            if best is not None and (best_wrong == 0 or polish_left <= 0):
+                return _found()
+            cand = np.flatnonzero(wrong & ~active)
+            if len(cand) == 0:  # every misclassified example is already active: cannot happen for exact solvers
+                if best is not None:
+                    return _found()
+                st["levels"].append((k, h, "stuck"))
+                break
+            pick = rng.choice(cand, size=min(len(cand), max(1, n // 2)), replace=False)
+            active[pick] = True
+            solver.add(S[pick], lab[pick])
+    return None

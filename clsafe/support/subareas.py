@@ -1,0 +1,294 @@
+"""Divide and learn: support learning in sub-areas, in parallel (thesis §5.2.1, Algorithm 4, Eq. 5.2).
+
+:func:`create_subsets` splits the extents into a grid of sub-areas; :func:`learn_support_in_subareas`
+learns one formula per sub-area from its own sample ``S_j`` (LEARN SUPPORTS ADAPTIVE +
+VALIDATION) and returns their union ``OR_j (in area_j AND chi_j)`` (Eq. 5.2).
+
+Sub-area rule. Algorithm 4 cuts each axis of length ``l`` into ``l // dimension``
+intervals, which gives 3 x 3 = 9 sub-areas for the 3 x 3 extents of Env-1/2 and
+5 x 5 = 25 for Env-3 with ``dimension = 1``; the thesis reports ``M = 4`` and ``M = 16``
+(§5.2.2), i.e. 2 x 2 and 4 x 4 grids. Those counts are what ``numpy.linspace(lo, hi,
+l // dimension)`` gives when its points are taken as interval *edges* (``n`` edges make
+``n - 1`` intervals). ``rule="thesis"`` (the default) reproduces the reported counts,
+``max(1, l // dimension - 1)`` intervals per axis; ``rule="alg4"`` is Algorithm 4 as
+written, ``max(1, l // dimension)``. The benchmark measures both.
+
+Parallelism (the thesis names it as future work): sub-areas are independent, so they
+are learned in worker processes (``multiprocessing`` ``spawn`` context, so z3 and
+cvxpy start clean). Each sub-area's seed is derived from the global seed and the
+sub-area index only (:func:`area_seed`), never from the worker, so the formula is the
+same for any number of workers (up to z3 time limits, see
+:mod:`clsafe.support.backends`). A worker that dies (killed, out of memory) makes the
+call raise :class:`RuntimeError` naming the sub-area; it never hangs.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from multiprocessing import get_context
+from typing import Any, Sequence
+
+import numpy as np
+
+from .adaptive import learn_supports_adaptive
+from .formula import Formula, Part, check_extents, check_points
+from .incremental import _check_timeout, check_inside
+from .validation import validate
+
+__all__ = ["create_subsets", "learn_support_in_subareas", "area_seed", "select_sample", "SUBAREA_RULES"]
+
+SUBAREA_RULES = ("thesis", "alg4")
+_CRASH_ENV = "CLSAFE_SUPPORT_CRASH_AREA"  # test hook: a worker learning this sub-area index kills itself
+
+
+def _intervals(length: float, dimension: float, rule: str) -> int:
+    m = int(math.floor(length / dimension + 1e-9))
+    if rule == "thesis":
+        return max(1, m - 1)
+    return max(1, m)
+
+
+def create_subsets(extents: Sequence[float], dimension: float = 1.0,
+                   rule: str = "thesis") -> list[tuple[float, float, float, float]]:
+    """CREATESUBSETS (Algorithm 4): the sub-areas ``(xmin, ymin, xmax, ymax)``, x-major order.
+
+    Args:
+        extents: ``(xmin, ymin, xmax, ymax)`` (``placement_extents``).
+        dimension: desired minimal side of a sub-area (thesis §5.2.2: 1).
+        rule: ``"thesis"`` (intervals per axis ``l // dimension - 1``, the reported M = 4 / 16)
+            or ``"alg4"`` (``l // dimension``, Algorithm 4 as printed); at least one interval.
+    """
+    x0, y0, x1, y1 = check_extents(extents)
+    try:
+        dim = float(dimension)
+    except (TypeError, ValueError):
+        raise ValueError(f"dimension must be a positive number, got {dimension!r}") from None
+    if not dim > 0 or not math.isfinite(dim):
+        raise ValueError(f"dimension must be a positive number, got {dimension!r}")
+    if rule not in SUBAREA_RULES:
+        raise ValueError(f"rule must be one of {SUBAREA_RULES}, got {rule!r}")
+    nx = _intervals(x1 - x0, dim, rule)
+    ny = _intervals(y1 - y0, dim, rule)
+    xs = np.linspace(x0, x1, nx + 1)
+    ys = np.linspace(y0, y1, ny + 1)
+    return [(float(xs[i]), float(ys[j]), float(xs[i + 1]), float(ys[j + 1])) for i in range(nx) for j in range(ny)]
+
+
+def area_seed(seed: int, index: int) -> int:
+    """Seed of sub-area ``index``, derived from the global ``seed`` and the index only."""
+    return int(np.random.SeedSequence([int(seed), 5, int(index)]).generate_state(1)[0])
+
+
+def _area_members(X: np.ndarray, areas: list, extents: tuple) -> list[np.ndarray]:
+    """Each point goes to exactly one sub-area (half-open cells, the outer edges closed)."""
+    xs = sorted({a[0] for a in areas} | {a[2] for a in areas})
+    ys = sorted({a[1] for a in areas} | {a[3] for a in areas})
+    ix = np.clip(np.searchsorted(xs, X[:, 0], side="right") - 1, 0, len(xs) - 2)
+    iy = np.clip(np.searchsorted(ys, X[:, 1], side="right") - 1, 0, len(ys) - 2)
+    cell = {(xs.index(a[0]), ys.index(a[1])): j for j, a in enumerate(areas)}
+    owner = np.array([cell[(i, k)] for i, k in zip(ix, iy)], dtype=int) if len(X) else np.zeros(0, int)
+    return [np.flatnonzero(owner == j) for j in range(len(areas))]
+
+
+def select_sample(pool: np.ndarray, size: int, rng: np.random.Generator, how: str = "random") -> np.ndarray:
+    """Indices of the training sample ``S`` drawn from ``pool``.
+
+    ``"random"``: a uniform random subset (the thesis). ``"spread"``: greedy farthest-point
+    sampling from a random start, which covers the sub-area evenly and so keeps Eq. 4.5's
+    ``d`` and the gaps between points small for the same ``|S|`` (beyond the thesis).
+    """
+    n = len(pool)
+    if size >= n:
+        return rng.permutation(n)
+    if how == "random":
+        return rng.choice(n, size=size, replace=False)
+    if how != "spread":
+        raise ValueError(f"select must be 'random' or 'spread', got {how!r}")
+    order = rng.permutation(n)
+    P = pool[order]
+    chosen = [0]
+    dist = np.sum((P - P[0]) ** 2, axis=1)
+    for _ in range(size - 1):
+        nxt = int(np.argmax(dist))
+        chosen.append(nxt)
+        dist = np.minimum(dist, np.sum((P - P[nxt]) ** 2, axis=1))
+    return order[np.asarray(chosen)]
+
+
+def _learn_area(task: dict) -> dict:
+    """Worker: LEARN SUPPORTS ADAPTIVE + VALIDATION on one sub-area (top level, so 'spawn' can pickle it)."""
+    crash = os.environ.get(_CRASH_ENV)
+    if crash is not None and int(crash) == task["index"]:
+        os._exit(17)  # simulate a killed worker (tests only)
+    t0 = time.monotonic()
+    area, S, V = task["area"], task["S"], task["V"]
+    hist: list = []
+    cands = learn_supports_adaptive(S, area, seed=task["seed"], history=hist, **task["adaptive"])
+    f, theta, scores = validate(cands, V, area, n_mc=task["n_mc"], seed=task["seed"] % (2**32))
+    out = {"index": task["index"], "seconds": time.monotonic() - t0, "history": hist, "n_candidates": len(cands),
+           "scores": scores, "theta": theta}
+    out["part"] = None if f is None else f.restricted(area).parts[0].to_dict()
+    out["meta"] = None if f is None else {k: v for k, v in f.meta.items() if isinstance(v, (int, float, str, list))}
+    return out
+
+
+def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float = 1.0, samples_per_area: int = 200,
+                              seed: int = 0, workers: int = 2, *, hops: int = 4, timeout: float = 5.0,
+                              mu0: float = 1.0, mult: float = 2.0, tolerance: Any = (0.01, 0.25), nb: float = 5.0,
+                              backend: str = "z3", refine: bool = True, refine_position: float = 0.3,
+                              rule: str = "thesis", select: str = "random", validation_factor: float = 2.0,
+                              n_mc: int = 10_000, progress: bool = True, on_failure: str = "safe",
+                              details: list | None = None, **learn_kwargs) -> Formula:
+    """Learn the safe region sub-area by sub-area and return the union (§5.2.1, Eq. 5.2).
+
+    Args:
+        X: ``(N, 2)`` positive positions (clean trajectories or uniform safe points) inside ``extents``.
+        extents: ``(xmin, ymin, xmax, ymax)``.
+        dimension: Algorithm 4's minimal side (thesis 1).
+        samples_per_area: ``|S_j|`` (thesis §5.2.2: 200). A sub-area with fewer points uses all
+            it has (a warning says so) and then validates on its own sample.
+        seed: global seed; sub-area seeds derive from it and the sub-area index.
+        workers: processes; ``1`` learns in this process. The result does not depend on it.
+        hops, timeout: Algorithm 1 budget per sub-area (hops x seconds per hop). The thesis
+            used 8 x 180 s (``paper`` profile); these defaults keep Env-3 (16 sub-areas) within
+            the benchmark's 120 s on 2 cores.
+        mu0, mult: Eq. 4.7 (thesis 1.5 and 2; mu0 = 1.0 measured better here, see the benchmark).
+        tolerance: alpha, or ``(alpha_pos, alpha_neg)`` (thesis 0.2 for both).
+        nb: negatives bootstrap coefficient (thesis 1).
+        backend: ``"z3"`` or ``"milp"``.
+        refine, refine_position: max-margin refinement (:mod:`clsafe.support.refine`).
+        rule: sub-area rule of :func:`create_subsets`.
+        select: how ``S_j`` is drawn from a sub-area's points (:func:`select_sample`).
+        validation_factor: ``|V_j| = validation_factor * |S_j|`` (thesis ``V = 2S``), disjoint from ``S_j``.
+        n_mc: Monte Carlo points of Algorithm 3 per sub-area.
+        progress: tqdm bar over the sub-areas (and the hops when ``workers == 1``).
+        on_failure: what a sub-area without any formula contributes: ``"safe"`` (the whole
+            sub-area safe, the default) or ``"unsafe"``. Either way a warning is issued.
+        details: if a list is given, one dict per sub-area is appended (seconds, hops, scores).
+        learn_kwargs: further options of :func:`~clsafe.support.incremental.learn_support`.
+
+    The defaults that differ from the thesis (``mu0``, ``tolerance``, ``nb``, ``refine``) are
+    the ones ``benchmarks/support_learning.py`` measured to meet macro F1 >= 0.90; pass the
+    thesis values to reproduce §5.2.2.
+    """
+    X = check_points(X, "X", allow_empty=False)
+    extents = check_extents(extents)
+    check_inside(X, extents)
+    timeout = _check_timeout(timeout)
+    if int(samples_per_area) < 2 or int(samples_per_area) != samples_per_area:
+        raise ValueError(f"samples_per_area must be an integer >= 2, got {samples_per_area!r}")
+    if int(workers) < 1:
+        raise ValueError(f"workers must be >= 1, got {workers!r}")
+    if int(hops) < 1:
+        raise ValueError(f"hops must be >= 1, got {hops!r}")
+    if on_failure not in ("safe", "unsafe"):
+        raise ValueError(f"on_failure must be 'safe' or 'unsafe', got {on_failure!r}")
+    if not validation_factor > 0:
+        raise ValueError(f"validation_factor must be > 0, got {validation_factor!r}")
+    areas = create_subsets(extents, dimension, rule)
+    members = _area_members(X, areas, extents)
+    spa = int(samples_per_area)
+    adaptive = dict(mu0=mu0, timeout=timeout, mult=mult, hops=int(hops), tolerance=tolerance, nb=nb,
+                    backend=backend, refine=refine, refine_position=refine_position, **learn_kwargs)
+    tasks, empty = [], []
+    for j, (area, idx) in enumerate(zip(areas, members)):
+        rng = np.random.default_rng(area_seed(seed, j))
+        pool = X[idx]
+        if len(pool) < 2:
+            empty.append(j)
+            warnings.warn(f"sub-area {j} {area} holds {len(pool)} point(s): nothing to learn; it counts as "
+                          f"{on_failure}", RuntimeWarning, stacklevel=2)
+            continue
+        if len(pool) < spa:
+            warnings.warn(f"sub-area {j} {area} holds {len(pool)} points, fewer than samples_per_area={spa}: "
+                          "using all of them, and validating on the same points", RuntimeWarning, stacklevel=2)
+        s_idx = select_sample(pool, min(spa, len(pool)), rng, select)
+        rest = np.setdiff1d(np.arange(len(pool)), s_idx)
+        n_v = int(round(validation_factor * len(s_idx)))
+        if len(rest) == 0:
+            v_idx = s_idx
+        else:
+            if len(rest) < n_v:
+                warnings.warn(f"sub-area {j}: only {len(rest)} points left for validation (wanted {n_v})",
+                              RuntimeWarning, stacklevel=2)
+            v_idx = rest if len(rest) <= n_v else rng.choice(rest, size=n_v, replace=False)
+        tasks.append({"index": j, "area": area, "S": pool[s_idx], "V": pool[v_idx], "seed": area_seed(seed, j),
+                      "adaptive": dict(adaptive, progress=bool(progress) and int(workers) == 1), "n_mc": int(n_mc)})
+
+    results: dict[int, dict] = {}
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(tasks), desc="sub-areas")
+    try:
+        if int(workers) == 1 or len(tasks) <= 1:
+            for t in tasks:
+                results[t["index"]] = _learn_area(t)
+                if bar is not None:
+                    bar.update(1)
+        else:
+            results = _run_parallel(tasks, int(workers), bar, budget=hops * timeout)
+    finally:
+        if bar is not None:
+            bar.close()
+
+    parts: list[Part] = []
+    failed = []
+    for j, area in enumerate(areas):
+        r = results.get(j)
+        if r is not None and r["part"] is not None:
+            parts.append(Part.from_dict(r["part"]))
+            continue
+        if r is not None:
+            failed.append(j)
+            warnings.warn(f"sub-area {j} {area}: no formula found in {hops} hops x {timeout:g} s; "
+                          f"it counts as {on_failure}", RuntimeWarning, stacklevel=2)
+        if on_failure == "safe":
+            parts.append(Part(area, np.zeros((0, 3)), ()))
+        # "unsafe": leave the sub-area out of the union, so it is False
+    if details is not None:
+        for j in range(len(areas)):
+            r = results.get(j)
+            details.append({"index": j, "area": areas[j], "n_points": int(len(members[j])),
+                            **({} if r is None else {k: r[k] for k in ("seconds", "history", "n_candidates",
+                                                                        "scores", "theta", "meta")})})
+    meta = {"method": "learn_support_in_subareas", "seed": int(seed), "dimension": float(dimension), "rule": rule,
+            "samples_per_area": spa, "hops": int(hops), "timeout": float(timeout), "backend": backend,
+            "refine": bool(refine), "failed_areas": failed, "empty_areas": empty, "extents": list(extents)}
+    return Formula(tuple(parts), meta)
+
+
+def _run_parallel(tasks: list, workers: int, bar, budget: float) -> dict[int, dict]:
+    ctx = get_context("spawn")
+    results: dict[int, dict] = {}
+    # generous wall limit: every sub-area's hop budget, in waves of `workers`, plus process start-up
+    limit = budget * math.ceil(len(tasks) / workers) * 1.5 + 120.0
+    ex = ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx)
+    futs = {}
+    try:
+        futs = {ex.submit(_learn_area, t): t["index"] for t in tasks}
+        for fut in as_completed(futs, timeout=limit):
+            j = futs[fut]
+            try:
+                results[j] = fut.result()
+            except BrokenProcessPool:
+                raise RuntimeError(
+                    f"a support-learning worker process died (killed or out of memory); sub-area {j} and the "
+                    f"{len(tasks) - len(results) - 1} other unfinished sub-areas were lost. Rerun, or use "
+                    "workers=1 to learn in this process") from None
+            if bar is not None:
+                bar.update(1)
+    except TimeoutError:
+        raise TimeoutError(f"sub-area learning did not finish within {limit:.0f} s; a worker is stuck") from None
+    finally:
+        for p in list(getattr(ex, "_processes", {}).values()):  # our own workers: stop them if anything failed
+            if len(results) < len(tasks) and p.is_alive():
+                p.terminate()
+        ex.shutdown(wait=True, cancel_futures=True)
+    return results
