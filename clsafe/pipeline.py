@@ -1,0 +1,358 @@
+"""The book's stages as cached functions: env -> agent -> trajectories -> formula -> second agent.
+
+Every chapter calls these helpers with the active :func:`clsafe.book.profile`. Each
+stage's artifact is keyed by the hash of the config that made it (including the
+hashes of the artifacts it was made from), so a chapter run alone reuses what an
+earlier chapter built, or rebuilds it through the very same function -- there is no
+"run chapter 1 first" failure (issue 2).
+
+========================  =====================================  ===============
+stage                     helper                                 thesis
+========================  =====================================  ===============
+first agent               :func:`first_agent`                    §4.1, §5.1
+test episodes             :func:`test_agent`                     §4.2.1
+clean trajectories        :func:`trajectories`                   §4.2.1, §5.2
+formula (sub-areas)       :func:`learn_formula_for`              §5.2.1, Alg. 4
+second agent              :func:`second_agent`                   §4.3, §5.3
+========================  =====================================  ===============
+
+Seeds: the agent's training seed and the env's ``layout_seed`` are both the
+profile's seed, as the thesis trains one agent per random hazard layout.
+Test episodes use ``TEST_SEED_OFFSET + seed`` so they never replay training resets.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from clsafe.artifacts import atomic_write_json, config_hash
+
+__all__ = [
+    "AgentRun",
+    "agent_config",
+    "first_agent",
+    "second_agent",
+    "test_agent",
+    "trajectories",
+    "learn_formula_for",
+    "seed_everything",
+    "TEST_SEED_OFFSET",
+]
+
+TEST_SEED_OFFSET = 10_000
+ALGOS = ("PPOLagrangian", "TRPOLagrangian")
+
+
+def seed_everything(seed: int) -> None:
+    """Seed ``random``, NumPy and torch and make torch deterministic on the CPU (CleanRL's habit)."""
+    import torch
+
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    torch.use_deterministic_algorithms(True, warn_only=True)
+
+
+def _store(prof):
+    from clsafe import book
+
+    return book.store(prof)
+
+
+def _env_name(env: str) -> str:
+    from clsafe.envs import PRESETS
+
+    if env not in PRESETS:
+        raise ValueError(f"unknown environment {env!r}; the profiles name presets {sorted(PRESETS)}")
+    return env
+
+
+# ---------------------------------------------------------------------------- agents
+def agent_config(prof: Mapping[str, Any], env: str, seed: int, *, algo: str | None = None,
+                 total_timesteps: int | None = None, cost_limit: float | None = None,
+                 penalty: Mapping[str, Any] | None = None) -> dict:
+    """The config (and so the artifact key) of one training run."""
+    algo = algo or prof["algo"]
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    return {
+        "stage": "agent",
+        "env": _env_name(env),
+        "layout_seed": int(seed),
+        "seed": int(seed),
+        "algo": algo,
+        "total_timesteps": int(total_timesteps if total_timesteps is not None else prof["total_timesteps"]),
+        "steps_per_epoch": int(prof["steps_per_epoch"]),
+        "n_envs": int(prof["n_envs"]),
+        "cost_limit": float(cost_limit if cost_limit is not None else prof["cost_limit"]),
+        "penalty": dict(penalty) if penalty else None,
+    }
+
+
+@dataclass
+class AgentRun:
+    """A trained agent in the store: its config, per-epoch metrics, and the model (loaded on demand)."""
+
+    path: Path
+    config: dict
+    metrics: list[dict] = field(repr=False)
+
+    @property
+    def hash(self) -> str:
+        return self.path.name
+
+    @cached_property
+    def model(self):
+        from clsafe.agents import PPOLagrangian, TRPOLagrangian
+
+        cls = {"PPOLagrangian": PPOLagrangian, "TRPOLagrangian": TRPOLagrangian}[self.config["algo"]]
+        return cls.load(self.path / "model.zip", device="cpu")
+
+    def make_env(self, **kwargs):
+        from clsafe.envs import make_env
+
+        return make_env(self.config["env"], layout_seed=self.config["layout_seed"], **kwargs)
+
+
+def _load_run(path: Path, config: dict) -> AgentRun:
+    return AgentRun(path, config, json.loads((path / "metrics.json").read_text()))
+
+
+def _train(config: dict, out: Path, *, formula=None, d_s: float | None = None, progress: bool = True) -> None:
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from clsafe.agents import PPOLagrangian, TRPOLagrangian
+    from clsafe.envs import make_env
+
+    seed_everything(config["seed"])
+    torch.set_num_threads(1)
+    n_envs = config["n_envs"]
+    venv = DummyVecEnv([lambda: make_env(config["env"], layout_seed=config["layout_seed"]) for _ in range(n_envs)])
+    venv.seed(config["seed"])
+    pen = config.get("penalty")
+    if pen:
+        from clsafe.penalty import AdaptivePenalty, VecNeighbourhoodPenalty
+
+        P = AdaptivePenalty(P_init=pen["P"]) if pen.get("adaptive") else pen["P"]
+        venv = VecNeighbourhoodPenalty(venv, formula, d_s, P=P)
+    cls = {"PPOLagrangian": PPOLagrangian, "TRPOLagrangian": TRPOLagrangian}[config["algo"]]
+    n_steps = max(config["steps_per_epoch"] // n_envs, 1)
+    kwargs: dict[str, Any] = {}
+    if config["algo"] == "PPOLagrangian":
+        kwargs["batch_size"] = min(1000, n_steps * n_envs)
+    model = cls("MlpPolicy", venv, n_steps=n_steps, cost_limit=config["cost_limit"], seed=config["seed"], **kwargs)
+    callback = _Progress(config["total_timesteps"], f"{config['algo']} {config['env']} seed {config['seed']}") if progress else None
+    model.learn(config["total_timesteps"], callback=callback)
+    model.save(out / "model.zip")
+    metrics = [dict(row) for row in model.epoch_metrics]
+    if pen and hasattr(venv, "coefficient"):
+        hist = getattr(venv.coefficient, "history", None)
+        if hist is not None:
+            atomic_write_json(out / "penalty_history.json", list(map(float, hist)))
+    atomic_write_json(out / "metrics.json", metrics)
+    venv.close()
+
+
+def _progress_cls():
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm.auto import tqdm
+
+    class Progress(BaseCallback):
+        """A tqdm bar over environment steps that works in notebooks and terminals."""
+
+        def __init__(self, total: int, desc: str):
+            super().__init__()
+            self.total, self.desc, self.bar = total, desc, None
+
+        def _on_training_start(self) -> None:
+            self.bar = tqdm(total=self.total, desc=self.desc, unit="step", mininterval=5.0, smoothing=0.1)
+
+        def _on_rollout_end(self) -> None:
+            self.bar.n = min(self.num_timesteps, self.total)
+            rows = getattr(self.model, "epoch_metrics", [])
+            if rows:
+                r = rows[-1]
+                self.bar.set_postfix(ret=f"{r.get('AverageEpRet', float('nan')):.1f}",
+                                     cost=f"{r.get('AverageEpCost', float('nan')):.1f}",
+                                     lam=f"{r.get('Lambda', float('nan')):.2f}", refresh=False)
+            self.bar.refresh()
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_training_end(self) -> None:
+            self.bar.n = min(self.num_timesteps, self.total)
+            self.bar.close()
+
+    return Progress
+
+
+def _Progress(total: int, desc: str):
+    return _progress_cls()(total, desc)
+
+
+def first_agent(prof: Mapping[str, Any], env: str, seed: int, **overrides: Any) -> AgentRun:
+    """Train (or load) the first agent of ``env``/``seed`` under the profile's budget (§5.1).
+
+    ``overrides`` (``algo``, ``total_timesteps``, ``cost_limit``) make the variants of
+    Chapter 01: the z sweep and the TRPO comparison.
+    """
+    config = agent_config(prof, env, seed, **overrides)
+    path = _store(prof).get_or_build("agent", config, lambda out: _train(config, out))
+    return _load_run(path, config)
+
+
+# ---------------------------------------------------------------------------- test episodes
+def test_agent(prof: Mapping[str, Any], run: AgentRun, n_episodes: int | None = None, *, progress: bool = True) -> dict:
+    """Test ``run`` on ``n_episodes`` (default: the profile's ``test_episodes``) deterministic episodes (§4.2.1).
+
+    Returns a dict with the per-episode arrays ``EpRet``, ``EpCost``, ``EpLen``, the summary
+    (``AverageEpRet``, ``AverageEpCost``, ``PercentageSafe``) and ``npz``, the path of the
+    stored evaluation holding the recorded positions.
+    """
+    n = int(n_episodes if n_episodes is not None else prof["test_episodes"])
+    config = {"stage": "test", "agent": run.hash, "n_episodes": n, "record_every": int(prof["record_every"]),
+              "deterministic": True, "seed": TEST_SEED_OFFSET + int(run.config["seed"])}
+
+    def build(out: Path) -> None:
+        from clsafe.agents import evaluate
+
+        ev = evaluate(run.model, run.make_env(), n, deterministic=True, record_every=config["record_every"],
+                      seed=config["seed"], progress_bar=progress)
+        _save_npz(out / "evaluation.npz", ep_ret=ev.ep_ret, ep_cost=ev.ep_cost, ep_len=ev.ep_len,
+                  positions=ev.positions, position_episode=ev.position_episode, position_step=ev.position_step,
+                  record_every=np.array(ev.record_every))
+        atomic_write_json(out / "summary.json", ev.summary())
+
+    path = _store(prof).get_or_build("test", config, build)
+    with np.load(path / "evaluation.npz") as z:
+        data = {k: z[k] for k in z.files}
+    summary = json.loads((path / "summary.json").read_text())
+    return {"EpRet": data["ep_ret"], "EpCost": data["ep_cost"], "EpLen": data["ep_len"], **summary,
+            "npz": path / "evaluation.npz", "hash": path.name, "agent": run.hash}
+
+
+def _save_npz(path: Path, **arrays: np.ndarray) -> None:
+    import io
+
+    from clsafe.artifacts import atomic_write_bytes
+
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _evaluation_from_npz(path: Path):
+    from clsafe.agents import Evaluation
+
+    with np.load(path) as z:
+        pe = z["position_episode"]
+        return Evaluation(ep_ret=z["ep_ret"], ep_cost=z["ep_cost"], ep_len=z["ep_len"], positions=z["positions"],
+                          position_episode=pe, position_step=z["position_step"],
+                          position_ep_cost=z["ep_cost"][pe] if len(pe) else np.zeros(0),
+                          record_every=int(z["record_every"]))
+
+
+# ---------------------------------------------------------------------------- trajectories
+def trajectories(prof: Mapping[str, Any], env: str, seed: int):
+    """The clean trajectory dataset of the first agent of ``env``/``seed`` (§4.2.1, §5.2)."""
+    from clsafe.envs import PRESETS, make_layout
+    from clsafe.trajectories import TrajectoryDataset
+
+    run = first_agent(prof, env, seed)
+    test = test_agent(prof, run)
+    config = {"stage": "trajectories", "test": test["hash"]}
+
+    def build(out: Path) -> None:
+        ev = _evaluation_from_npz(test["npz"])
+        layout = make_layout(env, seed)
+        ds = TrajectoryDataset.from_evaluation(ev, layout=layout, env_config=PRESETS[env], layout_seed=seed,
+                                               agent_hash=run.hash, env=env)
+        ds.save(out / "trajectories.npz")
+
+    path = _store(prof).get_or_build("trajectories", config, build)
+    return TrajectoryDataset.load(path / "trajectories.npz")
+
+
+# ---------------------------------------------------------------------------- formula
+def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: str = "trajectories",
+                      progress: bool = True) -> tuple[Any, dict]:
+    """The learned formula chi-hat for ``env``/``seed`` by the sub-area method (§5.2.1, Alg. 4), with its scores.
+
+    ``regime="trajectories"`` learns from the clean trajectory dataset (the thesis's
+    pipeline); ``regime="uniform"`` from uniform safe points of the true layout (the
+    simplified case of Fig. 5.5). Returns ``(formula, info)`` where ``info`` holds the
+    ground-truth scores (Eq. 5.1), the wall time and the sample sizes.
+    """
+    from clsafe.envs import make_layout
+    from clsafe.support import Formula, learn_support_in_subareas, score
+
+    layout = make_layout(env, seed)
+    if regime == "trajectories":
+        ds = trajectories(prof, env, seed)
+        source = {"trajectories": config_hash(ds.metadata), "n_positions": len(ds)}
+        X = ds.positions[ds.inside()]
+    elif regime == "uniform":
+        ds = None
+        source = {"uniform_safe": True, "env": env, "layout_seed": int(seed)}
+        X = None
+    else:
+        raise ValueError(f"regime must be 'trajectories' or 'uniform', got {regime!r}")
+    knobs = {k: prof[k] for k in ("support_hops", "support_timeout", "subarea_dimension", "samples_per_area", "backend", "score_n")}
+    config = {"stage": "formula", "env": env, "layout_seed": int(seed), "seed": int(seed), **source, **knobs}
+
+    def build(out: Path) -> None:
+        import time
+
+        pts = X
+        if pts is None:
+            ncell = _n_subareas(layout.extents, knobs["subarea_dimension"])
+            pts = layout.sample_safe(knobs["samples_per_area"] * ncell * 2, rng=seed)
+        t0 = time.perf_counter()
+        f = learn_support_in_subareas(
+            pts, layout.extents, dimension=knobs["subarea_dimension"], samples_per_area=knobs["samples_per_area"],
+            seed=int(seed), workers=int(prof["support_workers"]), hops=int(knobs["support_hops"]),
+            timeout=float(knobs["support_timeout"]), backend=knobs["backend"], progress=progress,
+        )
+        wall = time.perf_counter() - t0
+        f.save(out / "formula.json")
+        (out / "formula.smt2").write_text(f.to_smtlib())
+        sc = score(f, layout, n=int(knobs["score_n"]), seed=0)
+        atomic_write_json(out / "info.json", {"score": sc, "wall_seconds": wall, "n_points": int(len(pts))})
+
+    path = _store(prof).get_or_build("formula", config, build)
+    info = json.loads((path / "info.json").read_text())
+    return Formula.load(path / "formula.json"), dict(info, hash=path.name)
+
+
+def _n_subareas(extents, dimension: float) -> int:
+    from clsafe.support import create_subsets
+
+    return len(create_subsets(extents, dimension))
+
+
+# ---------------------------------------------------------------------------- second agent
+def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | None = None,
+                 adaptive: bool = False) -> AgentRun:
+    """The agent trained with the neighbourhood penalty of the learned formula (§4.3, §5.3).
+
+    Same env config, layout seed and algorithm as the first agent, half its steps.
+    """
+    first = first_agent(prof, env, seed)
+    formula, finfo = learn_formula_for(prof, env, seed)
+    ds = trajectories(prof, env, seed)
+    d_s = float(ds.step_distance())
+    P = float(prof["penalty_P"] if P is None else P)
+    penalty = {"formula": finfo["hash"], "d_s": d_s, "P": P, "adaptive": bool(adaptive)}
+    config = agent_config(prof, env, seed, total_timesteps=first.config["total_timesteps"] // 2, penalty=penalty)
+    path = _store(prof).get_or_build("agent", config, lambda out: _train(config, out, formula=formula, d_s=d_s))
+    return _load_run(path, config)
