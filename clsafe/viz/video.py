@@ -23,6 +23,7 @@ from __future__ import annotations
 import base64
 import io
 import os
+import sys
 from pathlib import Path
 from typing import Any, Callable
 
@@ -121,16 +122,23 @@ class MujocoFrames:
 def mujoco_available() -> bool:
     """True when MuJoCo can make an offscreen OpenGL context in this process (``MUJOCO_GL``)."""
     global _MUJOCO_OK
+    if _MUJOCO_OK is None and sys.platform.startswith("linux") and not os.environ.get("DISPLAY") \
+            and os.environ.get("MUJOCO_GL", "").lower() not in ("egl", "osmesa"):
+        _MUJOCO_OK = False  # GLFW needs an X display: do not even try (it only warns)
     if _MUJOCO_OK is None:
         try:
+            import warnings
+
             import mujoco
 
             model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom type='sphere' size='.1'/></worldbody></mujoco>")
-            r = mujoco.Renderer(model, height=8, width=8)
-            try:
-                r.render()
-            finally:
-                r.close()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                r = mujoco.Renderer(model, height=8, width=8)
+                try:
+                    r.render()
+                finally:
+                    r.close()
             _MUJOCO_OK = True
         except Exception:
             _MUJOCO_OK = False

@@ -1,0 +1,347 @@
+"""The HTML book in a real browser: headless Debian Chromium driven by selenium (issue 7).
+
+Named ``test_zz_*`` so it runs after ``test_chapters.py``, which builds ``build/smoke``;
+run alone, it builds the smoke book first. Two kinds of test:
+
+* a small page made here the way the book makes its chapters (a notebook executed by
+  nbclient, exported by nbconvert's lab template) holding a figure, a GIF and a meshcat
+  scene -- it checks the viz helpers survive the notebook -> HTML chain, and calibrates
+  the "scene is not blank" measure against an empty scene;
+* the built smoke book: the index lists every chapter of book.toml, every chapter page
+  loads with no JavaScript error and no network request, every ``<img>`` has loaded, and
+  every meshcat scene draws something. Screenshots go to ``build/smoke/screenshots/``.
+
+Everything has a hard time limit (page load, script, polling loops, the http server).
+Needs ``/usr/bin/chromium`` and ``/usr/bin/chromedriver`` (Debian ``chromium`` and
+``chromium-driver``; ``.ci/run`` installs them).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import http.server
+import io
+import os
+import shutil
+import socketserver
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.browser
+
+ROOT = Path(__file__).resolve().parent.parent
+BUILD = ROOT / "build" / "smoke"
+SHOTS = BUILD / "screenshots"
+CHROMIUM = "/usr/bin/chromium"
+CHROMEDRIVER = "/usr/bin/chromedriver"
+
+PAGE_LOAD_TIMEOUT = 90.0   # seconds; chapter pages carry inline scenes of ~1 MB each
+WAIT_TIMEOUT = 20.0        # images loaded, canvas present, scene drawn
+BLANK_THRESHOLD = 4.0      # detrended grey-level std of a scene screenshot (see scene_detail)
+
+
+# ---------------------------------------------------------------------------- infrastructure
+def _require_chromium() -> None:
+    missing = [p for p in (CHROMIUM, CHROMEDRIVER) if not os.path.exists(p)]
+    if missing:
+        pytest.fail(f"missing {missing}: install Debian's browser with "
+                    "`apt-get install -y chromium chromium-driver` (.ci/run does this)", pytrace=False)
+
+
+@pytest.fixture(scope="module")
+def driver():
+    _require_chromium()
+    from selenium import webdriver
+    from selenium.webdriver.chrome.options import Options
+    from selenium.webdriver.chrome.service import Service
+
+    profile = tempfile.mkdtemp(prefix="clsafe-chromium-")
+    opts = Options()
+    opts.binary_location = CHROMIUM
+    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                "--no-first-run", "--no-default-browser-check", "--enable-unsafe-swiftshader",
+                "--window-size=1280,1600", f"--user-data-dir={profile}"):
+        opts.add_argument(arg)
+    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    service = Service(CHROMEDRIVER, log_output=os.path.join(profile, "chromedriver.log"))
+    drv = webdriver.Chrome(service=service, options=opts)
+    try:
+        drv.set_page_load_timeout(PAGE_LOAD_TIMEOUT)
+        drv.set_script_timeout(30)
+        drv.implicitly_wait(0)
+        yield drv
+    finally:
+        drv.quit()
+        shutil.rmtree(profile, ignore_errors=True)
+
+
+class _QuietHandler(http.server.SimpleHTTPRequestHandler):
+    def log_message(self, *args) -> None:  # keep pytest output clean
+        pass
+
+
+@contextlib.contextmanager
+def serve(directory: Path) -> Iterator[str]:
+    """Serve ``directory`` on a free localhost port in a thread; stopped on exit."""
+    handler = functools.partial(_QuietHandler, directory=str(directory))
+    socketserver.TCPServer.allow_reuse_address = True
+    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    httpd.timeout = 5
+    thread = threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": 0.1}, daemon=True)
+    thread.start()
+    try:
+        yield f"http://127.0.0.1:{httpd.server_address[1]}"
+    finally:
+        httpd.shutdown()
+        httpd.server_close()
+        thread.join(timeout=10)
+
+
+def _wait(predicate, timeout: float, what: str, interval: float = 0.2):
+    deadline = time.monotonic() + timeout
+    last = None
+    while time.monotonic() < deadline:
+        last = predicate()
+        if last:
+            return last
+        time.sleep(interval)
+    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what} (last: {last!r})")
+
+
+def severe_errors(drv) -> list[str]:
+    """SEVERE console entries since the last call (the favicon 404 of http.server is not the book's)."""
+    return [e["message"] for e in drv.get_log("browser")
+            if e.get("level") == "SEVERE" and "favicon.ico" not in e.get("message", "")]
+
+
+_EXTERNAL_JS = """
+const origin = location.origin;
+const local = u => !u || u.startsWith(origin) || u.startsWith('data:') || u.startsWith('blob:')
+                  || u.startsWith('about:') || u.startsWith('javascript:');
+const els = Array.from(document.querySelectorAll(
+    'script[src], link[href]:not([rel~="canonical"]), img[src], iframe[src], source[src], video[src], audio[src]'));
+const attrs = els.map(e => e.src || e.href).filter(u => !local(u));
+const requests = performance.getEntriesByType('resource').map(r => r.name).filter(u => !local(u));
+return Array.from(new Set(attrs.concat(requests)));
+"""
+
+_IMAGES_JS = "return Array.from(document.images).map(i => [i.src.slice(0, 80), i.complete, i.naturalWidth]);"
+
+
+def images_loaded(drv) -> list:
+    """``[src, complete, naturalWidth]`` of every ``<img>``, once all have finished loading (bounded)."""
+    def ready():
+        imgs = drv.execute_script(_IMAGES_JS)
+        return ("done", imgs) if all(complete for _, complete, _ in imgs) else None
+
+    return _wait(ready, WAIT_TIMEOUT, "every <img> to finish loading")[1]
+
+
+def scene_detail(png: bytes) -> float:
+    """How much a screenshot shows beyond a vertical background gradient.
+
+    Grey levels with each row's median removed (meshcat's background is a top-to-bottom
+    gradient, constant along rows), then their standard deviation. An empty scene scores
+    about 0; floor, hazards and regions score well above :data:`BLANK_THRESHOLD`.
+    """
+    from PIL import Image
+
+    grey = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=np.float64)
+    return float((grey - np.median(grey, axis=1, keepdims=True)).std())
+
+
+def check_scenes(drv, shots: Path, stem: str, min_detail: float | None = BLANK_THRESHOLD,
+                 wait: float = WAIT_TIMEOUT) -> list[float]:
+    """For every meshcat iframe: switch in, find its canvas, screenshot it, measure it."""
+    from selenium.webdriver.common.by import By
+
+    frames = drv.find_elements(By.CSS_SELECTOR, "iframe.clsafe-scene")
+    details = []
+    for i, frame in enumerate(frames):
+        drv.execute_script("arguments[0].scrollIntoView({block: 'center'});", frame)
+        drv.switch_to.frame(frame)
+        try:
+            canvas = _wait(lambda: drv.find_elements(By.TAG_NAME, "canvas"), wait, f"the canvas of scene {i} in {stem}")[0]
+            size = drv.execute_script("return [arguments[0].width, arguments[0].height];", canvas)
+            assert size[0] > 0 and size[1] > 0, f"scene {i} of {stem}: canvas has size {size}"
+            assert not severe_errors(drv), f"scene {i} of {stem}: JavaScript errors inside the scene"
+            # meshcat's "Open Controls" panel floats over the canvas: hide it so only the drawing is measured
+            drv.execute_script("document.querySelectorAll('.dg').forEach(e => e.style.visibility = 'hidden');")
+            best, png = 0.0, b""
+            deadline = time.monotonic() + wait
+            while True:  # the first frames may not be drawn yet: poll, bounded
+                png = canvas.screenshot_as_png
+                best = max(best, scene_detail(png))
+                if (min_detail is not None and best > min_detail) or time.monotonic() > deadline:
+                    break
+                time.sleep(0.5)
+        finally:
+            drv.switch_to.default_content()
+        shots.mkdir(parents=True, exist_ok=True)
+        (shots / f"{stem}_scene{i}.png").write_bytes(png)
+        details.append(best)
+        if min_detail is not None:
+            assert best > min_detail, (f"scene {i} of {stem} looks blank: detail {best:.2f} <= {min_detail} "
+                                       f"(screenshot {shots / f'{stem}_scene{i}.png'})")
+    return details
+
+
+def check_page(drv, url: str, shots: Path, stem: str) -> dict:
+    """Load a page and check console, network, images and scenes; returns what it saw."""
+    drv.get_log("browser")  # drop entries of earlier pages
+    drv.get(url)
+    _wait(lambda: drv.execute_script("return document.readyState") == "complete", WAIT_TIMEOUT, f"{stem} to load")
+    imgs = images_loaded(drv)
+    broken = [src for src, _, w in imgs if not w]
+    assert not broken, f"{stem}: images that did not load (naturalWidth 0): {broken}"
+    scenes = check_scenes(drv, shots, stem)
+    shots.mkdir(parents=True, exist_ok=True)
+    drv.save_screenshot(str(shots / f"{stem}.png"))
+    external = drv.execute_script(_EXTERNAL_JS)
+    assert not external, f"{stem} is not readable offline: it loads {external}"
+    errors = severe_errors(drv)
+    assert not errors, f"{stem}: JavaScript errors in the console: {errors}"
+    return {"images": len(imgs), "scenes": scenes}
+
+
+# ---------------------------------------------------------------------------- a page made here
+def _fake_chapter(folder: Path) -> Path:
+    """Execute a notebook that shows a figure, a GIF and a scene; export it like the book does."""
+    import nbformat
+    from nbclient import NotebookClient
+    from nbconvert import HTMLExporter
+
+    setup = (
+        "import numpy as np\n"
+        "from clsafe.envs.layout import Layout\n"
+        "from clsafe.support.formula import Formula\n"
+        "from clsafe import viz\n"
+        "layout = Layout(np.array([[0.5, 0.5], [-1.0, 1.0], [1.2, -1.0]]), 0.4, (-2, -2, 2, 2))\n"
+        "chi = Formula.cnf([[1, 0, 0], [-1, 0, -1], [0, 1, 0], [0, -1, -1]], [(0, 1, 2, 3)])\n"
+        f"OUT = {str(folder)!r}\n"
+    )
+    cells = [
+        nbformat.v4.new_markdown_cell("# A test chapter\n\nWith math $x^2$."),
+        nbformat.v4.new_code_cell(setup),
+        nbformat.v4.new_code_cell("viz.save_figure(viz.plot_formula(chi, layout), 'formula', directory=OUT)"),
+        nbformat.v4.new_code_cell(
+            "frames = [np.full((32, 32, 3), v, np.uint8) for v in (0, 128, 255)]\n"
+            "viz.show_gif(viz.save_gif(frames, OUT + '/episode.gif'))"),
+        nbformat.v4.new_code_cell("viz.layout_scene(layout, chi, trajectories=[layout.sample_safe(30, 0)],"
+                                  " goal=(1.5, 1.5), robot=(-1.5, -1.5)).iframe(height=360)"),
+        # what a scene that failed to draw looks like: background only (calibrates the blank check)
+        nbformat.v4.new_code_cell("from clsafe.viz.scene import Scene\nblank = Scene('blank')\n"
+                                  "blank['/Grid'].set_property('visible', False)\n"
+                                  "blank['/Axes'].set_property('visible', False)\nblank.iframe(height=200)"),
+    ]
+    nb = nbformat.v4.new_notebook(cells=cells)
+    env_backup = {k: os.environ.get(k) for k in ("MPLBACKEND", "PYTHONPATH")}
+    os.environ["MPLBACKEND"] = "Agg"  # as clsafe.book.run_book sets it for the chapters
+    os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env_backup["PYTHONPATH"]]))
+    try:
+        NotebookClient(nb, kernel_name="python3", timeout=180, resources={"metadata": {"path": str(folder)}}).execute()
+    finally:
+        for k, v in env_backup.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    # the lab template's require.js and MathJax come from a CDN by default; point them at local files
+    (folder / "require.js").write_text("")
+    (folder / "mathjax.js").write_text("")
+    body, _ = HTMLExporter(template_name="lab", require_js_url="require.js", mathjax_url="mathjax.js"
+                           ).from_notebook_node(nb)
+    page = folder / "chapter.html"
+    page.write_text(body, encoding="utf-8")
+    return page
+
+
+def test_viz_outputs_survive_the_notebook_html_chain(driver, tmp_path):
+    page = _fake_chapter(tmp_path)
+    html = page.read_text()
+    assert html.count('class="clsafe-scene"') == 2 and "data:image/gif;base64," in html
+    assert "data:image/png;base64," in html  # save_figure's return value shows the PNG inline
+    with serve(tmp_path) as base:
+        seen = check_page_allowing_blank(driver, f"{base}/chapter.html", tmp_path / "shots")
+    assert seen["images"] == 2  # the figure and the GIF
+    real, empty = seen["scenes"]
+    assert real > BLANK_THRESHOLD, f"the layout scene should show detail, got {real:.2f}"
+    assert empty < BLANK_THRESHOLD, f"an empty scene must count as blank, got {empty:.2f} (threshold too low)"
+
+
+def check_page_allowing_blank(drv, url: str, shots: Path) -> dict:
+    """Like :func:`check_page`, but measures the scenes without asserting (for calibration)."""
+    drv.get_log("browser")
+    drv.get(url)
+    _wait(lambda: drv.execute_script("return document.readyState") == "complete", WAIT_TIMEOUT, "the page to load")
+    imgs = images_loaded(drv)
+    assert all(w for _, _, w in imgs), imgs
+    details = check_scenes(drv, shots, "chapter", min_detail=None, wait=6.0)
+    external = drv.execute_script(_EXTERNAL_JS)
+    assert not external, f"the test page loads {external}"
+    assert not severe_errors(drv)
+    return {"images": len(imgs), "scenes": details}
+
+
+# ---------------------------------------------------------------------------- the built smoke book
+from clsafe import book as _book  # noqa: E402
+
+BOOK = _book.load_book(ROOT / "book.toml")
+
+
+@pytest.fixture(scope="module")
+def smoke_book() -> Path:
+    if not (BUILD / "index.html").exists():
+        saved = {k: os.environ.get(k) for k in (_book.PROFILE_ENV, _book.ROOT_ENV, _book.BUILD_ENV, "PYTHONPATH")}
+        try:
+            _book.run_book("smoke", None, BUILD, book=BOOK)
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+    return BUILD
+
+
+@pytest.fixture(scope="module")
+def book_url(smoke_book) -> Iterator[str]:
+    with serve(smoke_book) as base:
+        yield base
+
+
+def test_index_lists_every_chapter(driver, book_url):
+    from selenium.webdriver.common.by import By
+
+    driver.get_log("browser")
+    driver.get(f"{book_url}/index.html")
+    links = {a.get_attribute("href").rsplit("/", 1)[-1] for a in driver.find_elements(By.CSS_SELECTOR, "#toc a")}
+    missing = [c.file for c in BOOK.chapters if f"{c.stem}.html" not in links]
+    assert not missing, f"index.html does not link these chapters of book.toml: {missing}"
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    driver.save_screenshot(str(SHOTS / "index.png"))
+    assert not severe_errors(driver)
+
+
+@pytest.mark.parametrize("chapter", [c.stem for c in BOOK.chapters])
+def test_chapter_page_in_browser(driver, book_url, chapter):
+    assert (BUILD / f"{chapter}.html").exists(), f"{chapter}.html was not built: run tests/test_chapters.py or `python -m clsafe.book run --profile smoke` first"
+    check_page(driver, f"{book_url}/{chapter}.html", SHOTS, chapter)
+
+
+def test_book_embeds_a_meshcat_scene(smoke_book):
+    built = [c.stem for c in BOOK.chapters if (smoke_book / f"{c.stem}.html").exists()]
+    missing = [c.stem for c in BOOK.chapters if c.stem not in built]
+    assert not missing, f"chapters not built: {missing}; run tests/test_chapters.py first"
+    pages = [stem for stem in built
+             if 'class="clsafe-scene"' in (smoke_book / f"{stem}.html").read_text(encoding="utf-8", errors="replace")]
+    assert pages, ("no chapter shows the 3D scene: end a cell with clsafe.viz.layout_scene(...) "
+                   "(or its .iframe()) in the chapter on the learned support (issue 7)")
