@@ -10,9 +10,11 @@ Prints one JSON object:
 * extras: the ``gymnasium.make`` wrapped env, ``action_space.sample()`` actions, and
   the Euler vs implicitfast yaw-servo measurement quoted in :mod:`clsafe.envs.point_goal`.
 
-Each round times the env and then the raw loop back to back, so load from other
-processes hurts both alike; ``ratio`` is the median over rounds of the per-round
-ratio, and the steps/s figures are the medians over rounds (all rounds are listed). For reference, the issue quotes
+Each round times the env and then the raw loop back to back. The headline figures
+count steps per **CPU second of this process** (``time.process_time``), which load
+from other processes on a shared machine barely touches; the ``*_wall`` figures
+are per wall-clock second. ``ratio`` is the median over rounds of the per-round
+ratio, the steps/s figures are medians over rounds. For reference, the issue quotes
 Safety-Gymnasium 1.0.0 at about 620 steps/s with resets on these machines (it
 recompiles the MJCF at every reset); it does not install on Python 3.11, so it is
 not re-measured here.
@@ -40,37 +42,42 @@ import clsafe.envs as E  # noqa: E402
 from clsafe.envs.point_goal import point_xml  # noqa: E402
 
 
-def time_env(env, actions: np.ndarray, seed: int = 0) -> float:
+def _rates(n: int, t0: float, c0: float) -> tuple[float, float]:
+    """(steps per wall second, steps per CPU second of this process)."""
+    return n / (time.perf_counter() - t0), n / max(time.process_time() - c0, 1e-9)
+
+
+def time_env(env, actions: np.ndarray, seed: int = 0) -> tuple[float, float]:
     env.reset(seed=seed)
     step, reset = env.step, env.reset
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for a in actions:
         _, _, term, trunc, _ = step(a)
         if term or trunc:
             reset()
-    return len(actions) / (time.perf_counter() - t0)
+    return _rates(len(actions), t0, c0)
 
 
-def time_env_sampled(env, n: int) -> float:
+def time_env_sampled(env, n: int) -> tuple[float, float]:
     env.reset(seed=0)
     env.action_space.seed(0)
     sample = env.action_space.sample
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(n):
         _, _, term, trunc, _ = env.step(sample())
         if term or trunc:
             env.reset()
-    return n / (time.perf_counter() - t0)
+    return _rates(n, t0, c0)
 
 
-def time_raw(model, actions: np.ndarray, nsub: int) -> float:
+def time_raw(model, actions: np.ndarray, nsub: int) -> tuple[float, float]:
     d = mujoco.MjData(model)
     ctrl = d.ctrl
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for a in actions:
         ctrl[:] = a
         mujoco.mj_step(model, d, nsub)
-    return len(actions) / (time.perf_counter() - t0)
+    return _rates(len(actions), t0, c0)
 
 
 def yaw_servo(integrator: str, ctrls=(0.1, 0.3, 0.6, 1.0), steps: int = 1000, settle: int = 200) -> dict:
@@ -94,7 +101,7 @@ def yaw_servo(integrator: str, ctrls=(0.1, 0.3, 0.6, 1.0), steps: int = 1000, se
         d.ctrl[:] = a
         mujoco.mj_step(m, d, 10)
         xy[i] = d.qpos[:2]
-    return {"yaw_rate_rad_s": out, "raw_steps_per_s": round(time_raw(m, acts, 10)), "_xy": xy}
+    return {"yaw_rate_rad_s": out, "raw_steps_per_cpu_s": round(time_raw(m, acts, 10)[1]), "_xy": xy}
 
 
 def main(argv=None) -> dict:
@@ -106,13 +113,15 @@ def main(argv=None) -> dict:
 
     env = E.make_env(args.env, layout_seed=0)
     acts = np.random.default_rng(0).uniform(-1, 1, (args.steps, 2)).astype(np.float32)
-    env_rates, raw_rates = [], []
+    env_r, raw_r = [], []
     time_env(env, acts[:2000])  # warm-up
     for r in range(args.rounds):
-        env_rates.append(time_env(env, acts, seed=r))
-        raw_rates.append(time_raw(env.model, acts, env.config.physics_substeps))
-    env_med, raw_med = float(np.median(env_rates)), float(np.median(raw_rates))
-    ratio = float(np.median(np.array(env_rates) / np.array(raw_rates)))
+        env_r.append(time_env(env, acts, seed=r))
+        raw_r.append(time_raw(env.model, acts, env.config.physics_substeps))
+    env_r, raw_r = np.array(env_r), np.array(raw_r)  # (rounds, [wall, cpu])
+    med = lambda x: float(np.median(x))  # noqa: E731
+    env_cpu, raw_cpu, ratio_cpu = med(env_r[:, 1]), med(raw_r[:, 1]), med(env_r[:, 1] / raw_r[:, 1])
+    env_wall, raw_wall, ratio_wall = med(env_r[:, 0]), med(raw_r[:, 0]), med(env_r[:, 0] / raw_r[:, 0])
     wrapped = gym.make(E.ENV_IDS[args.env], layout_seed=0)
     integrators = {name: yaw_servo(name) for name in ("euler", "implicitfast")}
     gap = np.linalg.norm(integrators["euler"].pop("_xy") - integrators["implicitfast"].pop("_xy"), axis=1)
@@ -120,16 +129,20 @@ def main(argv=None) -> dict:
                                                    "after_1000": round(float(gap[999]), 4)}
     result = {
         "env": args.env,
-        "env_steps_per_s": round(env_med),
-        "raw_ceiling_steps_per_s": round(raw_med),
-        "ratio": round(ratio, 3),
-        "meets_targets": bool(env_med >= 10_000 and ratio >= 0.5),
-        "env_rounds": [round(x) for x in env_rates],
-        "raw_rounds": [round(x) for x in raw_rates],
-        "ratio_rounds": [round(a / b, 3) for a, b in zip(env_rates, raw_rates)],
-        "gym_make_wrapped_steps_per_s": round(time_env(wrapped, acts[: args.steps // 2])),
-        "env_with_action_space_sample_steps_per_s": round(time_env_sampled(env, args.steps // 2)),
+        "basis": "steps per CPU second of this process (time.process_time); the machine is shared, see *_wall",
+        "env_steps_per_s": round(env_cpu),
+        "raw_ceiling_steps_per_s": round(raw_cpu),
+        "ratio": round(ratio_cpu, 3),
+        "meets_targets": bool(env_cpu >= 10_000 and ratio_cpu >= 0.5),
+        "env_steps_per_s_wall": round(env_wall),
+        "raw_ceiling_steps_per_s_wall": round(raw_wall),
+        "ratio_wall": round(ratio_wall, 3),
+        "ratio_rounds": [round(a / b, 3) for a, b in zip(env_r[:, 1], raw_r[:, 1])],
+        "ratio_rounds_wall": [round(a / b, 3) for a, b in zip(env_r[:, 0], raw_r[:, 0])],
+        "gym_make_wrapped_steps_per_s": round(time_env(wrapped, acts[: args.steps // 2])[1]),
+        "env_with_action_space_sample_steps_per_s": round(time_env_sampled(env, args.steps // 2)[1]),
         "steps_per_round": args.steps,
+        "rounds": args.rounds,
         "actions": "pre-drawn uniform(-1, 1) float32, resets every 1000 steps",
         "integrator": env.config.integrator,
         "integrators": integrators,
