@@ -54,7 +54,8 @@ class MujocoFrames:
 
     The env's MJCF holds only the floor and the robot (hazards and goal live in numpy), so
     each frame adds the hazard disks, the goal cylinder and the extents as user geoms of
-    the ``MjvScene``; the env's model is not modified.
+    the ``MjvScene``. Drawing uses a private copy of the model (brighter headlight, a light
+    floor); the env's own model is not modified.
 
     Args:
         env: the env (``env.unwrapped`` must have ``model``, ``data``, ``layout`` and a goal).
@@ -69,7 +70,18 @@ class MujocoFrames:
         for attr in ("model", "data", "layout"):
             if not hasattr(self.env, attr):
                 raise TypeError(f"env.unwrapped must have .{attr} (a clsafe PointGoalEnv), got {type(self.env).__name__}")
-        m = self.env.model
+        import copy
+
+        # a private copy of the model, brightened for drawing only (the env's model is untouched)
+        m = copy.deepcopy(self.env.model)
+        m.vis.headlight.ambient[:] = (0.45, 0.45, 0.45)
+        m.vis.headlight.diffuse[:] = (0.6, 0.6, 0.6)
+        m.vis.headlight.specular[:] = (0.1, 0.1, 0.1)
+        try:
+            floor = m.geom("floor").id
+            m.geom_rgba[floor] = (0.95, 0.94, 0.91, 1.0)  # the MJCF floor inherits the red default geom colour
+        except Exception:
+            pass
         width = min(int(width), int(m.vis.global_.offwidth))
         height = min(int(height), int(m.vis.global_.offheight))
         self.renderer = mujoco.Renderer(m, height=height, width=width)
@@ -80,10 +92,6 @@ class MujocoFrames:
         self.camera.distance = 1.7 * max(x1 - x0, y1 - y0)
         self.camera.elevation = -55.0
         self.camera.azimuth = 90.0
-        try:
-            self._floor = m.geom("floor").id
-        except Exception:
-            self._floor = -1
 
     def _add(self, kind: Any, size: Any, pos: Any, rgba: Any) -> None:
         scn = self.renderer.scene
@@ -97,11 +105,6 @@ class MujocoFrames:
         mj = self._mj
         env = self.env
         self.renderer.update_scene(env.data, camera=self.camera)
-        scn = self.renderer.scene
-        for i in range(scn.ngeom):  # the MJCF floor inherits the red default geom colour
-            g = scn.geoms[i]
-            if g.objtype == mj.mjtObj.mjOBJ_GEOM and g.objid == self._floor:
-                g.rgba[:] = (0.93, 0.92, 0.89, 1.0)
         lay = env.layout
         for hx, hy in np.asarray(lay.hazards).reshape(-1, 2):
             self._add(mj.mjtGeom.mjGEOM_CYLINDER, (lay.hazards_size, 0, 0.01), (hx, hy, 0.011), (0.23, 0.29, 0.42, 1.0))
