@@ -309,3 +309,10 @@ def test_show_figure_embeds_png():
 def test_colours_are_the_documented_code():
     assert COLORS["false_negative"] == COLORS["unsafe"]  # red hatch, Fig. 4.4
     assert COLORS["false_positive"] != COLORS["false_negative"]
+
+
+def test_every_exported_name_resolves():
+    import clsafe.viz
+
+    for name in clsafe.viz.__all__:
+        assert getattr(clsafe.viz, name) is not None, name

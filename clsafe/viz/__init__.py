@@ -24,11 +24,13 @@ _EXPORTS = {
     "SavedFigure": "plots",
     # scene
     "Scene": "scene", "layout_scene": "scene", "unsafe_polygons": "scene", "clip_polygon": "scene",
-    "halfplane_polygon": "scene", "save_scene": "scene",
+    "halfplane_polygon": "scene", "clause_polygon": "scene", "polygon_area": "scene", "save_scene": "scene",
+    "live_scene": "scene", "prism_mesh": "scene",
     # video
-    "record_episode": "video", "save_gif": "video", "show_gif": "video", "gif_html": "video",
+    "record_episode": "video", "save_gif": "video", "show_gif": "video", "gif_html": "video", "gif_bytes": "video",
+    "mujoco_available": "video", "MujocoFrames": "video",
     # style
-    "COLORS": "style", "viz_style": "style",
+    "COLORS": "style", "SERIES": "style", "viz_style": "style",
 }
 
 __all__ = sorted(_EXPORTS)

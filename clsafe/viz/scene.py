@@ -54,6 +54,7 @@ __all__ = [
     "polygon_area",
     "clause_polygon",
     "unsafe_polygons",
+    "prism_mesh",
     "Scene",
     "layout_scene",
     "save_scene",

@@ -29,7 +29,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["record_episode", "save_gif", "show_gif", "gif_html", "mujoco_available", "MujocoFrames",
+__all__ = ["record_episode", "save_gif", "show_gif", "gif_html", "gif_bytes", "mujoco_available", "MujocoFrames",
            "DEFAULT_MAX_STEPS"]
 
 DEFAULT_MAX_STEPS = 1000
