@@ -116,14 +116,17 @@ def test_plot_samples_deterministic_and_dataset_like():
     b = np.asarray(_gid(plots.plot_samples(LAYOUT, pts, sizes=[40], seed=3), "samples")[0].get_offsets())
     np.testing.assert_array_equal(a, b)
 
-    class Dataset:  # the TrajectoryDataset protocol: sample(S, seed) -> (S, 2)
-        def sample(self, S, seed=0):
-            return LAYOUT.sample_safe(S, seed)
+    from clsafe.trajectories import TrajectoryDataset
 
-    fig = plots.plot_samples(LAYOUT, Dataset(), sizes=[30, 60])
+    pos = LAYOUT.sample_safe(600, 5)
+    ds = TrajectoryDataset(pos, np.repeat(np.arange(6), 100), np.tile(np.arange(1, 101), 6),
+                           {"extents": list(LAYOUT.extents), "record_every": 1})
+    fig = plots.plot_samples(LAYOUT, ds, sizes=[30, 60], seed=2)
     assert [len(c.get_offsets()) for c in _gid(fig, "samples")] == [30, 60]
+    X, _ = ds.sample(60, seed=2)  # the panel shows the training set X of (X, V)
+    np.testing.assert_allclose(np.asarray(_gid(fig, "samples")[1].get_offsets()), X)
     with pytest.raises(ValueError, match="sizes is required"):
-        plots.plot_samples(LAYOUT, Dataset())
+        plots.plot_samples(LAYOUT, ds)
 
 
 def test_error_areas_match_geometry():

@@ -253,7 +253,13 @@ def _sample_sets(points: Any, sizes: Sequence[int] | None, seed: int) -> list[tu
     if hasattr(points, "sample") and not isinstance(points, np.ndarray):
         if not sizes:
             raise ValueError("sizes is required when points is a dataset: pass e.g. sizes=[100, 500, 1000]")
-        return [(f"S = {int(S)}", _points(points.sample(int(S), seed=seed), "dataset.sample()")) for S in sizes]
+        out = []
+        for S in sizes:
+            drawn = points.sample(int(S), seed=seed)
+            if isinstance(drawn, tuple):  # TrajectoryDataset.sample returns (X, V): show the training set X
+                drawn = drawn[0]
+            out.append((f"S = {int(S)}", _points(drawn, "dataset.sample()")))
+        return out
     if isinstance(points, (list, tuple)) and points and not np.isscalar(points[0]) and np.ndim(points[0]) == 2:
         sets = [_points(p) for p in points]
         return [(f"S = {len(p)}", p) for p in sets]
@@ -278,7 +284,8 @@ def plot_samples(layout: Any, points: Any, ax: Any = None, *, sizes: Sequence[in
     Args:
         layout: the true layout (hazards drawn underneath).
         points: an ``(N, 2)`` array, a list of arrays (one panel each) or a dataset with
-            ``sample(S, seed)`` (e.g. :class:`clsafe.trajectories.TrajectoryDataset`).
+            ``sample(S, seed)`` (e.g. :class:`clsafe.trajectories.TrajectoryDataset`, whose
+            ``(X, V)`` result is shown as its training set ``X``).
         sizes: sample sizes ``S``; with an array, each panel shows ``S`` points drawn
             without replacement (``seed``); with a dataset, ``dataset.sample(S, seed)``.
         ax: axes for a single panel (only when there is one set of points).
