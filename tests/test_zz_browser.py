@@ -172,7 +172,6 @@ def check_scenes(drv, shots: Path, stem: str, min_detail: float | None = BLANK_T
             canvas = _wait(lambda: drv.find_elements(By.TAG_NAME, "canvas"), wait, f"the canvas of scene {i} in {stem}")[0]
             size = drv.execute_script("return [arguments[0].width, arguments[0].height];", canvas)
             assert size[0] > 0 and size[1] > 0, f"scene {i} of {stem}: canvas has size {size}"
-            assert not severe_errors(drv), f"scene {i} of {stem}: JavaScript errors inside the scene"
             # meshcat's "Open Controls" panel floats over the canvas: hide it so only the drawing is measured
             drv.execute_script("document.querySelectorAll('.dg').forEach(e => e.style.visibility = 'hidden');")
             best, png = 0.0, b""
@@ -289,6 +288,22 @@ def check_page_allowing_blank(drv, url: str, shots: Path) -> dict:
     assert not external, f"the test page loads {external}"
     assert not severe_errors(drv)
     return {"images": len(imgs), "scenes": details}
+
+
+def test_the_page_checks_can_fail(driver, tmp_path):
+    """The checks catch a JavaScript error inside a scene-like iframe, a broken image and a network asset."""
+    (tmp_path / "js.html").write_text('<html><body><iframe srcdoc="&lt;script&gt;notDefined()&lt;/script&gt;">'
+                                      "</iframe></body></html>")
+    (tmp_path / "img.html").write_text('<html><body><img src="missing.png" alt="x"></body></html>')
+    (tmp_path / "cdn.html").write_text('<html><body><link rel="stylesheet" href="https://example.invalid/a.css">'
+                                       "</body></html>")
+    with serve(tmp_path) as base:
+        with pytest.raises(AssertionError, match="notDefined"):
+            check_page(driver, f"{base}/js.html", tmp_path / "shots", "js")
+        with pytest.raises(AssertionError, match="did not load"):
+            check_page(driver, f"{base}/img.html", tmp_path / "shots", "img")
+        with pytest.raises(AssertionError, match="not readable offline"):
+            check_page(driver, f"{base}/cdn.html", tmp_path / "shots", "cdn")
 
 
 # ---------------------------------------------------------------------------- the built smoke book
