@@ -270,7 +270,8 @@ class ConstrainedOnPolicyMixin:
             self.logger.record("rollout/ep_cost_mean", safe_mean([e.get("c", np.nan) for e in self.ep_info_buffer]))
 
     # ------------------------------------------------------------------ training
-    def _cost_critic_passes(self) -> int:
+    def _cost_critic_passes(self, updates_done: int) -> int:
+        """Passes over the buffer for the cost critic, given the parent's ``_n_updates`` increase."""
         raise NotImplementedError
 
     def _cost_critic_max_grad_norm(self) -> float:
@@ -278,11 +279,13 @@ class ConstrainedOnPolicyMixin:
 
     def train(self) -> None:
         """The parent's policy/critic update on the combined advantage, then the cost critic."""
+        n_updates = self._n_updates
         super().train()  # type: ignore[misc]
         self.policy.set_training_mode(True)
         losses = []
         max_norm = self._cost_critic_max_grad_norm()
-        for _ in range(self._cost_critic_passes()):
+        passes = self._cost_critic_passes(self._n_updates - n_updates)
+        for _ in range(passes):
             for data in self.rollout_buffer.get(self.batch_size):
                 pred = self.policy.predict_cost_values(data.observations).flatten()
                 loss = F.mse_loss(data.cost_returns, pred)
@@ -293,6 +296,7 @@ class ConstrainedOnPolicyMixin:
                 self.policy.optimizer.step()
                 losses.append(loss.item())
         self.logger.record("train/cost_value_loss", float(np.mean(losses)) if losses else float("nan"))
+        self.logger.record("train/cost_critic_passes", passes)
         self.logger.record(
             "train/cost_explained_variance",
             float(explained_variance(self.rollout_buffer.cost_values.flatten(), self.rollout_buffer.cost_returns.flatten())),

@@ -44,9 +44,9 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
             ``pid_kwargs`` go to :class:`~clsafe.agents.lagrange.PIDLagrangian`.
         normalize_advantage: normalise ``A_r`` over the full batch (``A_c`` is only centred),
             as safety-starter-agents' ``CPOBuffer.get``.
-        The cost critic is trained after each update for ``n_epochs`` passes of
-        ``batch_size`` minibatches with the policy's optimizer (its learning rate) and
-        ``max_grad_norm``.
+        The cost critic is trained after each update on ``batch_size`` minibatches with the
+        policy's optimizer (its learning rate) and ``max_grad_norm``, for as many passes as
+        SB3's PPO gave the reward critic (``n_epochs`` unless ``target_kl`` stopped it early).
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": CostActorCriticPolicy}
@@ -125,8 +125,10 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         if _init_setup_model:
             self._setup_model()
 
-    def _cost_critic_passes(self) -> int:
-        return self.n_epochs
+    def _cost_critic_passes(self, updates_done: int) -> int:
+        # as many passes as SB3 gave the reward critic: PPO.train counts one update per
+        # epoch and stops both actor and critic when the KL exceeds 1.5 * target_kl
+        return max(1, min(int(updates_done), self.n_epochs))
 
     def _cost_critic_max_grad_norm(self) -> float:
         return float(self.max_grad_norm)

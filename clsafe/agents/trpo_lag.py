@@ -112,7 +112,7 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
         if _init_setup_model:
             self._setup_model()
 
-    def _cost_critic_passes(self) -> int:
+    def _cost_critic_passes(self, updates_done: int) -> int:
         return self.n_critic_updates
 
     def learn(self, total_timesteps: int, callback=None, log_interval: int = 1, tb_log_name: str = "TRPOLagrangian",
