@@ -178,7 +178,6 @@ class ArtifactStore:
         final = self.path(kind, config)
         reason = "rebuild requested" if rebuild else self._stale_reason(kind, config)
         if reason is None:
-            self._say(f"[artifacts] reuse {kind}/{final.name}")
             return final
         if reason != "missing":
             self._say(f"[artifacts] rebuild {kind}/{final.name}: {reason}")

@@ -323,10 +323,32 @@ def _write_atomic(path: Path, text: str) -> None:
     atomic_write_text(path, text)
 
 
+MATHJAX_DIR = "mathjax"
+MATHJAX_URL = f"{MATHJAX_DIR}/MathJax.js?config=TeX-AMS-MML_HTMLorMML-full,Safe"
+
+
+def install_mathjax(out_dir: Path) -> Path:
+    """Copy MathJax 2.7 (from the ``jupyter-server-mathjax`` wheel) next to the pages, so equations render offline."""
+    import shutil
+
+    import jupyter_server_mathjax
+
+    src = Path(jupyter_server_mathjax.__file__).parent / "static"
+    dst = out_dir / MATHJAX_DIR
+    if not (dst / "MathJax.js").exists():
+        tmp = out_dir / f".{MATHJAX_DIR}-{os.getpid()}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.copytree(src, tmp)
+        shutil.rmtree(dst, ignore_errors=True)
+        os.rename(tmp, dst)
+    return dst
+
+
 def _to_html(nb, book: Book, chapter: Chapter) -> str:
+    """nbconvert's lab template with every asset local: MathJax from ``mathjax/``, no require.js (no widgets here)."""
     from nbconvert import HTMLExporter
 
-    exporter = HTMLExporter(template_name="lab")
+    exporter = HTMLExporter(template_name="lab", mathjax_url=MATHJAX_URL, require_js_url="")
     body, _ = exporter.from_notebook_node(nb, resources={"metadata": {"name": f"{book.title}: {chapter.stem}"}})
     nav = f'<nav style="padding:8px 16px;font-family:sans-serif"><a href="index.html">&larr; {html.escape(book.title)}</a></nav>'
     return _inject_after_body(body, nav) if "<body" in body else nav + body
@@ -391,12 +413,17 @@ def run_book(profile_name: str | None = None, chapters: Sequence[str] | None = N
     selected = book.select(chapters)
     out_dir = Path(build) if build is not None else book.root / "build" / prof.name
     out_dir.mkdir(parents=True, exist_ok=True)
+    install_mathjax(out_dir)
     # the kernels inherit these: the chapters see the same profile, root and build folder
     os.environ[PROFILE_ENV] = prof.name
     os.environ[ROOT_ENV] = str(book.root)
     os.environ[BUILD_ENV] = str(out_dir)
     os.environ["PYTHONPATH"] = os.pathsep.join([str(book.root), *filter(None, [os.environ.get("PYTHONPATH")])])
     os.environ.setdefault("MPLBACKEND", "Agg")
+    # tqdm.auto falls back to text bars without ipywidgets; its warning about that is noise in the book
+    os.environ.setdefault("PYTHONWARNINGS", "ignore:IProgress not found")
+    # MuJoCo's offscreen renderer for the episode videos where EGL exists; clsafe.viz falls back to top-down
+    os.environ.setdefault("MUJOCO_GL", "egl")
     scale = float(prof.get("timeout_scale", 1.0))
     results: dict[str, ChapterResult] = {}
     t_all = time.perf_counter()

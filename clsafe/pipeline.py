@@ -33,7 +33,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from clsafe.artifacts import atomic_write_json, config_hash
+from clsafe.artifacts import atomic_write_json, atomic_write_text, config_hash
 
 __all__ = [
     "AgentRun",
@@ -43,6 +43,7 @@ __all__ = [
     "test_agent",
     "trajectories",
     "learn_formula_for",
+    "learn_whole_area",
     "seed_everything",
     "TEST_SEED_OFFSET",
 ]
@@ -316,22 +317,88 @@ def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: s
         pts = X
         if pts is None:
             ncell = _n_subareas(layout.extents, knobs["subarea_dimension"])
-            pts = layout.sample_safe(knobs["samples_per_area"] * ncell * 2, rng=seed)
+            pts = layout.sample_safe(knobs["samples_per_area"] * ncell * 3, rng=seed)  # S_j + V_j = 3 S_j per area
         t0 = time.perf_counter()
+        details: list = []
         f = learn_support_in_subareas(
             pts, layout.extents, dimension=knobs["subarea_dimension"], samples_per_area=knobs["samples_per_area"],
             seed=int(seed), workers=int(prof["support_workers"]), hops=int(knobs["support_hops"]),
-            timeout=float(knobs["support_timeout"]), backend=knobs["backend"], progress=progress,
+            timeout=float(knobs["support_timeout"]), backend=knobs["backend"], progress=progress, details=details,
         )
         wall = time.perf_counter() - t0
         f.save(out / "formula.json")
-        (out / "formula.smt2").write_text(f.to_smtlib())
+        atomic_write_text(out / "formula.smt2", f.to_smtlib())
         sc = score(f, layout, n=int(knobs["score_n"]), seed=0)
-        atomic_write_json(out / "info.json", {"score": sc, "wall_seconds": wall, "n_points": int(len(pts))})
+        atomic_write_json(out / "info.json", {"score": sc, "wall_seconds": wall, "n_points": int(len(pts)),
+                                              "areas": _jsonable_details(details)})
 
     path = _store(prof).get_or_build("formula", config, build)
     info = json.loads((path / "info.json").read_text())
     return Formula.load(path / "formula.json"), dict(info, hash=path.name)
+
+
+def _jsonable_details(details: list) -> list:
+    import json as _json
+
+    return _json.loads(_json.dumps(details, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
+
+
+def learn_whole_area(prof: Mapping[str, Any], env: str, seed: int, S: int, *, regime: str = "trajectories",
+                     progress: bool = True) -> tuple[Any, dict]:
+    """The original procedure on the whole area (§4.2.2-4.2.3, Alg. 1-3, Table 5.3) with the thesis's parameters.
+
+    ``S`` training and ``V = 2S`` validation points from the clean trajectories (or, with
+    ``regime="uniform"``, from the true safe region as in Fig. 5.5); ``mu0 = 1.5``,
+    ``mult = 2``, ``alpha = 0.2``, ``nb = 1`` (§5.2); the profile's hops and per-hop timeout.
+    Returns ``(formula or None, info)``: every candidate's theta and validation score,
+    the chosen one's ground-truth scores (Eq. 5.1) and the wall time.
+    """
+    from clsafe.envs import make_layout
+    from clsafe.support import Formula, learn_supports_adaptive, score, validate
+
+    layout = make_layout(env, seed)
+    if regime == "trajectories":
+        ds = trajectories(prof, env, seed)
+        src = {"trajectories": config_hash(ds.metadata)}
+    elif regime == "uniform":
+        ds, src = None, {"uniform_safe": True}
+    else:
+        raise ValueError(f"regime must be 'trajectories' or 'uniform', got {regime!r}")
+    knobs = {k: prof[k] for k in ("support_hops", "support_timeout", "backend", "score_n")}
+    config = {"stage": "whole_area", "env": env, "layout_seed": int(seed), "S": int(S), "mu0": 1.5, "mult": 2.0,
+              "tolerance": 0.2, "nb": 1.0, **src, **knobs}
+
+    def build(out: Path) -> None:
+        import time
+
+        if ds is not None:
+            X, V = ds.sample(int(S), seed=int(seed))
+        else:
+            pts = layout.sample_safe(3 * int(S), rng=int(seed))
+            X, V = pts[: int(S)], pts[int(S):]
+        t0 = time.perf_counter()
+        history: list = []
+        cands = learn_supports_adaptive(X, layout.extents, mu0=1.5, mult=2.0, timeout=float(knobs["support_timeout"]),
+                                        hops=int(knobs["support_hops"]), tolerance=0.2, nb=1.0,
+                                        backend=knobs["backend"], seed=int(seed), progress=progress, history=history)
+        best, theta, scores = validate(cands, V, layout.extents, seed=int(seed)) if cands else (None, None, [])
+        wall = time.perf_counter() - t0
+        _save_npz(out / "samples.npz", X=X, V=V)
+        info = {"S": int(S), "V": int(len(V)), "wall_seconds": wall, "n_candidates": len(cands),
+                "thetas": [list(map(float, np.atleast_1d(t))) for _, t in cands], "validation": _jsonable_details(scores),
+                "hops": _jsonable_details(history), "theta": None if theta is None else list(map(float, np.atleast_1d(theta)))}
+        if best is not None:
+            best.save(out / "formula.json")
+            atomic_write_text(out / "formula.smt2", best.to_smtlib())
+            info["score"] = score(best, layout, n=int(knobs["score_n"]), seed=0)
+        atomic_write_json(out / "info.json", info)
+
+    path = _store(prof).get_or_build("whole_area", config, build)
+    info = json.loads((path / "info.json").read_text())
+    with np.load(path / "samples.npz") as z:
+        info["X"], info["Vpts"] = z["X"], z["V"]
+    f = Formula.load(path / "formula.json") if (path / "formula.json").exists() else None
+    return f, dict(info, hash=path.name)
 
 
 def _n_subareas(extents, dimension: float) -> int:
