@@ -7,8 +7,9 @@ alternating the order over ``--repeats`` rounds, and prints one JSON object:
 * ``train_steps_per_s_without`` / ``train_steps_per_s_with``: median env steps per
   second of ``PPO.learn`` (DummyVecEnv, ``--n-envs`` envs), and their ``ratio``;
   ``ratio_best`` compares the fastest run of each arm (timeit's rule: on a shared
-  machine the fastest run is the least disturbed one), and ``meets_target`` is
-  ``ratio_best >= 0.95``;
+  machine the fastest run is the least disturbed one); ``ratio_cpu`` compares the
+  median steps per second of *process CPU time*, which other processes on a
+  shared machine disturb least, and ``meets_target`` is ``ratio_cpu >= 0.95``;
 * ``rollout_*``: the same comparison for stepping the VecEnv with random actions
   only (no learning), where the overhead is most visible;
 * ``formula_call_us``: one call of the formula itself on ``n_envs * 32`` points;
@@ -163,11 +164,11 @@ def time_training(make, n_envs, seed, formula, d_s, penalised, timesteps, n_step
 
     venv = make_venv(make, n_envs, seed, formula, d_s, penalised)
     model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=64, seed=seed, device="cpu", verbose=0)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=timesteps)
-    dt = time.perf_counter() - t0
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
     venv.close()
-    return model.num_timesteps / dt
+    return model.num_timesteps / dt, model.num_timesteps / dc
 
 
 def time_rollout(make, n_envs, seed, formula, d_s, penalised, steps):
@@ -175,12 +176,12 @@ def time_rollout(make, n_envs, seed, formula, d_s, penalised, steps):
     venv.reset()
     rng = np.random.default_rng(seed)
     actions = rng.uniform(-1, 1, size=(steps, n_envs, 2)).astype(np.float32)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for a in actions:
         venv.step(a)
-    dt = time.perf_counter() - t0
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
     venv.close()
-    return steps * n_envs / dt
+    return steps * n_envs / dt, steps * n_envs / dc
 
 
 def time_call(f, pts, reps=2000):
@@ -225,10 +226,15 @@ def main(argv=None) -> dict:
         for pen in order:
             train[pen].append(time_training(make, args.n_envs, args.seed, formula, args.d_s, pen,
                                             args.timesteps, args.n_steps))
-    med = {k: statistics.median(v) for k, v in train.items()}
-    rmed = {k: statistics.median(v) for k, v in roll.items()}
-    best = {k: max(v) for k, v in train.items()}  # timeit's rule: the fastest run is the least disturbed
-    rbest = {k: max(v) for k, v in roll.items()}
+    wall = {k: [w for w, _ in v] for k, v in train.items()}
+    cpu = {k: [c for _, c in v] for k, v in train.items()}
+    rwall = {k: [w for w, _ in v] for k, v in roll.items()}
+    rcpu = {k: [c for _, c in v] for k, v in roll.items()}
+    med = {k: statistics.median(v) for k, v in wall.items()}
+    rmed = {k: statistics.median(v) for k, v in rwall.items()}
+    best = {k: max(v) for k, v in wall.items()}  # timeit's rule: the fastest run is the least disturbed
+    cmed = {k: statistics.median(v) for k, v in cpu.items()}
+    rcmed = {k: statistics.median(v) for k, v in rcpu.items()}
     out = {
         "benchmark": "penalty_overhead",
         "env": env_source,
@@ -242,19 +248,23 @@ def main(argv=None) -> dict:
         "train_steps_per_s_with": round(med[True], 1),
         "ratio": round(med[True] / med[False], 4),
         "ratio_best": round(best[True] / best[False], 4),
+        "train_cpu_steps_per_s_without": round(cmed[False], 1),
+        "train_cpu_steps_per_s_with": round(cmed[True], 1),
+        "ratio_cpu": round(cmed[True] / cmed[False], 4),
         "target_ratio": 0.95,
-        "meets_target": bool(best[True] / best[False] >= 0.95),
+        "meets_target": bool(cmed[True] / cmed[False] >= 0.95),
         "rollout_steps_per_s_without": round(rmed[False], 1),
         "rollout_steps_per_s_with": round(rmed[True], 1),
         "rollout_ratio": round(rmed[True] / rmed[False], 4),
-        "rollout_ratio_best": round(rbest[True] / rbest[False], 4),
+        "rollout_ratio_cpu": round(rcmed[True] / rcmed[False], 4),
         "penalty_compiled_formula": scorer.compiled,
         "formula_call_us": round(time_call(formula, pts), 2),
         "stacked_call_us": round(time_call(stacked, pts), 2),
         "scorer_step_us": round(time_call(scorer.unsafe_counts, xy), 2),
         "stacked_agrees_with_formula": agree,
-        "raw": {"train_without": train[False], "train_with": train[True],
-                "rollout_without": roll[False], "rollout_with": roll[True]},
+        "raw": {"train_wall_without": wall[False], "train_wall_with": wall[True],
+                "train_cpu_without": cpu[False], "train_cpu_with": cpu[True],
+                "rollout_wall_without": rwall[False], "rollout_wall_with": rwall[True]},
         "note": "measured on a shared, contended CPU; compare only within one run",
     }
     print(json.dumps(out, indent=1))

@@ -116,3 +116,58 @@ def test_real_formula_compiles_and_wrapper_paths_agree():
     counts = fast.unsafe_counts(xy)
     np.testing.assert_array_equal(counts, slow.unsafe_counts(xy))
     assert 0 < np.count_nonzero(counts) < len(xy)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_neighbourhood_evaluator_matches_the_formula_on_the_points(seed):
+    from clsafe.penalty import neighbourhood, neighbourhood_offsets
+
+    rng = np.random.default_rng(100 + seed)
+    f = random_formula(rng, n_parts=5)
+    c = compile_formula(f)
+    d_s = float(rng.uniform(0.01, 0.3))
+    around = c.around(neighbourhood_offsets(d_s))
+    for b in (1, 3, 64):
+        xy = rng.uniform(-2.5, 2.5, size=(b, 2))
+        expected = f(neighbourhood(xy, d_s).reshape(-1, 2))
+        np.testing.assert_array_equal(around(xy), expected)
+    fast, slow = NeighbourhoodScorer(f, d_s), NeighbourhoodScorer(f, d_s, compile=False)
+    xy = rng.uniform(-2.5, 2.5, size=(500, 2))
+    np.testing.assert_array_equal(fast.unsafe_counts(xy), slow.unsafe_counts(xy))
+
+
+def grid_formula(rng, n=4, extent=2.5):
+    """Sub-area formula on an n x n grid (Algorithm 4's shape): each area excludes random squares."""
+    w = 2 * extent / n
+    parts = []
+    for i in range(n):
+        for j in range(n):
+            area = (-extent + i * w, -extent + j * w, -extent + (i + 1) * w, -extent + (j + 1) * w)
+            rows, clauses = [], []
+            for _ in range(int(rng.integers(0, 4))):
+                cx, cy = rng.uniform(area[0], area[2]), rng.uniform(area[1], area[3])
+                s = rng.uniform(0.05, 0.4)
+                base = len(rows)
+                rows += [(1, 0, cx - s), (-1, 0, -(cx + s)), (0, 1, cy - s), (0, -1, -(cy + s))]
+                clauses.append(tuple(range(base, base + 4)))
+            parts.append(FakePart(area, np.array(rows, dtype=float).reshape(-1, 3), tuple(clauses)))
+    return FakeFormula(parts)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_pruned_neighbourhood_evaluation_is_exact_on_a_grid_formula(seed):
+    from clsafe.penalty import neighbourhood, neighbourhood_offsets
+
+    rng = np.random.default_rng(200 + seed)
+    f = grid_formula(rng)
+    d_s = float(rng.uniform(0.005, 0.2))
+    around = compile_formula(f).around(neighbourhood_offsets(d_s))
+    # robots anywhere, including outside every area and right on the area borders
+    borders = np.array([[x, y] for x in np.linspace(-2.5, 2.5, 5) for y in rng.uniform(-3, 3, size=4)])
+    for xy in [rng.uniform(-3.2, 3.2, size=(300, 2)), borders, borders[:, ::-1]]:
+        for row in xy:  # one robot per call: the book's n_envs = 1
+            np.testing.assert_array_equal(around(row[None]), f(neighbourhood(row, d_s)))
+        for b in (2, 7):  # several robots, one call
+            batch = xy[:b]
+            np.testing.assert_array_equal(around(batch), f(neighbourhood(batch, d_s).reshape(-1, 2)))
+    assert len(around._dense) > 1  # it pruned: different cells use different part lists

@@ -2,30 +2,42 @@
 
 The thesis credits its 10-15% training overhead to "an evaluation in batch of the
 neighborhood datapoints" (§5.3). With only ``num_envs * 32`` points per step, the
-cost of a formula call is the number of numpy operations, not the arithmetic:
-evaluating ``OR_j (in area_j AND CNF_j)`` part by part and clause by clause takes
-hundreds of operations for a 16-area Env-3 formula. :class:`CompiledFormula`
-evaluates the same formula in about ten, whatever its size:
+cost of a formula call is the number of numpy operations, not the arithmetic --
+and inside a training loop, between torch and mujoco, every small numpy call costs
+several times what it costs in a micro-benchmark (cold caches; measured by
+``benchmarks/penalty_overhead.py``). Evaluating ``OR_j (in area_j AND CNF_j)``
+part by part and clause by clause takes hundreds of calls for a 16-area Env-3
+formula; :class:`CompiledFormula` needs five, whatever the formula's size:
 
 1. every literal of every clause of every part is one row ``(a_x, a_y, b)`` of a
-   stacked array laid out ``(W, K, M)`` -- literal slot, clause slot, part -- with
-   clauses padded to the widest one by an always-False literal ``0 <= -1`` and
-   parts padded to the most clauses by an always-True clause ``0 <= 1``;
+   stacked array laid out ``(W, K, M)`` -- literal slot, clause slot, part. A
+   part's closed area box is four more one-literal clauses (``-x <= -x_min``,
+   ``x <= x_max``, ``-y <= -y_min``, ``y <= y_max``); clauses are padded to the
+   widest one by the never-true literal ``0 <= -1``, parts to the most clauses by
+   the always-true clause ``0 <= 1``;
 2. one ``(W*K*M, 2) @ (2, N)`` product and one comparison give all literals;
-3. OR over the leading ``W`` axis gives the clauses, AND over ``K`` the CNFs,
-   the area boxes (closed, as :meth:`clsafe.support.formula.Part.in_area`) mask
-   them, and OR over ``M`` gives chi-hat.
+3. OR over the leading ``W`` axis gives the clauses, AND over ``K`` the parts
+   (CNF and area), OR over ``M`` gives chi-hat. Reductions over leading axes are
+   vectorised elementwise operations, not slow reductions over short trailing axes.
 
-Reductions run over leading axes, so each is a handful of vectorised elementwise
-operations rather than a slow reduction over a short trailing axis.
+For the neighbourhood, :meth:`CompiledFormula.around` goes two steps further.
+``a . (xy + o) <= b`` is ``a . o <= b - a . xy``, and the ``a . o`` of the 32
+fixed offsets are computed once, so a step needs one ``(R, 2) @ (2, B)`` product
+for the B robots and one broadcast comparison, with no neighbourhood points
+built. And only the parts whose area can reach the robots are evaluated (exact
+pruning on a grid, :class:`NeighbourhoodEvaluator`), so the arrays a step touches
+are those of one or a few areas, not of all 16: in a training loop every
+kilobyte a step touches evicts torch's and mujoco's working set, which costs
+more than the arithmetic.
 
 :func:`compile_formula` compiles anything with the structure of
 :class:`clsafe.support.Formula` (``parts``, each with ``area``, ``halfspaces`` and
 ``clauses``) and checks that the compiled evaluator agrees with the formula's own
 ``__call__`` on a fixed probe set (area corners and edges plus seeded uniform
 points) before it is used; on any disagreement it returns None and the scorer
-keeps calling the formula itself. The two compute the same dot products, so they
-can differ at most by rounding on a halfspace's boundary line.
+keeps calling the formula itself. Sums of products are grouped differently, so
+a point lying exactly on a halfspace's line may be classified differently
+(rounding); any other point gets the formula's answer.
 """
 
 from __future__ import annotations
@@ -34,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CompiledFormula", "compile_formula"]
+__all__ = ["CompiledFormula", "NeighbourhoodEvaluator", "compile_formula"]
 
 _FALSE = (0.0, 0.0, -1.0)  # 0 <= -1: a literal that never holds (pads a clause)
 _TRUE = (0.0, 0.0, 1.0)  # 0 <= 1: a literal that always holds (a padding clause)
@@ -47,47 +59,150 @@ class CompiledFormula:
 
     def __init__(self, parts: Any) -> None:
         parts = list(parts)
-        m = len(parts)
+        m = max(len(parts), 1)
         w = max([len(c) for p in parts for c in p.clauses] + [1])
-        k = max([len(p.clauses) for p in parts] + [1])
-        rows = np.empty((w, k, max(m, 1), 3), dtype=np.float64)
+        n_box = 4 if any(p.area is not None for p in parts) else 0
+        k = max([len(p.clauses) for p in parts] + [1 if n_box == 0 else 0]) + n_box
+        rows = np.empty((w, k, m, 3), dtype=np.float64)
         rows[...] = _FALSE
-        lo = np.full((max(m, 1), 2), -np.inf)
-        hi = np.full((max(m, 1), 2), np.inf)
         for j, part in enumerate(parts):
             hs = np.asarray(part.halfspaces, dtype=np.float64).reshape(-1, 3)
-            for kk in range(k):
+            for kk in range(k - n_box):
                 if kk < len(part.clauses):
                     for slot, idx in enumerate(part.clauses[kk]):
                         rows[slot, kk, j] = hs[int(idx)]
                 else:
                     rows[0, kk, j] = _TRUE
-            if part.area is not None:
-                x0, y0, x1, y1 = (float(v) for v in part.area)
-                lo[j] = (x0, y0)
-                hi[j] = (x1, y1)
-        if m == 0:  # no parts: False everywhere (an empty disjunction)
-            rows[0, :, 0] = _FALSE
+            if n_box:
+                if part.area is None:
+                    box = [_TRUE] * 4
+                else:
+                    x0, y0, x1, y1 = (float(v) for v in part.area)
+                    box = [(-1.0, 0.0, -x0), (1.0, 0.0, x1), (0.0, -1.0, -y0), (0.0, 1.0, y1)]
+                for i, row in enumerate(box):
+                    rows[0, k - n_box + i, j] = row
+        # no parts: rows stay all-False, so every clause of the one dummy part fails (empty disjunction)
+        self.parts = tuple(parts)
         flat = rows.reshape(-1, 3)
-        self.n_parts, self.width, self.n_clauses = m, w, k
-        self._a = np.ascontiguousarray(flat[:, :2])  # (W*K*M, 2)
-        self._b = np.ascontiguousarray(flat[:, 2:3])  # (W*K*M, 1)
-        self._x0, self._y0 = lo[:, 0:1].copy(), lo[:, 1:2].copy()  # (M, 1)
-        self._x1, self._y1 = hi[:, 0:1].copy(), hi[:, 1:2].copy()
+        self.n_parts, self.width, self.n_clauses = len(parts), w, k
+        self._m = m
+        self._a = np.ascontiguousarray(flat[:, :2])  # (R, 2), R = W*K*M
+        self._b = np.ascontiguousarray(flat[:, 2:3])  # (R, 1)
+
+    @property
+    def n_rows(self) -> int:
+        """R = W*K*M, the stacked literal rows."""
+        return self._a.shape[0]
+
+    def _reduce(self, lit: np.ndarray, n: int) -> np.ndarray:
+        clauses = np.logical_or.reduce(lit.reshape(self.width, self.n_clauses * self._m * n), axis=0)
+        parts = np.logical_and.reduce(clauses.reshape(self.n_clauses, self._m * n), axis=0)
+        return np.logical_or.reduce(parts.reshape(self._m, n), axis=0)
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         p = np.asarray(points, dtype=np.float64)
-        n = p.shape[0]
-        m = max(self.n_parts, 1)
-        lit = np.less_equal(self._a @ p.T, self._b).reshape(self.width, self.n_clauses * m, n)
-        clauses = np.logical_or.reduce(lit, axis=0).reshape(self.n_clauses, m, n)
-        cnf = np.logical_and.reduce(clauses, axis=0)  # (M, N)
-        x, y = p[:, 0], p[:, 1]
-        cnf &= self._x0 <= x
-        cnf &= x <= self._x1
-        cnf &= self._y0 <= y
-        cnf &= y <= self._y1
-        return np.logical_or.reduce(cnf, axis=0)
+        lit = np.less_equal(self._a @ p.T, self._b)  # (R, N)
+        return self._reduce(lit, p.shape[0])
+
+    def around(self, offsets: np.ndarray) -> "NeighbourhoodEvaluator":
+        """An evaluator of the points ``xy + offsets`` for batches of centres ``xy`` (see module docstring)."""
+        return NeighbourhoodEvaluator(self.parts, offsets)
+
+
+class _Dense:
+    """chi-hat of some parts at ``xy[i] + offsets[j]``: ``a . o <= b - a . xy`` with ``a . o`` precomputed."""
+
+    def __init__(self, parts: list, offsets: np.ndarray) -> None:
+        self.formula = CompiledFormula(parts)
+        self.n_offsets = len(offsets)
+        self._ao = np.ascontiguousarray((self.formula._a @ offsets.T)[:, None, :])  # (R, 1, O)
+        self._lit: dict[int, np.ndarray] = {}
+
+    def __call__(self, c: np.ndarray) -> np.ndarray:
+        b = c.shape[0]
+        lit = self._lit.get(b)
+        if lit is None:
+            lit = self._lit[b] = np.empty((self.formula.n_rows, b, self.n_offsets), dtype=np.bool_)
+        slack = self.formula._b - self.formula._a @ c.T  # (R, B): b - a . xy
+        np.less_equal(self._ao, slack[:, :, None], out=lit)  # (R, B, O)
+        return self.formula._reduce(lit, b * self.n_offsets)
+
+
+class NeighbourhoodEvaluator:
+    """chi-hat at ``xy[i] + offsets[j]`` for all i, j: ``(B, 2) -> (B * O,)`` bool, row ``i * O + j``.
+
+    Exact pruning by locality: the neighbours lie within ``reach = max |o|`` of their
+    robot, so a part whose area box, grown by ``reach``, misses the robot's grid
+    cell cannot hold any of them, and its disjunct is False there. The bounded
+    areas' bounding box is cut into a grid of cells about the smallest area's size;
+    each cell lists the parts that can matter (plus every part without an area);
+    a robot outside the grid sees only the parts without an area. A step takes the
+    union of the robots' lists and calls ONE dense evaluator over just those parts
+    (built once per distinct list and cached), so a 16-area Env-3 formula costs a
+    step about what a single area's CNF costs.
+    """
+
+    _MAX_CELLS = 64  # per axis
+    _MAX_CACHED = 256
+
+    def __init__(self, parts: Any, offsets: np.ndarray) -> None:
+        self.parts = list(parts)
+        off = np.asarray(offsets, dtype=np.float64).reshape(-1, 2)
+        self.offsets = off
+        self.n_offsets = len(off)
+        reach = float(np.max(np.hypot(off[:, 0], off[:, 1]))) if len(off) else 0.0
+        reach = reach * (1.0 + 1e-9) + 1e-12  # conservative against rounding of xy + o
+        self.reach = reach
+        bounded = [j for j, p in enumerate(self.parts) if p.area is not None]
+        self._always = tuple(j for j, p in enumerate(self.parts) if p.area is None)
+        self._dense: dict[tuple[int, ...], _Dense | None] = {}
+        if not bounded:
+            self._grid = None
+            return
+        boxes = np.array([self.parts[j].area for j in bounded], dtype=np.float64)
+        x0, y0 = boxes[:, 0].min() - reach, boxes[:, 1].min() - reach
+        x1, y1 = boxes[:, 2].max() + reach, boxes[:, 3].max() + reach
+        side = max(float(np.min(np.minimum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]))), 1e-9)
+        nx = int(min(self._MAX_CELLS, max(1, np.ceil((x1 - x0) / side))))
+        ny = int(min(self._MAX_CELLS, max(1, np.ceil((y1 - y0) / side))))
+        cw, ch = (x1 - x0) / nx, (y1 - y0) / ny
+        cells: list[list[tuple[int, ...]]] = []
+        for i in range(nx):
+            cx0, cx1 = x0 + i * cw, x0 + (i + 1) * cw
+            col = []
+            for k in range(ny):
+                cy0, cy1 = y0 + k * ch, y0 + (k + 1) * ch
+                hit = [j for j, (a0, b0, a1, b1) in zip(bounded, boxes)
+                       if a0 - reach <= cx1 and a1 + reach >= cx0 and b0 - reach <= cy1 and b1 + reach >= cy0]
+                col.append(tuple(sorted(set(hit) | set(self._always))))
+            cells.append(col)
+        self._grid = (x0, y0, cw, ch, nx, ny, cells)
+
+    def _relevant(self, c: np.ndarray) -> tuple[int, ...]:
+        if self._grid is None:
+            return self._always
+        x0, y0, cw, ch, nx, ny, cells = self._grid
+        if len(c) == 1:
+            fx, fy = (float(c[0, 0]) - x0) / cw, (float(c[0, 1]) - y0) / ch
+            if 0.0 <= fx < nx and 0.0 <= fy < ny:
+                return cells[int(fx)][int(fy)]
+            return self._always
+        union: set[int] = set()
+        for fx, fy in zip(((c[:, 0] - x0) / cw).tolist(), ((c[:, 1] - y0) / ch).tolist()):
+            union.update(cells[int(fx)][int(fy)] if (0.0 <= fx < nx and 0.0 <= fy < ny) else self._always)
+        return tuple(sorted(union))
+
+    def __call__(self, xy: np.ndarray) -> np.ndarray:
+        c = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        key = self._relevant(c)
+        dense = self._dense.get(key, False)
+        if dense is False:
+            if len(self._dense) >= self._MAX_CACHED:
+                self._dense.clear()
+            dense = self._dense[key] = _Dense([self.parts[j] for j in key], self.offsets) if key else None
+        if dense is None:  # no part can hold a neighbour: all unsafe
+            return np.zeros(len(c) * self.n_offsets, dtype=np.bool_)
+        return dense(c)
 
 
 def _probe_points(parts: list, seed: int = 0, n: int = 4096) -> np.ndarray:

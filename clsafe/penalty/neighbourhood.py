@@ -100,6 +100,7 @@ def neighbourhood_offsets(d_s: float) -> np.ndarray:
     angles = np.concatenate([inner, outer])
     radii = np.concatenate([np.full(POINTS_PER_RING, d), np.full(POINTS_PER_RING, 2.0 * d)])
     out = np.stack([radii * np.cos(angles), radii * np.sin(angles)], axis=1)
+    out[np.abs(out) < 1e-12 * radii[:, None]] = 0.0  # cos(pi/2) is 6e-17, not 0: keep the rings exactly symmetric
     out.setflags(write=False)
     return out
 
@@ -188,10 +189,12 @@ class NeighbourhoodScorer:
 
     A formula with the structure of :class:`clsafe.support.Formula` (``parts`` of
     areas, halfspaces and clauses) is compiled once by
-    :func:`clsafe.penalty.compiled.compile_formula` into a stacked evaluator that
-    needs about ten numpy operations per call instead of several per clause; the
-    compiled evaluator is checked against the formula's own ``__call__`` first, and
-    any formula it cannot reproduce is called as it is.
+    :func:`clsafe.penalty.compiled.compile_formula` into a stacked evaluator, checked
+    against the formula's own ``__call__`` first; a step then costs about seven numpy
+    calls, whatever the formula's size, because ``a . (xy + o)`` is split into a
+    precomputed ``a . o`` for the 32 offsets and one ``a . xy`` per robot
+    (:meth:`~clsafe.penalty.compiled.CompiledFormula.around`). Any other callable is
+    called on the ``(B * 32, 2)`` neighbourhood points.
 
     Args:
         formula: the learned chi-hat, see :func:`check_formula`.
@@ -210,6 +213,7 @@ class NeighbourhoodScorer:
         self.compiled = fast is not None
         self.evaluator = fast if fast is not None else self.formula
         self.offsets = neighbourhood_offsets(self.d_s)
+        self._around = fast.around(self.offsets) if fast is not None else None
         self._buffer = np.empty((0, NEIGHBOURHOOD_SIZE, 2), dtype=np.float64)
 
     def points(self, xy: np.ndarray) -> np.ndarray:
@@ -226,6 +230,9 @@ class NeighbourhoodScorer:
         if xy.ndim != 2 or xy.shape[1] != 2:
             raise ValueError(f"xy must be a (B, 2) batch of robot positions, got shape {xy.shape}")
         b = xy.shape[0]
+        if self._around is not None:  # compiled: a . o precomputed, no points built
+            safe = self._around(xy)
+            return NEIGHBOURHOOD_SIZE - np.count_nonzero(safe.reshape(b, NEIGHBOURHOOD_SIZE), axis=1)
         flat = self.points(xy).reshape(b * NEIGHBOURHOOD_SIZE, 2)
         try:
             safe = self.evaluator(flat)
