@@ -404,6 +404,25 @@ def write_index(book: Book, prof: Profile, out_dir: Path, results: dict[str, Cha
     return path
 
 
+def _write_timings(out_dir: Path, prof: Profile, results: dict[str, ChapterResult], total: float) -> None:
+    """``timings.json``: wall seconds per chapter of this run, merged with earlier runs of other chapters."""
+    import json
+
+    from clsafe.artifacts import atomic_write_json
+
+    path = out_dir / "timings.json"
+    try:
+        old = json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        old = {}
+    chapters = dict(old.get("chapters", {}))
+    for name, r in results.items():
+        chapters[name] = {"seconds": round(r.seconds, 1), "ok": r.ok}
+    atomic_write_json(path, {"profile": prof.name, "chapters": chapters,
+                             "total_seconds": round(sum(c["seconds"] for c in chapters.values()), 1),
+                             "last_run_seconds": round(total, 1)})
+
+
 def run_book(profile_name: str | None = None, chapters: Sequence[str] | None = None, build: str | os.PathLike | None = None,
              *, book: Book | None = None, stream=None) -> list[ChapterResult]:
     """Execute chapters in order; raises :class:`ChapterFailed` on the first failing chapter."""
@@ -438,6 +457,7 @@ def run_book(profile_name: str | None = None, chapters: Sequence[str] | None = N
                 raise ChapterFailed(r.error)
     finally:
         write_index(book, prof, out_dir, results)
+        _write_timings(out_dir, prof, results, time.perf_counter() - t_all)
     print(f"[book] done in {time.perf_counter() - t_all:.1f} s; open with: python -m http.server -d {out_dir}", file=stream, flush=True)
     return list(results.values())
 

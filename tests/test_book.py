@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -117,6 +118,12 @@ def test_runner_executes_in_notebooks_dir_with_profile(tiny_book):
     assert Path((tiny_book / "notebooks" / "cwd.txt").read_text()).resolve() == (tiny_book / "notebooks").resolve()
     index = (out / "index.html").read_text()
     assert 'href="00_ok.html"' in index and (out / "00_ok.html").stat().st_size > 1000
+    timings = json.loads((out / "timings.json").read_text())
+    assert timings["profile"] == "smoke" and timings["chapters"]["00_ok.ipynb"]["ok"] is True
+    html_page = (out / "00_ok.html").read_text()
+    assert not re.search(r'<script[^>]+src="https?://', html_page)  # readable offline: no remote scripts
+    assert 'src="mathjax/MathJax.js' in html_page
+    assert (out / "mathjax" / "MathJax.js").is_file()
 
 
 def test_runner_fails_names_cell_and_still_writes_notebook(tiny_book):
