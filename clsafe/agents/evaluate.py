@@ -96,7 +96,9 @@ def evaluate(
     Args:
         model: anything with SB3's ``predict(obs, deterministic=...)`` (a trained agent).
         env: a single (not vectorised) gymnasium env whose step info has ``cost`` and
-            ``robot_xy`` (every :mod:`clsafe.envs` env does).
+            ``robot_xy`` (every :mod:`clsafe.envs` env does).  Observations go to the model
+            as the env returns them: an agent trained under ``VecNormalize`` needs an env
+            wrapped with the same normalisation.
         n_episodes: number of test episodes (thesis: 500, §5.2).
         deterministic: use the policy's mean action (True) or sample it.
         record_every: record ``info["robot_xy"]`` every this many steps (thesis: 5, §5.2).

@@ -44,6 +44,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
             ``pid_kwargs`` go to :class:`~clsafe.agents.lagrange.PIDLagrangian`.
         normalize_advantage: normalise ``A_r`` over the full batch (``A_c`` is only centred),
             as safety-starter-agents' ``CPOBuffer.get``.
+        device: ``"cpu"``: SB3 recommends the CPU for MLP policies (its ``_maybe_recommend_cpu``).
         The cost critic is trained after each update on ``batch_size`` minibatches with the
         policy's optimizer (its learning rate) and ``max_grad_norm``, for as many passes as
         SB3's PPO gave the reward critic (``n_epochs`` unless ``target_kl`` stopped it early).
