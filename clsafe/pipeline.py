@@ -134,25 +134,34 @@ def _train(config: dict, out: Path, *, formula=None, d_s: float | None = None, p
     from clsafe.agents import PPOLagrangian, TRPOLagrangian
     from clsafe.envs import make_env
 
-    seed_everything(config["seed"])
-    torch.set_num_threads(1)
-    n_envs = config["n_envs"]
-    venv = DummyVecEnv([lambda: make_env(config["env"], layout_seed=config["layout_seed"]) for _ in range(n_envs)])
-    venv.seed(config["seed"])
-    pen = config.get("penalty")
-    if pen:
-        from clsafe.penalty import AdaptivePenalty, VecNeighbourhoodPenalty
+    from clsafe.checkpoint import resume_or_start
 
-        P = AdaptivePenalty(P_init=pen["P"]) if pen.get("adaptive") else pen["P"]
-        venv = VecNeighbourhoodPenalty(venv, formula, d_s, P=P)
-    cls = {"PPOLagrangian": PPOLagrangian, "TRPOLagrangian": TRPOLagrangian}[config["algo"]]
-    n_steps = max(config["steps_per_epoch"] // n_envs, 1)
-    kwargs: dict[str, Any] = {}
-    if config["algo"] == "PPOLagrangian":
-        kwargs["batch_size"] = min(1000, n_steps * n_envs)
-    model = cls("MlpPolicy", venv, n_steps=n_steps, cost_limit=config["cost_limit"], seed=config["seed"], **kwargs)
+    pen = config.get("penalty")
+
+    def build():
+        seed_everything(config["seed"])
+        n_envs = config["n_envs"]
+        venv = DummyVecEnv([lambda: make_env(config["env"], layout_seed=config["layout_seed"]) for _ in range(n_envs)])
+        venv.seed(config["seed"])
+        if pen:
+            from clsafe.penalty import AdaptivePenalty, VecNeighbourhoodPenalty
+
+            P = AdaptivePenalty(P_init=pen["P"]) if pen.get("adaptive") else pen["P"]
+            venv = VecNeighbourhoodPenalty(venv, formula, d_s, P=P)
+        cls = {"PPOLagrangian": PPOLagrangian, "TRPOLagrangian": TRPOLagrangian}[config["algo"]]
+        n_steps = max(config["steps_per_epoch"] // n_envs, 1)
+        kwargs: dict[str, Any] = {}
+        if config["algo"] == "PPOLagrangian":
+            kwargs["batch_size"] = min(1000, n_steps * n_envs)
+        return cls("MlpPolicy", venv, n_steps=n_steps, cost_limit=config["cost_limit"], seed=config["seed"], **kwargs)
+
+    torch.set_num_threads(1)
+    # checkpoints live beside the build's temp dir (which a failed build deletes), keyed like the artifact,
+    # so a killed run resumes from its last complete checkpoint (issue 8, clsafe.checkpoint)
+    ckpt_dir = out.parent / f".ckpt-{config_hash(config)}"
     callback = _Progress(config["total_timesteps"], f"{config['algo']} {config['env']} seed {config['seed']}") if progress else None
-    model.learn(config["total_timesteps"], callback=callback)
+    model = resume_or_start(ckpt_dir, build, config["total_timesteps"], callback=callback)
+    venv = model.get_env()
     model.save(out / "model.zip")
     metrics = [dict(row) for row in model.epoch_metrics]
     if pen and hasattr(venv, "coefficient"):
@@ -161,6 +170,9 @@ def _train(config: dict, out: Path, *, formula=None, d_s: float | None = None, p
             atomic_write_json(out / "penalty_history.json", list(map(float, hist)))
     atomic_write_json(out / "metrics.json", metrics)
     venv.close()
+    import shutil
+
+    shutil.rmtree(ckpt_dir, ignore_errors=True)
 
 
 def _progress_cls():
