@@ -30,10 +30,10 @@ TINY_NET = dict(net_arch=[16])
 
 
 class Tradeoff(gym.Env):
-    """Reward ``a``, cost ``max(a, 0)**2`` (or a fixed cost schedule); truncated after ``T`` steps."""
+    """Reward ``a``, cost ``max(a, 0)**2`` (or a fixed cost schedule); truncated (or terminated) after ``T`` steps."""
 
-    def __init__(self, T: int = 10, fixed_cost: bool = False, with_cost: bool = True):
-        self.T, self.fixed_cost, self.with_cost = T, fixed_cost, with_cost
+    def __init__(self, T: int = 10, fixed_cost: bool = False, with_cost: bool = True, terminate: bool = False):
+        self.T, self.fixed_cost, self.with_cost, self.terminate = T, fixed_cost, with_cost, terminate
         self.observation_space = spaces.Box(0.0, 1.0, (1,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
         self.t = 0
@@ -50,7 +50,8 @@ class Tradeoff(gym.Env):
         info = {"robot_xy": np.array([a, self.t / self.T])}
         if self.with_cost:
             info["cost"] = cost
-        return np.array([self.t / self.T], np.float32), a, False, self.t >= self.T, info
+        end = self.t >= self.T
+        return np.array([self.t / self.T], np.float32), a, end and self.terminate, end and not self.terminate, info
 
 
 def tiny_vec(n_envs=4, seed=0, **kw):
@@ -226,6 +227,23 @@ def test_episode_cost_is_summed_over_steps_not_copied_from_the_last_step(tmp_pat
         rows = list(csv.DictReader(fh))
     assert float(rows[-1]["safe/AverageEpCost"]) == pytest.approx(T - 1)
     assert float(rows[-1]["safe/Lambda"]) == pytest.approx(model.epoch_metrics[-1]["Lambda"])
+
+
+@pytest.mark.parametrize("cls", [PPOLagrangian, TRPOLagrangian])
+def test_the_cost_critic_learns_the_discounted_cost_to_go(cls):
+    # cost 1 at steps 1..T-1, 0 at step T, then termination (no bootstrap):
+    # V_C(t / T) = sum_{k < T-1-t} gamma_c^k, whatever the policy
+    T, gc = 5, 0.9
+    model = cls("MlpPolicy", tiny_vec(T=T, fixed_cost=True, terminate=True), n_steps=50, batch_size=50, cost_gamma=gc, seed=0,
+                policy_kwargs=dict(net_arch=[32]), learning_rate=3e-3)
+    before = [p.detach().clone() for p in model.policy.cost_value_net.parameters()]
+    model.learn(4_000)
+    assert all(not th.equal(b, p) for b, p in zip(before, model.policy.cost_value_net.parameters()))
+    obs = th.tensor([[t / T] for t in range(T)], dtype=th.float32)
+    with th.no_grad():
+        pred = model.policy.predict_cost_values(obs).flatten().numpy()
+    target = np.array([sum(gc**k for k in range(T - 1 - t)) for t in range(T)])
+    np.testing.assert_allclose(pred, target, atol=0.25)
 
 
 def test_evaluate_reports_the_thesis_metrics_and_positions():
