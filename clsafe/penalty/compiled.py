@@ -134,15 +134,16 @@ class NeighbourhoodEvaluator:
     Exact pruning by locality: the neighbours lie within ``reach = max |o|`` of their
     robot, so a part whose area box, grown by ``reach``, misses the robot's grid
     cell cannot hold any of them, and its disjunct is False there. The bounded
-    areas' bounding box is cut into a grid of cells about the smallest area's size;
-    each cell lists the parts that can matter (plus every part without an area);
+    areas' bounding box, grown by the reach, is cut into a grid of cells about twice
+    the reach wide (at most 256 per axis), so most cells see a single area; each
+    cell lists the parts that can matter (plus every part without an area);
     a robot outside the grid sees only the parts without an area. A step takes the
     union of the robots' lists and calls ONE dense evaluator over just those parts
     (built once per distinct list and cached), so a 16-area Env-3 formula costs a
     step about what a single area's CNF costs.
     """
 
-    _MAX_CELLS = 64  # per axis
+    _MAX_CELLS = 256  # per axis
     _MAX_CACHED = 256
 
     def __init__(self, parts: Any, offsets: np.ndarray) -> None:
@@ -156,40 +157,47 @@ class NeighbourhoodEvaluator:
         bounded = [j for j, p in enumerate(self.parts) if p.area is not None]
         self._always = tuple(j for j, p in enumerate(self.parts) if p.area is None)
         self._dense: dict[tuple[int, ...], _Dense | None] = {}
+        self._grid = None
         if not bounded:
-            self._grid = None
             return
         boxes = np.array([self.parts[j].area for j in bounded], dtype=np.float64)
         x0, y0 = boxes[:, 0].min() - reach, boxes[:, 1].min() - reach
         x1, y1 = boxes[:, 2].max() + reach, boxes[:, 3].max() + reach
-        side = max(float(np.min(np.minimum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]))), 1e-9)
-        nx = int(min(self._MAX_CELLS, max(1, np.ceil((x1 - x0) / side))))
-        ny = int(min(self._MAX_CELLS, max(1, np.ceil((y1 - y0) / side))))
+        # cells of about twice the reach (most cells then see one area), at most _MAX_CELLS per axis
+        cell = max(2.0 * reach, (x1 - x0) / self._MAX_CELLS, (y1 - y0) / self._MAX_CELLS)
+        nx, ny = max(1, int(np.ceil((x1 - x0) / cell))), max(1, int(np.ceil((y1 - y0) / cell)))
         cw, ch = (x1 - x0) / nx, (y1 - y0) / ny
-        cells: list[list[tuple[int, ...]]] = []
-        for i in range(nx):
-            cx0, cx1 = x0 + i * cw, x0 + (i + 1) * cw
-            col = []
-            for k in range(ny):
-                cy0, cy1 = y0 + k * ch, y0 + (k + 1) * ch
-                hit = [j for j, (a0, b0, a1, b1) in zip(bounded, boxes)
-                       if a0 - reach <= cx1 and a1 + reach >= cx0 and b0 - reach <= cy1 and b1 + reach >= cy0]
-                col.append(tuple(sorted(set(hit) | set(self._always))))
-            cells.append(col)
-        self._grid = (x0, y0, cw, ch, nx, ny, cells)
+        occupied = np.zeros((nx, ny, len(self.parts)), dtype=bool)
+        occupied[:, :, list(self._always)] = True
+        for j, (a0, b0, a1, b1) in zip(bounded, boxes):
+            # cells [i*cw, (i+1)*cw] that meet the area grown by reach (one cell of slack on each side)
+            i0 = max(0, int(np.floor((a0 - reach - x0) / cw)) - 1)
+            i1 = min(nx - 1, int(np.floor((a1 + reach - x0) / cw)) + 1)
+            k0 = max(0, int(np.floor((b0 - reach - y0) / ch)) - 1)
+            k1 = min(ny - 1, int(np.floor((b1 + reach - y0) / ch)) + 1)
+            ci = x0 + np.arange(i0, i1 + 1) * cw
+            ck = y0 + np.arange(k0, k1 + 1) * ch
+            hit_x = (a0 - reach <= ci + cw) & (a1 + reach >= ci)
+            hit_y = (b0 - reach <= ck + ch) & (b1 + reach >= ck)
+            occupied[i0:i1 + 1, k0:k1 + 1, j] = hit_x[:, None] & hit_y[None, :]
+        sets, ids = np.unique(occupied.reshape(nx * ny, -1), axis=0, return_inverse=True)
+        self._sets = [tuple(int(j) for j in np.flatnonzero(row)) for row in sets]
+        self._cell_ids = ids.reshape(nx, ny).tolist()  # nested lists: fast scalar lookup
+        self._grid = (x0, y0, cw, ch, nx, ny)
 
     def _relevant(self, c: np.ndarray) -> tuple[int, ...]:
         if self._grid is None:
             return self._always
-        x0, y0, cw, ch, nx, ny, cells = self._grid
+        x0, y0, cw, ch, nx, ny = self._grid
+        ids, sets = self._cell_ids, self._sets
         if len(c) == 1:
             fx, fy = (float(c[0, 0]) - x0) / cw, (float(c[0, 1]) - y0) / ch
             if 0.0 <= fx < nx and 0.0 <= fy < ny:
-                return cells[int(fx)][int(fy)]
+                return sets[ids[int(fx)][int(fy)]]
             return self._always
         union: set[int] = set()
         for fx, fy in zip(((c[:, 0] - x0) / cw).tolist(), ((c[:, 1] - y0) / ch).tolist()):
-            union.update(cells[int(fx)][int(fy)] if (0.0 <= fx < nx and 0.0 <= fy < ny) else self._always)
+            union.update(sets[ids[int(fx)][int(fy)]] if (0.0 <= fx < nx and 0.0 <= fy < ny) else self._always)
         return tuple(sorted(union))
 
     def __call__(self, xy: np.ndarray) -> np.ndarray:

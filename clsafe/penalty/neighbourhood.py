@@ -232,6 +232,8 @@ class NeighbourhoodScorer:
         b = xy.shape[0]
         if self._around is not None:  # compiled: a . o precomputed, no points built
             safe = self._around(xy)
+            if b == 1:  # the book's n_envs = 1: count_nonzero without an axis is the fast path
+                return np.array([NEIGHBOURHOOD_SIZE - np.count_nonzero(safe)])
             return NEIGHBOURHOOD_SIZE - np.count_nonzero(safe.reshape(b, NEIGHBOURHOOD_SIZE), axis=1)
         flat = self.points(xy).reshape(b * NEIGHBOURHOOD_SIZE, 2)
         try:

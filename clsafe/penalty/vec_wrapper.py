@@ -82,16 +82,16 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
-        key = self.position_key
+        key, xy = self.position_key, self._xy
         for i, info in enumerate(infos):
-            self._xy[i] = read_position(info, key)
-        unsafe = self.scorer.unsafe_counts(self._xy)  # one formula call for all envs
+            xy[i, 0], xy[i, 1] = read_position(info, key)
+        unsafe = self.scorer.unsafe_counts(xy)  # one formula call for all envs
         coef = self.coefficient.value
-        penalties = coef * unsafe / NEIGHBOURHOOD_SIZE  # Eq. 4.9
-        for i, info in enumerate(infos):
-            info["penalty"] = float(penalties[i])
+        penalties = unsafe * (coef / NEIGHBOURHOOD_SIZE)  # Eq. 4.9 (the same float as P * n / 32: 32 = 2**5)
+        for info, p, n in zip(infos, penalties.tolist(), unsafe.tolist()):
+            info["penalty"] = p
             info["penalty_coef"] = coef
-            info["unsafe_neighbours"] = int(unsafe[i])
+            info["unsafe_neighbours"] = n
         if self.coefficient.adaptive:
             for i, info in enumerate(infos):
                 self._episode_cost[i] += read_cost(info)

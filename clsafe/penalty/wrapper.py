@@ -23,6 +23,7 @@ outside it, Monitor logs the penalised returns.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -34,8 +35,11 @@ from clsafe.penalty.neighbourhood import NEIGHBOURHOOD_SIZE, NeighbourhoodScorer
 __all__ = ["NeighbourhoodPenalty", "read_position", "read_cost"]
 
 
-def read_position(info: dict, key: str = "robot_xy") -> np.ndarray:
-    """The robot position ``(2,)`` from a step's info, or a clear ``KeyError``/``ValueError``."""
+def read_position(info: dict, key: str = "robot_xy") -> tuple[float, float]:
+    """The robot position ``(x, y)`` from a step's info, or a clear ``KeyError``/``ValueError``.
+
+    Plain Python on the two numbers: a step's penalty should cost as few numpy calls as possible.
+    """
     try:
         xy = info[key]
     except (KeyError, TypeError):
@@ -43,10 +47,14 @@ def read_position(info: dict, key: str = "robot_xy") -> np.ndarray:
             f"step info has no {key!r}: the neighbourhood penalty needs the robot position (x, y) in every "
             f"step's info (clsafe.envs provides info['robot_xy']); pass position_key= if your env names it otherwise"
         ) from None
-    xy = np.asarray(xy, dtype=np.float64)
-    if xy.shape != (2,) or not np.all(np.isfinite(xy)):
-        raise ValueError(f"info[{key!r}] must be a finite (x, y) position of shape (2,), got {info[key]!r}")
-    return xy
+    try:
+        n = len(xy)
+        x, y = float(xy[0]), float(xy[1])
+    except (TypeError, IndexError, ValueError):
+        n, x, y = 0, math.nan, math.nan
+    if n != 2 or not (math.isfinite(x) and math.isfinite(y)):
+        raise ValueError(f"info[{key!r}] must be a finite (x, y) position of shape (2,), got {xy!r}")
+    return x, y
 
 
 def read_cost(info: dict) -> float:
@@ -114,7 +122,7 @@ class NeighbourhoodPenalty(gym.Wrapper):
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        self._xy[0] = read_position(info, self.position_key)
+        self._xy[0, 0], self._xy[0, 1] = read_position(info, self.position_key)
         unsafe = int(self.scorer.unsafe_counts(self._xy)[0])
         coef = self.coefficient.value
         penalty = coef * unsafe / NEIGHBOURHOOD_SIZE  # Eq. 4.9
