@@ -538,3 +538,8 @@ def test_step_distance_from_a_real_trajectory_dataset():
                            {"extents": [-1, -1, 1, 1], "record_every": 2})
     env = NeighbourhoodPenalty(WalkEnv(), halfspace(0.0), ds)
     assert env.d_s == pytest.approx(0.03)
+
+
+def test_rewards_default_to_the_thesis_values_without_a_config():
+    w = NeighbourhoodPenalty(WalkEnv(), halfspace(0.0), 0.05)
+    assert (w.reward_goal, w.reward_distance) == (1.0, 1.0)
