@@ -1,0 +1,151 @@
+"""Determinism (issue 8): the same profile and seeds give bit-identical artifacts, run after run.
+
+Every stage runs twice through the real pipeline (:mod:`clsafe.pipeline`) into two
+separate artifact stores with a tiny profile: the trained agent's ``metrics.json`` and
+weights, the test episodes, the clean trajectory dataset's arrays, and the sub-area
+formula's SMT-LIB text (learned with 1 worker in one store and 2 in the other) must be
+equal byte for byte. A different seed must change them, so the comparisons can fail.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+
+import numpy as np
+import pytest
+import torch as th
+
+from clsafe import pipeline
+from clsafe.book import ARTIFACTS_ENV, Profile
+from clsafe.envs import make_layout
+from clsafe.support import learn_support_in_subareas
+
+KNOBS = dict(
+    algo="PPOLagrangian", total_timesteps=2000, steps_per_epoch=1000, n_envs=1, cost_limit=5.0,
+    test_episodes=6, record_every=5,
+    support_hops=1, support_timeout=30.0, subarea_dimension=1.0, samples_per_area=25, backend="z3", score_n=2000,
+    support_workers=1,
+)
+
+
+def _run_stages(tmp_path, monkeypatch, store: str, seed: int = 0, **over):
+    monkeypatch.setenv(ARTIFACTS_ENV, str(tmp_path / store))
+    prof = Profile("determinism", {**KNOBS, **over})
+    run = pipeline.first_agent(prof, "PointGoal1", seed)
+    test = pipeline.test_agent(prof, run, progress=False)
+    ds = pipeline.trajectories(prof, "PointGoal1", seed)
+    return run, test, ds
+
+
+@pytest.mark.timeout(180)
+def test_agent_test_episodes_and_trajectories_are_bit_identical(tmp_path, monkeypatch):
+    th.set_num_threads(1)
+    r1, t1, d1 = _run_stages(tmp_path, monkeypatch, "a")
+    r2, t2, d2 = _run_stages(tmp_path, monkeypatch, "b")
+    assert r1.hash == r2.hash  # same config -> same key
+    assert (r1.path / "metrics.json").read_bytes() == (r2.path / "metrics.json").read_bytes()
+    assert len(r1.metrics) == 2 and r1.metrics[0]["Episodes"] == 1  # one 1000-step episode per epoch
+    for (k1, p1), (k2, p2) in zip(r1.model.policy.state_dict().items(), r2.model.policy.state_dict().items()):
+        assert k1 == k2 and th.equal(p1, p2), k1
+    assert r1.model.lam == r2.model.lam
+    for key in ("EpRet", "EpCost", "EpLen"):
+        assert np.array_equal(t1[key], t2[key])
+    with np.load(t1["npz"]) as z1, np.load(t2["npz"]) as z2:
+        assert z1.files == z2.files
+        for k in z1.files:
+            assert np.array_equal(z1[k], z2[k]), k
+    assert len(d1) > 0 or len(d2) == 0
+    for name in ("positions", "episode", "steps"):
+        a, b = getattr(d1, name), getattr(d2, name)
+        assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), name
+    assert d1.metadata == d2.metadata
+    # another seed trains another agent: the comparison above can fail
+    r3, t3, _ = _run_stages(tmp_path, monkeypatch, "c", seed=1)
+    assert (r3.path / "metrics.json").read_bytes() != (r1.path / "metrics.json").read_bytes()
+    assert not np.array_equal(t3["EpRet"], t1["EpRet"])
+
+
+def _no_timeouts(details):
+    """Solves that hit a time limit end wherever the machine's speed leaves them (clsafe.support.backends),
+    so a bit-for-bit comparison is only meaningful when none did."""
+    hops = [h for d in details for h in d.get("history", [])]
+    assert hops and all(h["status"] in ("found", "exhausted") for h in hops), [h["status"] for h in hops]
+    assert all(lv[2] != "timeout" and lv[2] != "unknown" for h in hops for lv in (h["levels"] or []))
+
+
+@pytest.mark.timeout(240)
+def test_formula_smtlib_is_identical_across_runs_and_worker_counts(tmp_path, monkeypatch):
+    texts = []
+    for store, workers in (("a", 1), ("b", 2)):
+        monkeypatch.setenv(ARTIFACTS_ENV, str(tmp_path / store))
+        prof = Profile("determinism", {**KNOBS, "support_workers": workers})
+        f, info = pipeline.learn_formula_for(prof, "PointGoal1", 0, regime="uniform", progress=False)
+        _no_timeouts(info["areas"])
+        path = tmp_path / store / "determinism" / "formula" / info["hash"]
+        texts.append(((path / "formula.smt2").read_bytes(), (path / "formula.json").read_bytes(), info["score"]))
+        assert f.meta["failed_areas"] == []
+    assert texts[0] == texts[1]
+
+
+@pytest.mark.timeout(180)
+def test_subareas_same_points_same_text_for_1_and_2_workers():
+    layout = make_layout("PointGoal2", 3)
+    X = layout.sample_safe(300, rng=1)
+    kw = dict(dimension=1.0, samples_per_area=25, hops=1, timeout=30.0, seed=7, progress=False)
+    details: list = []
+    a = learn_support_in_subareas(X, layout.extents, workers=1, details=details, **kw)
+    _no_timeouts(details)
+    b = learn_support_in_subareas(X, layout.extents, workers=1, **kw)
+    c = learn_support_in_subareas(X, layout.extents, workers=2, **kw)
+    assert a.meta["failed_areas"] == []
+    assert a.to_smtlib() == b.to_smtlib() == c.to_smtlib()
+    d = learn_support_in_subareas(X, layout.extents, workers=1, **{**kw, "seed": 8})
+    assert d.to_smtlib() != a.to_smtlib()  # the seed does matter
+
+
+def test_seed_everything_seeds_every_generator_and_sets_the_torch_flag():
+    def draws():
+        pipeline.seed_everything(11)
+        return random.random(), np.random.rand(), th.rand(1).item()
+
+    prev = th.are_deterministic_algorithms_enabled()
+    try:
+        th.use_deterministic_algorithms(False)
+        first = draws()
+        assert th.are_deterministic_algorithms_enabled()
+        assert draws() == first
+        pipeline.seed_everything(12)
+        assert (random.random(), np.random.rand(), th.rand(1).item()) != first
+    finally:
+        th.use_deterministic_algorithms(prev, warn_only=True)
+
+
+def test_pipeline_seeds_the_action_space_and_env(tmp_path, monkeypatch):
+    """SB3's set_random_seed (called by the pipeline's model) seeds ``action_space`` (CleanRL's pitfall)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from clsafe.agents import PPOLagrangian
+    from clsafe.envs import make_env
+
+    def build(seed):
+        pipeline.seed_everything(seed)
+        venv = DummyVecEnv([lambda: make_env("PointGoal1", layout_seed=0)])
+        venv.seed(seed)
+        m = PPOLagrangian("MlpPolicy", venv, n_steps=8, batch_size=8, seed=seed, policy_kwargs=dict(net_arch=[4]))
+        return m.action_space.sample(), venv.reset()
+
+    (a1, o1), (a2, o2), (a3, o3) = build(5), build(5), build(6)
+    assert np.array_equal(a1, a2) and np.array_equal(o1, o2)
+    assert not np.array_equal(a1, a3) and not np.array_equal(o1, o3)
+
+
+def test_metrics_json_is_canonical(tmp_path):
+    """metrics.json is written with sorted keys, so equal rows give equal bytes (NaN written as a string)."""
+    from clsafe.artifacts import atomic_write_json
+
+    rows = [{"Lambda": 1.0, "AverageEpRet": float("nan"), "Epoch": 0}]
+    atomic_write_json(tmp_path / "a.json", rows)
+    atomic_write_json(tmp_path / "b.json", [dict(reversed(list(rows[0].items())))])
+    assert (tmp_path / "a.json").read_bytes() == (tmp_path / "b.json").read_bytes()
+    assert json.loads((tmp_path / "a.json").read_text())[0]["AverageEpRet"] == "nan"
