@@ -111,11 +111,17 @@ class TrajectoryDataset:
                 raise ValueError(f"{name} must hold integers, got dtype {arr.dtype}")
         if st.size and st.min() < 1:
             raise ValueError("steps must be 1-based step indices (>= 1)")
+        if not isinstance(metadata, dict):
+            raise ValueError(f"metadata must be a dict (with 'extents' and 'record_every'), got {type(metadata).__name__}")
         meta = dict(metadata)
         if "extents" not in meta:
             raise ValueError("metadata must contain 'extents' (the placement_extents [xmin, ymin, xmax, ymax])")
         meta["extents"] = list(_check_extents(meta["extents"]))
-        if int(meta.get("record_every", 0)) < 1:
+        try:
+            record_every = int(meta.get("record_every", 0))
+        except (TypeError, ValueError):
+            record_every = 0
+        if record_every < 1:
             raise ValueError("metadata must contain 'record_every' (an integer >= 1, the recording interval in steps)")
         self.positions = pos
         self.episode = ep.astype(np.int64)

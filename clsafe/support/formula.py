@@ -53,7 +53,10 @@ def check_extents(extents: Sequence[float], name: str = "extents") -> tuple[floa
 
 def check_points(points: Any, name: str = "points", allow_empty: bool = True) -> np.ndarray:
     """Return ``points`` as a float64 ``(N, 2)`` array; reject other shapes and NaN/inf rows."""
-    p = np.asarray(points, dtype=np.float64)
+    try:
+        p = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be an (N, 2) array of (x, y) numbers, got {type(points).__name__} ({exc})") from None
     if p.ndim == 1 and p.shape[0] == 2:
         p = p[None, :]
     if p.ndim == 2 and p.shape[0] == 0:
@@ -266,6 +269,8 @@ class Formula:
             raise ValueError(f"not a saved Formula: expected a dict with format={_FORMAT!r}")
         if d.get("version") != _VERSION:
             raise ValueError(f"unsupported Formula version {d.get('version')!r}; this clsafe reads version {_VERSION}")
+        if not isinstance(d.get("parts"), list):
+            raise ValueError("saved Formula has no 'parts' list; the file is incomplete or not a clsafe formula")
         return cls(tuple(Part.from_dict(p) for p in d["parts"]), d.get("meta") or {})
 
     def save(self, path: str | os.PathLike) -> None:

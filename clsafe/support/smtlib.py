@@ -257,7 +257,10 @@ def _atom(e: SExpr, declared: set[str]) -> tuple[float, float, float] | None:
     cx, cy, c0 = lx - rx, ly - ry, l0 - r0
     if op in (">=", ">"):
         cx, cy, c0 = -cx, -cy, -c0
-    return (float(cx), float(cy), float(-c0))
+    try:
+        return (float(cx), float(cy), float(-c0))
+    except OverflowError:
+        raise ValueError(f"number out of the float64 range in {_show(e)}") from None
 
 
 def _clause(e: SExpr, declared: set[str]) -> list[tuple[float, float, float]] | None:
@@ -355,6 +358,14 @@ def formula_from_smtlib(text: str) -> Formula:
     """Read an SMT-LIB 2 script with ``x``, ``y`` declared Real and one ``assert`` (see module doc)."""
     if not isinstance(text, str):
         raise ValueError(f"SMT-LIB text must be a str, got {type(text).__name__}")
+    try:
+        return _formula_from_smtlib(text)
+    except RecursionError:
+        raise ValueError("SMT-LIB term nested too deeply to read (hundreds of levels); a learned formula "
+                         "is (or (and AREA (or ATOM ...) ...) ...)") from None
+
+
+def _formula_from_smtlib(text: str) -> Formula:
     cmds = _parse_sexprs(text)
     declared: set[str] = set()
     asserts: list[SExpr] = []
