@@ -121,7 +121,19 @@ def select_sample(pool: np.ndarray, size: int, rng: np.random.Generator, how: st
 
 
 def _learn_area(task: dict) -> dict:
-    """Worker: LEARN SUPPORTS ADAPTIVE + VALIDATION on one sub-area (top level, so 'spawn' can pickle it)."""
+    """Worker: LEARN SUPPORTS ADAPTIVE + VALIDATION on one sub-area (top level, so 'spawn' can pickle it).
+
+    An exception (a solver error, a bad option) is re-raised as a :class:`RuntimeError` naming the
+    sub-area, in this process or from a worker; no formula is made up for it.
+    """
+    try:
+        return _learn_one_area(task)
+    except Exception as exc:
+        raise RuntimeError(f"support learning failed in sub-area {task['index']} {tuple(task['area'])}: "
+                           f"{type(exc).__name__}: {exc}") from exc
+
+
+def _learn_one_area(task: dict) -> dict:
     crash = os.environ.get(_CRASH_ENV)
     if crash is not None and int(crash) == task["index"]:
         os._exit(17)  # simulate a killed worker (tests only)
