@@ -325,6 +325,10 @@ def _write_atomic(path: Path, text: str) -> None:
 
 MATHJAX_DIR = "mathjax"
 MATHJAX_URL = f"{MATHJAX_DIR}/MathJax.js?config=TeX-AMS-MML_HTMLorMML-full,Safe"
+MATHJAX_FONT_CONFIG = (  # jupyter-server-mathjax ships the HTML-CSS output with the STIX-Web fonts only
+    '<script type="text/x-mathjax-config">MathJax.Hub.Config({"HTML-CSS": {availableFonts: ["STIX-Web"], '
+    'preferredFont: "STIX-Web", webFont: "STIX-Web", imageFont: null}});</script>\n'
+)
 
 
 def install_mathjax(out_dir: Path) -> Path:
@@ -351,6 +355,11 @@ def _to_html(nb, book: Book, chapter: Chapter) -> str:
     exporter = HTMLExporter(template_name="lab", mathjax_url=MATHJAX_URL, require_js_url="")
     body, _ = exporter.from_notebook_node(nb, resources={"metadata": {"name": f"{book.title}: {chapter.stem}"}})
     nav = f'<nav style="padding:8px 16px;font-family:sans-serif"><a href="index.html">&larr; {html.escape(book.title)}</a></nav>'
+    # use the STIX-Web fonts that are there (else MathJax 404s on its TeX fonts)
+    body = body.replace('<script src=""></script>', "")  # the empty require.js tag of require_js_url=""
+    tag = f'<script src="{MATHJAX_URL}'
+    if tag in body:
+        body = body.replace(tag, MATHJAX_FONT_CONFIG + tag, 1)
     return _inject_after_body(body, nav) if "<body" in body else nav + body
 
 

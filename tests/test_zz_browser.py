@@ -116,10 +116,15 @@ def _wait(predicate, timeout: float, what: str, interval: float = 0.2):
     raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what} (last: {last!r})")
 
 
+#: Console entries that are not the book's errors: http.server's favicon 404, and MathJax 2's web-font probe,
+#: which loads a font named MathJax_Blank from about:blank by design (Chromium logs it as a CORS failure).
+BENIGN = ("favicon.ico", "Access to font at 'about:blank'", "about:blank - Failed to load resource")
+
+
 def severe_errors(drv) -> list[str]:
-    """SEVERE console entries since the last call (the favicon 404 of http.server is not the book's)."""
+    """SEVERE console entries since the last call, less the :data:`BENIGN` ones."""
     return [e["message"] for e in drv.get_log("browser")
-            if e.get("level") == "SEVERE" and "favicon.ico" not in e.get("message", "")]
+            if e.get("level") == "SEVERE" and not any(b in e.get("message", "") for b in BENIGN)]
 
 
 _EXTERNAL_JS = """
