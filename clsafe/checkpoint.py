@@ -21,14 +21,19 @@ What a checkpoint holds (directory ``ckpt-<num_timesteps, 12 digits>/``):
 ``rng.pkl``        the global ``random``, NumPy and torch generator states and the
                    model's ``action_space`` generator
 ``state.json``     written last: format tag, ``num_timesteps``, ``epochs``, the algorithm
-                   class, whether the env was stored, and the metrics rows (readable
-                   without torch)
+                   class, whether the env was stored, the metrics rows (readable
+                   without torch) and the provenance: the run's config hash and the
+                   package versions (those of ``meta.json`` in the artifact store)
 =================  =================================================================
 
 Atomicity: a checkpoint is written into a ``.tmp-ckpt-*`` sibling directory (every file
 fsynced) and renamed into place; only directories named ``ckpt-<digits>`` holding a
 ``state.json`` with the right format tag are ever loaded. A run killed while writing
 leaves a ``.tmp-ckpt-*`` directory, which is never read and is swept by the next save.
+
+Staleness: like an artifact, a checkpoint made by another config or other package
+versions is never resumed silently; :func:`resume_or_start` discards it with a one-line
+message, as it does one that fails to load, and falls back to the next older one.
 
 When: at the start of a rollout (after the previous epoch's update, so no rollout buffer
 needs storing) whenever the number of finished epochs is a multiple of ``every_epochs``,
@@ -73,6 +78,7 @@ __all__ = [
     "save_checkpoint",
     "load_checkpoint",
     "resume_or_start",
+    "stale_reason",
     "DEFAULT_EVERY_EPOCHS",
     "DEFAULT_KEEP",
     "FORMAT",
@@ -213,11 +219,38 @@ def _set_rng_state(model: Any, state: dict) -> None:
         model.action_space.np_random.bit_generator.state = state["action_space"]
 
 
-def save_checkpoint(model: Any, directory: str | os.PathLike, *, keep: int = DEFAULT_KEEP) -> Checkpoint:
+def _provenance(config: Any = None) -> dict:
+    """What made a checkpoint: the run's config hash (if given) and the package versions (as artifacts record)."""
+    from clsafe.artifacts import config_hash, package_versions
+
+    return {"config_hash": None if config is None else config_hash(config), "versions": package_versions()}
+
+
+def stale_reason(checkpoint: Checkpoint, config: Any = None) -> str | None:
+    """Why ``checkpoint`` must not be resumed by a run of ``config`` with the installed packages, or None.
+
+    A checkpoint made by another config or other package versions is never resumed silently
+    (the artifact store's rule, issue 8); ``config=None`` skips the config check.
+    """
+    state = _read_state(checkpoint.path) or {}
+    made = state.get("provenance") or {}
+    now = _provenance(config)
+    if config is not None and made.get("config_hash") != now["config_hash"]:
+        return f"made by a different config ({made.get('config_hash')} != {now['config_hash']})"
+    old = made.get("versions") or {}
+    diff = sorted(k for k in set(old) | set(now["versions"]) if old.get(k) != now["versions"].get(k))
+    if diff:
+        return "made by other versions: " + ", ".join(f"{k} {old.get(k)} -> {now['versions'].get(k)}" for k in diff)
+    return None
+
+
+def save_checkpoint(model: Any, directory: str | os.PathLike, *, keep: int = DEFAULT_KEEP, config: Any = None) -> Checkpoint:
     """Write a checkpoint of ``model`` (and its env, and the RNG states) atomically; keep the ``keep`` newest.
 
     Call it between epochs (e.g. from :class:`EpochCheckpoints`), never in the middle of a
-    rollout: the rollout buffer is not stored. Returns the new (or already present) checkpoint.
+    rollout: the rollout buffer is not stored. ``config`` (the run's config, any JSON-able
+    value) is recorded by its hash next to the package versions, for :func:`stale_reason`.
+    Returns the new (or already present) checkpoint.
     """
     if int(keep) < 1:
         raise ValueError(f"keep must be an integer >= 1 (checkpoints kept), got {keep!r}")
@@ -250,6 +283,7 @@ def save_checkpoint(model: Any, directory: str | os.PathLike, *, keep: int = DEF
             rows = [dict(r) for r in getattr(model, "epoch_metrics", [])]
             state = {"format": FORMAT, "num_timesteps": n, "epochs": len(rows),
                      "algo": f"{cls.__module__}:{cls.__qualname__}", "env_stored": env_stored,
+                     "provenance": _provenance(config),
                      "metrics": json.loads(json.dumps(rows, default=float))}
             _fsynced_write(tmp / "state.json", (json.dumps(state, indent=1) + "\n").encode())
             if final.exists():  # an unreadable leftover of the same name
@@ -325,7 +359,7 @@ class EpochCheckpoints(BaseCallback):
     """
 
     def __init__(self, directory: str | os.PathLike, every_epochs: int = DEFAULT_EVERY_EPOCHS,
-                 keep: int = DEFAULT_KEEP, verbose: int = 0) -> None:
+                 keep: int = DEFAULT_KEEP, verbose: int = 0, config: Any = None) -> None:
         super().__init__(verbose)
         if isinstance(every_epochs, bool) or not isinstance(every_epochs, (int, np.integer)) or every_epochs < 1:
             raise ValueError(f"every_epochs must be an integer >= 1 (epochs between checkpoints), got {every_epochs!r}")
@@ -334,12 +368,13 @@ class EpochCheckpoints(BaseCallback):
         self.directory = Path(directory)
         self.every_epochs, self.keep = int(every_epochs), int(keep)
         self.saved: list[Checkpoint] = []
+        self.config = config
         self._epochs_at_start = 0
 
     def _save(self) -> None:
         if latest_num(self.directory) == self.model.num_timesteps:
             return  # e.g. the first rollout after a resume
-        cp = save_checkpoint(self.model, self.directory, keep=self.keep)
+        cp = save_checkpoint(self.model, self.directory, keep=self.keep, config=self.config)
         self.saved.append(cp)
         if self.verbose:
             print(f"[checkpoint] {cp.path.name}: {cp.epochs} epochs, {cp.num_timesteps} steps", flush=True)
@@ -368,7 +403,8 @@ def latest_num(directory: str | os.PathLike) -> int | None:
 # ---------------------------------------------------------------------------- resume
 def resume_or_start(directory: str | os.PathLike, build: Callable[[], Any], total_timesteps: int, *,
                     every_epochs: int = DEFAULT_EVERY_EPOCHS, keep: int = DEFAULT_KEEP, callback: Any = None,
-                    device: str = "cpu", verbose: bool = True, log: Callable[[str], Any] = print) -> Any:
+                    config: Any = None, device: str = "cpu", verbose: bool = True,
+                    log: Callable[[str], Any] = print) -> Any:
     """Train to ``total_timesteps``, resuming from the latest complete checkpoint in ``directory`` if there is one.
 
     Args:
@@ -379,8 +415,12 @@ def resume_or_start(directory: str | os.PathLike, build: Callable[[], Any], tota
         total_timesteps: the run's total budget (the same number on every attempt).
         every_epochs, keep: see :class:`EpochCheckpoints`.
         callback: further SB3 callback(s) (e.g. a progress bar).
+        config: the run's config (JSON-able); recorded by hash in every checkpoint. A checkpoint
+            made by another config or by other package versions (:func:`stale_reason`), or one
+            that fails to load, is deleted with a one-line message and the next older one is
+            tried; with none left the run starts over through ``build``.
         device: torch device for a loaded model.
-        verbose, log: one line when resuming.
+        verbose, log: one line when resuming or discarding a checkpoint.
 
     Returns:
         The trained model (``model.num_timesteps >= total_timesteps``). The checkpoints stay;
@@ -389,10 +429,22 @@ def resume_or_start(directory: str | os.PathLike, build: Callable[[], Any], tota
     if isinstance(total_timesteps, bool) or int(total_timesteps) != total_timesteps or int(total_timesteps) < 1:
         raise ValueError(f"total_timesteps must be an integer >= 1, got {total_timesteps!r}")
     total = int(total_timesteps)
-    ckpt = EpochCheckpoints(directory, every_epochs=every_epochs, keep=keep)
-    cp = latest_checkpoint(directory)
+    ckpt = EpochCheckpoints(directory, every_epochs=every_epochs, keep=keep, config=config)
+    model, cp = None, None
+    for cand in reversed(list_checkpoints(directory)):
+        reason = stale_reason(cand, config)
+        if reason is None:
+            try:
+                model = load_checkpoint(cand, device=device)
+            except Exception as exc:  # a torn or corrupt file that still looked complete
+                reason = f"cannot be loaded ({type(exc).__name__}: {exc})"
+        if reason is None:
+            cp = cand
+            break
+        if verbose:
+            log(f"[checkpoint] discarding {cand.path.name}: {reason}")
+        shutil.rmtree(cand.path, ignore_errors=True)
     if cp is not None:
-        model = load_checkpoint(cp, device=device)
         if verbose:
             log(f"[checkpoint] resuming {cp.algo.rsplit(':', 1)[-1]} from {cp.path.name}: "
                 f"{cp.num_timesteps}/{total} steps, {cp.epochs} epochs done")

@@ -160,7 +160,7 @@ def _train(config: dict, out: Path, *, formula=None, d_s: float | None = None, p
     # so a killed run resumes from its last complete checkpoint (issue 8, clsafe.checkpoint)
     ckpt_dir = out.parent / f".ckpt-{config_hash(config)}"
     callback = _Progress(config["total_timesteps"], f"{config['algo']} {config['env']} seed {config['seed']}") if progress else None
-    model = resume_or_start(ckpt_dir, build, config["total_timesteps"], callback=callback)
+    model = resume_or_start(ckpt_dir, build, config["total_timesteps"], callback=callback, config=config)
     venv = model.get_env()
     model.save(out / "model.zip")
     metrics = [dict(row) for row in model.epoch_metrics]

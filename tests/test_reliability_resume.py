@@ -352,3 +352,31 @@ def test_slow_sigkilled_book_run_reuses_complete_and_discards_partial_artifacts(
     assert not [p for p in things.iterdir() if p.name.startswith(".")]  # the partial build was swept
     finals = sorted(p for p in things.iterdir())
     assert len(finals) == 2 and {(p / "meta.json").is_file() for p in finals} == {True}
+
+
+# ---------------------------------------------------------------------------- stale / corrupt checkpoints
+@pytest.mark.timeout(120)
+def test_stale_or_corrupt_checkpoints_are_discarded_with_a_message(tmp_path):
+    th.set_num_threads(1)
+    cfg = {"run": "a"}
+    ref = resume_or_start(tmp_path / "ref", _build(), 800, every_epochs=1, keep=5, config=cfg, verbose=False)
+    d = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt):
+        resume_or_start(d, _build(), 800, every_epochs=1, keep=5, callback=Interrupt(700), config=cfg, verbose=False)
+    assert [c.num_timesteps for c in list_checkpoints(d)] == [200, 400, 600]
+    # newest: made by another torch; next: a torn model.zip; then a good one
+    state = json.loads((d / "ckpt-000000000600" / "state.json").read_text())
+    state["provenance"]["versions"]["torch"] = "0.0.1"
+    (d / "ckpt-000000000600" / "state.json").write_text(json.dumps(state))
+    (d / "ckpt-000000000400" / "model.zip").write_bytes(b"PK\x03\x04 torn")
+    lines: list[str] = []
+    model = resume_or_start(d, _build(), 800, every_epochs=1, keep=5, config=cfg, log=lines.append)
+    assert lines[0].startswith("[checkpoint] discarding ckpt-000000000600: made by other versions: torch 0.0.1 ->")
+    assert lines[1].startswith("[checkpoint] discarding ckpt-000000000400: cannot be loaded")
+    assert "resuming PPOLagrangian from ckpt-000000000200" in lines[2]
+    _assert_same_training(ref, model)
+    # a checkpoint of another config is not resumed: the run starts over (and still ends the same)
+    lines.clear()
+    other = resume_or_start(d, _build(), 800, every_epochs=1, keep=5, config={"run": "b"}, log=lines.append)
+    assert lines and all("made by a different config" in ln for ln in lines)
+    _assert_same_training(ref, other)
