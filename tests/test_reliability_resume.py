@@ -380,3 +380,65 @@ def test_stale_or_corrupt_checkpoints_are_discarded_with_a_message(tmp_path):
     other = resume_or_start(d, _build(), 800, every_epochs=1, keep=5, config={"run": "b"}, log=lines.append)
     assert lines and all("made by a different config" in ln for ln in lines)
     _assert_same_training(ref, other)
+
+
+# ---------------------------------------------------------------------------- SLOW: SIGKILL a pipeline stage
+STAGE_SCRIPT = textwrap.dedent('''
+    import sys, time
+    from stable_baselines3.common.callbacks import BaseCallback
+    from clsafe import pipeline
+    from clsafe.book import Profile
+
+    pause = float(sys.argv[1])
+
+    class Pause(BaseCallback):  # stands in for the progress bar; leaves the test time to kill the run
+        def _on_step(self): return True
+        def _on_rollout_end(self): time.sleep(pause)
+
+    pipeline._Progress = lambda total, desc: Pause()
+    prof = Profile("resume", dict(algo="PPOLagrangian", total_timesteps=1200, steps_per_epoch=100, n_envs=1,
+                                  cost_limit=5.0))
+    run = pipeline.first_agent(prof, "PointGoal1", 0)
+    print("DONE", run.path)
+''')
+
+
+@pytest.mark.timeout(240)
+def test_slow_sigkilled_pipeline_stage_resumes_from_its_checkpoint(tmp_path, monkeypatch):
+    from clsafe.checkpoint import DEFAULT_EVERY_EPOCHS
+
+    assert 1200 // 100 > DEFAULT_EVERY_EPOCHS  # the stage writes at least one checkpoint before it ends
+    script = tmp_path / "stage.py"
+    script.write_text(STAGE_SCRIPT)
+    env = dict(os.environ, PYTHONPATH=str(ROOT), CLSAFE_ARTIFACTS_DIR=str(tmp_path / "artifacts"), OMP_NUM_THREADS="1")
+    agents = tmp_path / "artifacts" / "resume" / "agent"
+    cut = subprocess.Popen([sys.executable, str(script), "0.3"], env=env, stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 150
+    while not (agents.is_dir() and any(latest_checkpoint(p) for p in agents.glob(".ckpt-*"))):
+        assert cut.poll() is None, f"the stage ended before its first checkpoint: {cut.stdout.read()}"
+        assert time.monotonic() < deadline, "no checkpoint appeared"
+        time.sleep(0.05)
+    cut.send_signal(signal.SIGKILL)
+    cut.wait(timeout=30)
+    assert not [p for p in agents.iterdir() if not p.name.startswith(".")]  # no artifact yet, only temp + checkpoints
+    again = subprocess.run([sys.executable, str(script), "0"], env=env, stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True, timeout=150)
+    assert again.returncode == 0, again.stdout
+    assert "[checkpoint] resuming PPOLagrangian from ckpt-" in again.stdout
+    (final,) = [p for p in agents.iterdir() if not p.name.startswith(".")]
+    assert not list(agents.glob(".ckpt-*")) and not list(agents.glob(".tmp-*"))  # cleaned up after success
+    # the uninterrupted stage (here, in another store) gives the same bytes
+    from clsafe import pipeline
+    from clsafe.book import Profile
+
+    monkeypatch.setenv("CLSAFE_ARTIFACTS_DIR", str(tmp_path / "ref"))
+    prof = Profile("resume", dict(algo="PPOLagrangian", total_timesteps=1200, steps_per_epoch=100, n_envs=1,
+                                  cost_limit=5.0))
+    ref_dir = pipeline.first_agent(prof, "PointGoal1", 0).path
+    assert ref_dir.name == final.name
+    assert (ref_dir / "metrics.json").read_bytes() == (final / "metrics.json").read_bytes()
+    a = PPOLagrangian.load(final / "model.zip")
+    b = PPOLagrangian.load(ref_dir / "model.zip")
+    for (k, v), (_, w) in zip(a.policy.state_dict().items(), b.policy.state_dict().items()):
+        assert th.equal(v, w), k
