@@ -94,6 +94,7 @@ def agent_config(prof: Mapping[str, Any], env: str, seed: int, *, algo: str | No
         "steps_per_epoch": int(prof["steps_per_epoch"]),
         "n_envs": int(prof["n_envs"]),
         "cost_limit": float(cost_limit if cost_limit is not None else prof["cost_limit"]),
+        "target_kl": float(prof["target_kl"]),
         "penalty": dict(penalty) if penalty else None,
     }
 
@@ -153,6 +154,7 @@ def _train(config: dict, out: Path, *, formula=None, d_s: float | None = None, p
         kwargs: dict[str, Any] = {}
         if config["algo"] == "PPOLagrangian":
             kwargs["batch_size"] = min(1000, n_steps * n_envs)
+            kwargs["target_kl"] = config["target_kl"]  # TRPO's own target_kl is its trust region: keep sb3-contrib's
         return cls("MlpPolicy", venv, n_steps=n_steps, cost_limit=config["cost_limit"], seed=config["seed"], **kwargs)
 
     torch.set_num_threads(1)
