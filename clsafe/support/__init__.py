@@ -21,7 +21,7 @@ from .incremental import learn_formula, learn_support
 from .refine import refine_formula
 from .scoring import score
 from .subareas import create_subsets, learn_support_in_subareas
-from .validation import validate
+from .validation import split_train_validation, validate
 
 __all__ = [
     "Formula",
@@ -34,4 +34,5 @@ __all__ = [
     "learn_support_in_subareas",
     "score",
     "refine_formula",
+    "split_train_validation",
 ]

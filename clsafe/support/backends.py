@@ -25,6 +25,11 @@ Two choices of ours, both documented in the report of issue 4:
 
 * Coefficients are normalised with ``|a_hx|, |a_hy| <= 1`` (any halfspace can be scaled
   so; it keeps z3's rationals and the big-M small).
+* Tolerance inside the solver: every example has a "skip" Boolean and a solve may skip at
+  most ``skip_pos`` positives and ``skip_neg`` negatives (``z3.AtMost`` behind an
+  assumption literal, so the budget can change from one incremental round to the next;
+  a cardinality row in the MILP). INCAL solves its subset exactly; with bootstrapped
+  negatives a single stray negative in the subset then forces extra clauses or *unsat*.
 * The literal is ``a.p <= b`` when true and ``a.p >= b + margin`` when false
   (``margin = 1e-4``, in the units of the positions). After solving, ``b`` is moved by
   ``margin / 2``, so every example sits at least ``margin / 2`` from every boundary and
@@ -97,16 +102,19 @@ class CnfSolver:
     def _add(self, p: np.ndarray, y: np.ndarray) -> None:  # pragma: no cover - interface
         pass
 
-    def solve(self, timeout: float) -> SolveResult:  # pragma: no cover - interface
+    def solve(self, timeout: float, skip_pos: int = 0, skip_neg: int = 0) -> SolveResult:  # pragma: no cover
+        """Find a CNF that fits the examples, except at most ``skip_pos`` positives and ``skip_neg`` negatives."""
         raise NotImplementedError
 
-    def _checked(self, hs: np.ndarray, clauses, t0: float) -> SolveResult:
-        """Shift b by margin/2 and confirm the float formula reproduces every label."""
+    def _checked(self, hs: np.ndarray, clauses, t0: float, skip_pos: int = 0, skip_neg: int = 0) -> SolveResult:
+        """Shift b by margin/2 and confirm the float formula reproduces the labels (up to the skips)."""
         hs = np.array(hs, dtype=np.float64)
         hs[:, 2] += self.margin / 2
         clauses = tuple(tuple(c) for c in clauses)
-        if len(self.points) and not np.array_equal(_cnf_eval(self.points, hs, clauses), self.labels):
-            return SolveResult("unknown", seconds=time.monotonic() - t0)
+        if len(self.points):
+            wrong = _cnf_eval(self.points, hs, clauses) != self.labels
+            if wrong[self.labels].sum() > skip_pos or wrong[~self.labels].sum() > skip_neg:
+                return SolveResult("unknown", seconds=time.monotonic() - t0)
         return SolveResult("sat", hs, clauses, time.monotonic() - t0)
 
 
@@ -128,14 +136,20 @@ class Z3CnfSolver(CnfSolver):
             raise ValueError(f"symmetries may contain only 'h', 'v', 'm', got {symmetries!r}")
         self._z3 = z3
         self.symmetries, self.negations = symmetries, bool(negations)
-        self._solver = z3.Solver()
+        # a private context: z3's search depends on its internal term ids, so a shared global
+        # context would make the answer depend on what was solved before in this process
+        ctx = self._ctx = z3.Context()
+        self._solver = z3.Solver(ctx=ctx)
         self._solver.set("random_seed", self.seed)
         self._solver.set("smt.random_seed", self.seed)
-        self._a = [(z3.Real(f"ax_{j}"), z3.Real(f"ay_{j}")) for j in range(self.h)]
-        self._b = [z3.Real(f"b_{j}") for j in range(self.h)]
+        self._a = [(z3.Real(f"ax_{j}", ctx), z3.Real(f"ay_{j}", ctx)) for j in range(self.h)]
+        self._b = [z3.Real(f"b_{j}", ctx) for j in range(self.h)]
         n_lit = 2 * self.h if self.negations else self.h
-        self._s = [[z3.Bool(f"s_{c}_{j}") for j in range(n_lit)] for c in range(self.k)]
+        self._s = [[z3.Bool(f"s_{c}_{j}", ctx) for j in range(n_lit)] for c in range(self.k)]
         self._n = 0
+        self._r_pos: list = []
+        self._r_neg: list = []
+        self._round = 0
         add = self._solver.add
         for ax, ay in self._a:
             add(ax >= -1, ax <= 1, ay >= -1, ay <= 1)
@@ -161,44 +175,54 @@ class Z3CnfSolver(CnfSolver):
         cons = []
         prefix_eq = []
         for ui, vi in zip(u, v):
-            cons.append(z3.Implies(z3.And(prefix_eq) if prefix_eq else z3.BoolVal(True), z3.Or(ui, z3.Not(vi))))
+            cons.append(z3.Implies(z3.And(prefix_eq) if prefix_eq else z3.BoolVal(True, self._ctx),
+                                   z3.Or(ui, z3.Not(vi))))
             prefix_eq.append(ui == vi)
         return z3.And(cons)
 
     def _add(self, p: np.ndarray, y: np.ndarray) -> None:
         z3 = self._z3
         add = self._solver.add
-        marg = z3.Q(*Fraction(self.margin).limit_denominator(10**9).as_integer_ratio())
+        ctx = self._ctx
+        marg = z3.Q(*Fraction(self.margin).limit_denominator(10**9).as_integer_ratio(), ctx=ctx)
         for (px, py), lab in zip(p, y):
             i = self._n
             self._n += 1
-            qx = z3.Q(int(round(px * _ROUND)), _ROUND)
-            qy = z3.Q(int(round(py * _ROUND)), _ROUND)
+            qx = z3.Q(int(round(px * _ROUND)), _ROUND, ctx=ctx)
+            qy = z3.Q(int(round(py * _ROUND)), _ROUND, ctx=ctx)
             lits = []
             for j, ((ax, ay), b) in enumerate(zip(self._a, self._b)):
-                l_ij = z3.Bool(f"l_{i}_{j}")
+                l_ij = z3.Bool(f"l_{i}_{j}", ctx)
                 lhs = ax * qx + ay * qy
                 add(z3.Implies(l_ij, lhs <= b), z3.Implies(z3.Not(l_ij), lhs >= b + marg))
                 lits.append(l_ij)
             if self.negations:
                 lits = lits + [z3.Not(l) for l in lits]
+            r_i = z3.Bool(f"r_{i}", ctx)  # example i may be skipped (the tolerance, within a budget)
+            (self._r_pos if lab else self._r_neg).append(r_i)
             if lab:
                 for c in range(self.k):
-                    add(z3.Or([z3.And(s, l) for s, l in zip(self._s[c], lits)]))
+                    add(z3.Or([r_i] + [z3.And(s, l) for s, l in zip(self._s[c], lits)]))
             else:
-                t = [z3.Bool(f"t_{i}_{c}") for c in range(self.k)]
+                t = [z3.Bool(f"t_{i}_{c}", ctx) for c in range(self.k)]
                 for c in range(self.k):
                     # t_ic -> clause c is false on example i: no selected literal holds
                     add(z3.Implies(t[c], z3.And([z3.Or(z3.Not(s), z3.Not(l)) for s, l in zip(self._s[c], lits)])))
-                add(z3.Or(t))
+                add(z3.Or([r_i] + t))
 
-    def solve(self, timeout: float) -> SolveResult:
+    def solve(self, timeout: float, skip_pos: int = 0, skip_neg: int = 0) -> SolveResult:
         z3 = self._z3
         t0 = time.monotonic()
         if not timeout > 0:
             return SolveResult("unknown")
         self._solver.set("timeout", max(1, int(timeout * 1000)))
-        res = self._solver.check()
+        # this round's skip budgets, switched on by an assumption literal (INCAL-style incremental solving)
+        self._round += 1
+        on = z3.Bool(f"round_{self._round}", self._ctx)
+        for rs, budget in ((self._r_pos, skip_pos), (self._r_neg, skip_neg)):
+            if rs:
+                self._solver.add(z3.Implies(on, z3.AtMost(*rs, int(max(0, budget)))))
+        res = self._solver.check(on)
         if res == z3.unsat:
             return SolveResult("unsat", seconds=time.monotonic() - t0)
         if res != z3.sat:
@@ -218,7 +242,7 @@ class Z3CnfSolver(CnfSolver):
         for c in range(self.k):
             clauses.append(tuple(j for j, s in enumerate(self._s[c]) if z3.is_true(m.eval(s, model_completion=True))))
         hs_arr, clauses = _compact(np.asarray(rows, dtype=np.float64), clauses)
-        return self._checked(hs_arr, clauses, t0)
+        return self._checked(hs_arr, clauses, t0, skip_pos, skip_neg)
 
 
 def _compact(rows: np.ndarray, clauses) -> tuple[np.ndarray, tuple[tuple[int, ...], ...]]:
@@ -247,7 +271,7 @@ class MilpCnfSolver(CnfSolver):
         super().__init__(k, h, seed, margin)
         self.normalize = bool(normalize)
 
-    def solve(self, timeout: float) -> SolveResult:
+    def solve(self, timeout: float, skip_pos: int = 0, skip_neg: int = 0) -> SolveResult:
         import cvxpy as cp
 
         t0 = time.monotonic()
@@ -268,16 +292,19 @@ class MilpCnfSolver(CnfSolver):
             cons += [cp.sum(z, axis=1) >= 1, a[:, 0] >= 1 - 2 * (1 - z[:, 0]), -a[:, 0] >= 1 - 2 * (1 - z[:, 1]),
                      a[:, 1] >= 1 - 2 * (1 - z[:, 2]), -a[:, 1] >= 1 - 2 * (1 - z[:, 3])]
         if len(pos):
+            r_pos = cp.Variable(len(pos), boolean=True)  # skipped positives (the tolerance budget)
+            cons += [cp.sum(r_pos) <= int(max(0, skip_pos))]
             slack_pos = pos @ a.T - np.ones((len(pos), 1)) @ cp.reshape(b, (1, h), order="C")  # (n, h)
             for c in range(k):
                 u = cp.Variable((len(pos), h), boolean=True)
                 cons += [u <= np.ones((len(pos), 1)) @ cp.reshape(s[c], (1, h), order="C"),
-                         cp.sum(u, axis=1) >= 1,
+                         cp.sum(u, axis=1) >= 1 - r_pos,
                          slack_pos <= big_m * (1 - u)]
         if len(neg):
             slack_neg = neg @ a.T - np.ones((len(neg), 1)) @ cp.reshape(b, (1, h), order="C")
             t = cp.Variable((len(neg), k), boolean=True)
-            cons += [cp.sum(t, axis=1) >= 1]
+            r_neg = cp.Variable(len(neg), boolean=True)
+            cons += [cp.sum(t, axis=1) >= 1 - r_neg, cp.sum(r_neg) <= int(max(0, skip_neg))]
             for c in range(k):
                 sc = np.ones((len(neg), 1)) @ cp.reshape(s[c], (1, h), order="C")
                 tc = cp.reshape(t[:, c], (len(neg), 1), order="C") @ np.ones((1, h))
@@ -299,7 +326,7 @@ class MilpCnfSolver(CnfSolver):
         hs = np.column_stack([a.value, b.value])
         clauses = [tuple(int(j) for j in np.flatnonzero(s.value[c] > 0.5)) for c in range(k)]
         hs, clauses = _compact(hs, clauses)
-        return self._checked(hs, clauses, t0)
+        return self._checked(hs, clauses, t0, skip_pos, skip_neg)
 
 
 def make_solver(backend: str, k: int, h: int, seed: int = 0, **options) -> CnfSolver:

@@ -145,12 +145,38 @@ def in_boxes(points: np.ndarray, centres: np.ndarray, theta: tuple[float, float]
 
 
 def bootstrap_negatives(X: np.ndarray, extents: Sequence[float], theta: tuple[float, float], n_draws: int,
-                        rng: np.random.Generator) -> np.ndarray:
+                        rng: np.random.Generator, low_factor: float | None = None) -> np.ndarray:
     """INCAL+'s negatives (Algorithm 2, line 6): ``n_draws = nb |X|`` uniform points in the
-    extents, kept where they fall outside every box ``b(p)``, ``p`` in ``X`` (Eq. 4.6)."""
+    extents, kept where they fall outside every box ``b(p)``, ``p`` in ``X`` (Eq. 4.6).
+
+    ``low_factor`` (beyond the thesis; None = the thesis's rule) keeps more negatives by
+    hysteresis: a draw outside the boxes of the smaller size ``low_factor * theta`` is
+    kept too when it is connected to a thesis negative through draws of that kind (links
+    no longer than ``theta``). A hazard then fills with negatives up to ``low_factor *
+    theta`` from the positives, while the small holes that random data always has --
+    which hold no thesis negative -- stay empty, so they cost no extra clauses.
+    """
     x0, y0, x1, y1 = extents
     draws = rng.uniform((x0, y0), (x1, y1), size=(int(n_draws), 2))
-    return draws[~in_boxes(draws, X, theta)]
+    core = ~in_boxes(draws, X, theta)
+    if low_factor is None or not core.any():
+        return draws[core]
+    if not 0 < low_factor < 1:
+        raise ValueError(f"low_factor must be in (0, 1), got {low_factor!r}")
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    low = ~in_boxes(draws, X, (theta[0] * low_factor, theta[1] * low_factor))
+    cand = np.flatnonzero(low)  # includes every core draw
+    P = draws[cand] / np.asarray(theta)
+    pairs = cKDTree(P).query_pairs(1.0, p=np.inf, output_type="ndarray")
+    n = len(cand)
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)) if len(pairs) else coo_matrix((n, n))
+    _, comp = connected_components(g, directed=False)
+    seeded = np.unique(comp[core[cand]])
+    keep = cand[np.isin(comp, seeded)]
+    return draws[np.sort(keep)]
 
 
 # ---------------------------------------------------------------------------------- (k, h) schedule
@@ -182,12 +208,36 @@ def complexity_schedule(k0: int = 1, h0: int = 4, w_k: float = 3.0, w_h: float =
 # ---------------------------------------------------------------------------------- LEARN SUPPORT
 
 
+def _prune(f: Formula, neg: np.ndarray) -> Formula:
+    """Drop clauses that reject no bootstrapped negative: an unsafe region without evidence.
+
+    Dropping a clause only makes points safe, so every positive stays covered and every
+    negative stays rejected by its other clause; with no negatives at all the result is
+    the formula True (no clause), not an arbitrary polygon the solver happened to return.
+    """
+    from .formula import Part
+
+    part = f.parts[0]
+    lit = neg @ part.halfspaces[:, :2].T <= part.halfspaces[:, 2] if len(neg) else np.zeros((0, len(part.halfspaces)), bool)
+    keep = [c for c in part.clauses if len(neg) and (~lit[:, list(c)].any(axis=1)).any()]
+    if len(keep) == len(part.clauses):
+        return f
+    used = sorted({j for c in keep for j in c})
+    remap = {j: n for n, j in enumerate(used)}
+    hs = part.halfspaces[used].reshape(-1, 3)
+    meta = dict(f.meta, pruned_clauses=len(part.clauses) - len(keep))
+    return Formula((Part(part.area, hs, tuple(tuple(remap[j] for j in c) for c in keep)),), meta)
+
+
+
 def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: float = 60.0, tolerance: float = 0.2,
                   nb: float = 1.0, backend: str = "z3", seed: int = 0, *, k0: int = 1, h0: int = 4,
                   w_k: float = 3.0, w_h: float = 1.0, initial_fraction: float = 0.1, d: float | None = None,
                   max_k: int | None = None, max_h: int | None = None, margin: float = MARGIN,
                   symmetries: str = "", negations: bool = False, polish: int = 20,
-                  refine: bool = False, refine_position: float = 0.5,
+                  refine: bool = False, refine_position: float = 0.5, low_factor: float | None = None,
+                  solver_tolerance: bool = False, clause_sides: tuple[int, int] | None = None,
+                  carry: bool = False,
                   stats: dict | None = None) -> Formula | None:
     """LEARN SUPPORT (Algorithm 2): a ``CNF(k, h)`` covering ``X`` but not the far-away region.
 
@@ -215,6 +265,17 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
             examples for up to ``polish`` more rounds at the same ``(k, h)`` and return the
             formula with the fewest errors on ``S`` (stops early at zero errors, at unsat or
             at the deadline). ``0`` is the thesis's Algorithm 2 (return at acceptance).
+        low_factor: beyond the thesis: hysteresis negatives (:func:`bootstrap_negatives`).
+        clause_sides: beyond the thesis: ``(lo, hi)`` skips the ``(k, h)`` of Eq. 4.8 outside
+            ``lo k <= h <= hi k`` -- a hazard is a compact convex blob, so each clause gets
+            between ``lo`` and ``hi`` halfspaces (e.g. ``(4, 8)``: quadrilateral to octagon).
+            Fewer levels to refute before the right ``k`` is reached. None: every level.
+        carry: beyond the thesis: bootstrap the negatives once and start each new ``(k, h)``
+            from the previous level's subset ``D`` (the examples that refuted it), as INCAL's
+            parameter-free learner passes its data on, instead of a fresh random tenth.
+        solver_tolerance: beyond the thesis: let each solver call skip up to ``alpha`` of the
+            active positives / negatives (:mod:`clsafe.support.backends`), so a few stray
+            bootstrapped negatives in the subset do not force extra clauses or *unsat*.
         refine, refine_position: beyond the thesis: re-solve the accepted formula's
             coefficients as a max-margin QP on ``S`` (:func:`clsafe.support.refine.refine_formula`).
         stats: if a dict is given, it is filled with ``k``, ``h``, ``rounds``, ``n_neg``,
@@ -254,24 +315,32 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
     if max_h is not None:
         max_k = max_h if max_k is None else min(max_k, max_h)
     cap_cost = w_k * max_k + w_h * max_h if (max_k is not None and max_h is not None) else math.inf
+    carried = None
     for k, h in complexity_schedule(k0, h0, w_k, w_h):
         if w_k * k + w_h * h > cap_cost:
             break
         if (max_k is not None and k > max_k) or (max_h is not None and h > max_h):
             continue
+        if clause_sides is not None and not (clause_sides[0] * k <= h <= clause_sides[1] * k):
+            continue
         if time.monotonic() >= deadline:
             st["status"] = "timeout"
             return None
-        neg = bootstrap_negatives(X, extents, theta, n_draws, rng)
-        S = np.vstack([X, neg])
-        lab = np.concatenate([np.ones(len(X), bool), np.zeros(len(neg), bool)])
+        if not carry or carried is None:  # Algorithm 2, line 6: fresh negatives for this (k, h)
+            neg = bootstrap_negatives(X, extents, theta, n_draws, rng, low_factor)
+            S = np.vstack([X, neg])
+            lab = np.concatenate([np.ones(len(X), bool), np.zeros(len(neg), bool)])
         n_pos_allowed = int(math.floor(tol_pos * len(X)))
         n_neg_allowed = int(math.floor(tol_neg * len(neg)))
         n = max(1, int(math.ceil(initial_fraction * len(X))))
         n = min(n, len(S))
+        if carry and carried is not None:
+            first = np.flatnonzero(carried)
+        else:
+            first = rng.choice(len(S), size=n, replace=False)
         active = np.zeros(len(S), dtype=bool)
-        first = rng.choice(len(S), size=n, replace=False)
         active[first] = True
+        carried = active  # the same array: the examples added below are carried on too
         solver = make_solver(backend, k, h, seed=seed, **opts)
         solver.add(S[first], lab[first])
         best, best_wrong, polish_left = None, 0, 0
@@ -283,7 +352,7 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
             meta = {"theta": list(theta), "mu": float(mu), "d": float(d), "k": k, "h": h,
                     "backend": backend, "seed": int(seed), "n_pos": len(X), "n_neg": int(len(neg)),
                     "errors_pos": int(wrong[: len(X)].sum()), "errors_neg": int(wrong[len(X):].sum())}
-            f = Formula(f.parts, meta)
+            f = _prune(Formula(f.parts, meta), neg)
             if refine:
                 from .refine import refine_formula
 
@@ -298,7 +367,9 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
                 st["levels"].append((k, h, "timeout"))
                 st["status"] = "timeout"
                 return None
-            res = solver.solve(remaining)
+            skip_pos = int(math.floor(tol_pos * active[: len(X)].sum())) if solver_tolerance else 0
+            skip_neg = int(math.floor(tol_neg * active[len(X):].sum())) if solver_tolerance else 0
+            res = solver.solve(remaining, skip_pos, skip_neg)
             st["rounds"] += 1
             if res.status != "sat" and best is not None:
                 return _found()

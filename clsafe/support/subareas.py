@@ -141,7 +141,8 @@ def _learn_one_area(task: dict) -> dict:
     area, S, V = task["area"], task["S"], task["V"]
     hist: list = []
     cands = learn_supports_adaptive(S, area, seed=task["seed"], history=hist, **task["adaptive"])
-    f, theta, scores = validate(cands, V, area, n_mc=task["n_mc"], seed=task["seed"] % (2**32))
+    f, theta, scores = validate(cands, V, area, n_mc=task["n_mc"], seed=task["seed"] % (2**32),
+                                theta=task["validation_theta"])
     out = {"index": task["index"], "seconds": time.monotonic() - t0, "history": hist, "n_candidates": len(cands),
            "scores": scores, "theta": theta}
     out["part"] = None if f is None else f.restricted(area).parts[0].to_dict()
@@ -150,11 +151,14 @@ def _learn_one_area(task: dict) -> dict:
 
 
 def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float = 1.0, samples_per_area: int = 200,
-                              seed: int = 0, workers: int = 2, *, hops: int = 4, timeout: float = 5.0,
+                              seed: int = 0, workers: int = 2, *, hops: int = 2, timeout: float = 6.0,
                               mu0: float = 1.0, mult: float = 2.0, tolerance: Any = (0.01, 0.25), nb: float = 5.0,
+                              carry: bool = True,
                               backend: str = "z3", refine: bool = True, refine_position: float = 0.3,
-                              rule: str = "thesis", select: str = "random", validation_factor: float = 2.0,
-                              n_mc: int = 10_000, progress: bool = True, on_failure: str = "safe",
+                              low_factor: float | None = 0.5, clause_sides: tuple[int, int] | None = (4, 8),
+                              rule: str = "alg4", select: str = "spread", validation_factor: float = 2.0,
+                              n_mc: int = 10_000, validation_theta: Any = "V", progress: bool = True,
+                              on_failure: str = "safe",
                               details: list | None = None, **learn_kwargs) -> Formula:
     """Learn the safe region sub-area by sub-area and return the union (§5.2.1, Eq. 5.2).
 
@@ -174,10 +178,16 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
         nb: negatives bootstrap coefficient (thesis 1).
         backend: ``"z3"`` or ``"milp"``.
         refine, refine_position: max-margin refinement (:mod:`clsafe.support.refine`).
+        low_factor: hysteresis negatives (:func:`~clsafe.support.incremental.bootstrap_negatives`);
+            None is the thesis's bootstrap.
+        clause_sides: per-clause halfspace range for Eq. 4.8's schedule
+            (:func:`~clsafe.support.incremental.learn_support`); None is every level.
         rule: sub-area rule of :func:`create_subsets`.
         select: how ``S_j`` is drawn from a sub-area's points (:func:`select_sample`).
         validation_factor: ``|V_j| = validation_factor * |S_j|`` (thesis ``V = 2S``), disjoint from ``S_j``.
         n_mc: Monte Carlo points of Algorithm 3 per sub-area.
+        validation_theta: ``theta`` of :func:`~clsafe.support.validation.validate`: ``"V"`` (default,
+            one ``W`` for all candidates) or ``None`` (the thesis: each candidate's own theta).
         progress: tqdm bar over the sub-areas (and the hops when ``workers == 1``).
         on_failure: what a sub-area without any formula contributes: ``"safe"`` (the whole
             sub-area safe, the default) or ``"unsafe"``. Either way a warning is issued.
@@ -206,7 +216,8 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
     members = _area_members(X, areas, extents)
     spa = int(samples_per_area)
     adaptive = dict(mu0=mu0, timeout=timeout, mult=mult, hops=int(hops), tolerance=tolerance, nb=nb,
-                    backend=backend, refine=refine, refine_position=refine_position, **learn_kwargs)
+                    backend=backend, refine=refine, refine_position=refine_position, low_factor=low_factor,
+                    clause_sides=clause_sides, carry=carry, **learn_kwargs)
     tasks, empty = [], []
     for j, (area, idx) in enumerate(zip(areas, members)):
         rng = np.random.default_rng(area_seed(seed, j))
@@ -230,7 +241,8 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
                               RuntimeWarning, stacklevel=2)
             v_idx = rest if len(rest) <= n_v else rng.choice(rest, size=n_v, replace=False)
         tasks.append({"index": j, "area": area, "S": pool[s_idx], "V": pool[v_idx], "seed": area_seed(seed, j),
-                      "adaptive": dict(adaptive, progress=bool(progress) and int(workers) == 1), "n_mc": int(n_mc)})
+                      "adaptive": dict(adaptive, progress=bool(progress) and int(workers) == 1), "n_mc": int(n_mc),
+                      "validation_theta": validation_theta})
 
     results: dict[int, dict] = {}
     bar = None
