@@ -12,7 +12,12 @@ load from other processes hurts both alike.
 * ``targets`` -- ratio >= 0.85 and >= 2500 steps/s, and whether the fastest meets them.
 
 Usage: ``python benchmarks/train_throughput.py [--total 20000] [--epoch 10000] [--rounds 2]
-[--envs 1,4,8] [--vec dummy,subproc] [--threads 1,2]``
+[--envs 1,4,8] [--vec dummy,subproc] [--threads 1]``
+
+Measured under contention (2 cores shared, load average 4-6): DummyVecEnv with 4 envs and
+one torch thread was fastest (about 5 500 steps/s, ratio 0.97); SubprocVecEnv lost to
+DummyVecEnv (2 000-2 700 steps/s: the env is faster than the pipe), and two torch threads
+collapsed to about 110 steps/s (oversubscription), hence ``--threads 1`` by default.
 """
 
 from __future__ import annotations
@@ -61,7 +66,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--envs", default="1,4,8")
     ap.add_argument("--vec", default="dummy,subproc")
-    ap.add_argument("--threads", default="1,2")
+    ap.add_argument("--threads", default="1", help="torch threads to try, e.g. 1,2 (1 is fastest for these MLPs)")
     args = ap.parse_args()
 
     configs = []
