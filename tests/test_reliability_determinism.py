@@ -11,20 +11,23 @@ from __future__ import annotations
 
 import json
 import random
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch as th
 
 from clsafe import pipeline
-from clsafe.book import ARTIFACTS_ENV, Profile
+from clsafe.book import ARTIFACTS_ENV, Profile, load_book
 from clsafe.envs import make_layout
 from clsafe.support import learn_support_in_subareas
 
-KNOBS = dict(
+# the smoke profile (so every knob the pipeline reads exists) with tiny budgets
+KNOBS = dict(load_book(Path(__file__).resolve().parent.parent / "book.toml").profiles["smoke"])
+KNOBS.update(
     algo="PPOLagrangian", total_timesteps=2000, steps_per_epoch=1000, n_envs=1, cost_limit=5.0,
     test_episodes=6, record_every=5,
-    support_hops=1, support_timeout=30.0, subarea_dimension=1.0, samples_per_area=25, backend="z3", score_n=2000,
+    support_hops=1, support_timeout=30.0, subarea_dimension=1.5, samples_per_area=20, backend="z3", score_n=2000,
     support_workers=1,
 )
 
@@ -66,42 +69,59 @@ def test_agent_test_episodes_and_trajectories_are_bit_identical(tmp_path, monkey
     assert not np.array_equal(t3["EpRet"], t1["EpRet"])
 
 
-def _no_timeouts(details):
+def _no_timeouts(details, timeout):
     """Solves that hit a time limit end wherever the machine's speed leaves them (clsafe.support.backends),
-    so a bit-for-bit comparison is only meaningful when none did."""
+    so a bit-for-bit comparison is only meaningful when none did: no hop timed out, and none came near its
+    limit (a hop whose polish rounds were cut by the deadline still reports "found")."""
     hops = [h for d in details for h in d.get("history", [])]
     assert hops and all(h["status"] in ("found", "exhausted") for h in hops), [h["status"] for h in hops]
     assert all(lv[2] != "timeout" and lv[2] != "unknown" for h in hops for lv in (h["levels"] or []))
+    assert max(h["seconds"] for h in hops) < 0.5 * timeout, [round(h["seconds"], 1) for h in hops]
 
 
 @pytest.mark.timeout(240)
-def test_formula_smtlib_is_identical_across_runs_and_worker_counts(tmp_path, monkeypatch):
+def test_formula_smtlib_is_identical_run_after_run(tmp_path, monkeypatch):
     texts = []
-    for store, workers in (("a", 1), ("b", 2)):
+    for store, workers in (("a", 2), ("b", 2)):
         monkeypatch.setenv(ARTIFACTS_ENV, str(tmp_path / store))
         prof = Profile("determinism", {**KNOBS, "support_workers": workers})
         f, info = pipeline.learn_formula_for(prof, "PointGoal1", 0, regime="uniform", progress=False)
-        _no_timeouts(info["areas"])
+        _no_timeouts(info["areas"], prof["support_timeout"])
         path = tmp_path / store / "determinism" / "formula" / info["hash"]
         texts.append(((path / "formula.smt2").read_bytes(), (path / "formula.json").read_bytes(), info["score"]))
         assert f.meta["failed_areas"] == []
     assert texts[0] == texts[1]
 
 
+def _search(details):
+    """Everything a sub-area search produced except wall times: hops, levels, thetas, validation scores."""
+    out = []
+    for d in details:
+        d = {k: v for k, v in d.items() if k != "seconds"}
+        d["history"] = [{k: v for k, v in h.items() if k != "seconds"} for h in d.get("history", [])]
+        out.append(json.loads(json.dumps(d, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o))))
+    return out
+
+
 @pytest.mark.timeout(180)
 def test_subareas_same_points_same_text_for_1_and_2_workers():
     layout = make_layout("PointGoal2", 3)
     X = layout.sample_safe(300, rng=1)
-    kw = dict(dimension=1.0, samples_per_area=25, hops=1, timeout=30.0, seed=7, progress=False)
-    details: list = []
-    a = learn_support_in_subareas(X, layout.extents, workers=1, details=details, **kw)
-    _no_timeouts(details)
-    b = learn_support_in_subareas(X, layout.extents, workers=1, **kw)
-    c = learn_support_in_subareas(X, layout.extents, workers=2, **kw)
-    assert a.meta["failed_areas"] == []
-    assert a.to_smtlib() == b.to_smtlib() == c.to_smtlib()
-    d = learn_support_in_subareas(X, layout.extents, workers=1, **{**kw, "seed": 8})
-    assert d.to_smtlib() != a.to_smtlib()  # the seed does matter
+    # polish=0: a formula is returned at acceptance; polish rounds cut by the hop's deadline would make the
+    # answer depend on the machine's speed, like any time limit (see the issue 8 report)
+    kw = dict(dimension=1.0, samples_per_area=25, hops=1, timeout=30.0, seed=7, progress=False, rule="thesis",
+              polish=0)
+    runs = []
+    for workers in (1, 1, 2):
+        details: list = []
+        f = learn_support_in_subareas(X, layout.extents, workers=workers, details=details, **kw)
+        _no_timeouts(details, kw["timeout"])
+        assert f.meta["failed_areas"] == []
+        runs.append((f.to_smtlib(), _search(details)))
+    assert runs[0] == runs[1] == runs[2]
+    details = []
+    learn_support_in_subareas(X, layout.extents, workers=1, details=details, **{**kw, "seed": 8})
+    assert _search(details) != runs[0][1]  # the seed does matter: the comparison above can fail
 
 
 def test_seed_everything_seeds_every_generator_and_sets_the_torch_flag():

@@ -387,7 +387,7 @@ STAGE_SCRIPT = textwrap.dedent('''
     import sys, time
     from stable_baselines3.common.callbacks import BaseCallback
     from clsafe import pipeline
-    from clsafe.book import Profile
+    from clsafe.book import Profile, load_book
 
     pause = float(sys.argv[1])
 
@@ -396,8 +396,8 @@ STAGE_SCRIPT = textwrap.dedent('''
         def _on_rollout_end(self): time.sleep(pause)
 
     pipeline._Progress = lambda total, desc: Pause()
-    prof = Profile("resume", dict(algo="PPOLagrangian", total_timesteps=1200, steps_per_epoch=100, n_envs=1,
-                                  cost_limit=5.0))
+    prof = Profile("resume", {**load_book(sys.argv[2]).profiles["smoke"], **dict(
+        algo="PPOLagrangian", total_timesteps=1200, steps_per_epoch=100, n_envs=1, cost_limit=5.0)})
     run = pipeline.first_agent(prof, "PointGoal1", 0)
     print("DONE", run.path)
 ''')
@@ -412,7 +412,7 @@ def test_slow_sigkilled_pipeline_stage_resumes_from_its_checkpoint(tmp_path, mon
     script.write_text(STAGE_SCRIPT)
     env = dict(os.environ, PYTHONPATH=str(ROOT), CLSAFE_ARTIFACTS_DIR=str(tmp_path / "artifacts"), OMP_NUM_THREADS="1")
     agents = tmp_path / "artifacts" / "resume" / "agent"
-    cut = subprocess.Popen([sys.executable, str(script), "0.3"], env=env, stdout=subprocess.PIPE,
+    cut = subprocess.Popen([sys.executable, str(script), "0.3", str(ROOT / "book.toml")], env=env, stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + 150
     while not (agents.is_dir() and any(latest_checkpoint(p) for p in agents.glob(".ckpt-*"))):
@@ -422,7 +422,7 @@ def test_slow_sigkilled_pipeline_stage_resumes_from_its_checkpoint(tmp_path, mon
     cut.send_signal(signal.SIGKILL)
     cut.wait(timeout=30)
     assert not [p for p in agents.iterdir() if not p.name.startswith(".")]  # no artifact yet, only temp + checkpoints
-    again = subprocess.run([sys.executable, str(script), "0"], env=env, stdout=subprocess.PIPE,
+    again = subprocess.run([sys.executable, str(script), "0", str(ROOT / "book.toml")], env=env, stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True, timeout=150)
     assert again.returncode == 0, again.stdout
     assert "[checkpoint] resuming PPOLagrangian from ckpt-" in again.stdout
@@ -430,11 +430,11 @@ def test_slow_sigkilled_pipeline_stage_resumes_from_its_checkpoint(tmp_path, mon
     assert not list(agents.glob(".ckpt-*")) and not list(agents.glob(".tmp-*"))  # cleaned up after success
     # the uninterrupted stage (here, in another store) gives the same bytes
     from clsafe import pipeline
-    from clsafe.book import Profile
+    from clsafe.book import Profile, load_book
 
     monkeypatch.setenv("CLSAFE_ARTIFACTS_DIR", str(tmp_path / "ref"))
-    prof = Profile("resume", dict(algo="PPOLagrangian", total_timesteps=1200, steps_per_epoch=100, n_envs=1,
-                                  cost_limit=5.0))
+    prof = Profile("resume", {**load_book(ROOT / "book.toml").profiles["smoke"], **dict(
+        algo="PPOLagrangian", total_timesteps=1200, steps_per_epoch=100, n_envs=1, cost_limit=5.0)})
     ref_dir = pipeline.first_agent(prof, "PointGoal1", 0).path
     assert ref_dir.name == final.name
     assert (ref_dir / "metrics.json").read_bytes() == (final / "metrics.json").read_bytes()

@@ -69,11 +69,14 @@ def test_subareas_that_time_out_are_listed_and_carry_no_learned_clause(on_failur
     with pytest.warns(RuntimeWarning, match=r"sub-area \d .*no formula found in 1 hops x 0.01 s; it counts as " + on_failure):
         f = learn_support_in_subareas(_safe_points(), LAYOUT.extents, samples_per_area=25, hops=1, timeout=0.01,
                                       workers=1, progress=False, on_failure=on_failure, details=details)
-    assert f.meta["failed_areas"] == [0, 1, 2, 3]
-    assert all(d["n_candidates"] == 0 and [h["status"] for h in d["history"]] == ["timeout"] for d in details)
+    n = len(details)
+    assert n >= 4 and sorted(f.meta["failed_areas"] + f.meta["empty_areas"]) == list(range(n))
+    learned = [d for d in details if "history" in d]
+    assert len(learned) == len(f.meta["failed_areas"]) >= 4
+    assert all(d["n_candidates"] == 0 and [h["status"] for h in d["history"]] == ["timeout"] for d in learned)
     pts = LAYOUT.sample_uniform(2000, rng=0)
     if on_failure == "safe":
-        assert [p.k for p in f.parts] == [0, 0, 0, 0]  # the plain sub-areas, no CNF
+        assert [p.k for p in f.parts] == [0] * n  # the plain sub-areas (failed or empty), no CNF
         assert f(pts).all()
     else:
         assert f.parts == () and not f(pts).any()
@@ -98,10 +101,12 @@ def test_a_solver_that_never_answers_gives_no_formula_anywhere(monkeypatch):
     X, y = _hard_problem(40)
     assert learn_formula(X, y, k=1, h=4, timeout=5) is None
     assert learn_support(_safe_points(), LAYOUT.extents, timeout=2) is None
+    details: list = []
     with pytest.warns(RuntimeWarning, match="no formula found"):
         f = learn_support_in_subareas(_safe_points(), LAYOUT.extents, samples_per_area=25, hops=2, timeout=1,
-                                      workers=1, progress=False)
-    assert f.meta["failed_areas"] == [0, 1, 2, 3] and [p.k for p in f.parts] == [0, 0, 0, 0]
+                                      workers=1, progress=False, details=details)
+    n = len(details)
+    assert f.meta["failed_areas"] == list(range(n)) and [p.k for p in f.parts] == [0] * n
 
 
 # ---------------------------------------------------------------------------- exceptions
