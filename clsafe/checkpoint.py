@@ -31,6 +31,8 @@ fsynced) and renamed into place; only directories named ``ckpt-<digits>`` holdin
 ``state.json`` with the right format tag are ever loaded. A run killed while writing
 leaves a ``.tmp-ckpt-*`` directory, which is never read and is swept by the next save.
 
+Checkpoints hold pickles (the env, the RNG states): load only checkpoints this machine wrote.
+
 Staleness: like an artifact, a checkpoint made by another config or other package
 versions is never resumed silently; :func:`resume_or_start` discards it with a one-line
 message, as it does one that fails to load, and falls back to the next older one.
@@ -79,6 +81,7 @@ __all__ = [
     "load_checkpoint",
     "resume_or_start",
     "stale_reason",
+    "latest_num",
     "DEFAULT_EVERY_EPOCHS",
     "DEFAULT_KEEP",
     "FORMAT",
