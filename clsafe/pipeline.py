@@ -292,6 +292,9 @@ def trajectories(prof: Mapping[str, Any], env: str, seed: int):
         layout = make_layout(env, seed)
         ds = TrajectoryDataset.from_evaluation(ev, layout=layout, env_config=PRESETS[env], layout_seed=seed,
                                                agent_hash=run.hash, env=env)
+        if len(ds) == 0:  # never store a dataset that every later load would refuse
+            raise ValueError(f"no clean test episode (EpCost == 0) among {len(ev.ep_cost)} of agent {run.hash}: "
+                             "raise test_episodes in book.toml or train the first agent longer")
         ds.save(out / "trajectories.npz")
 
     path = _store(prof).get_or_build("trajectories", config, build)
