@@ -32,8 +32,10 @@ TINY_NET = dict(net_arch=[16])
 class Tradeoff(gym.Env):
     """Reward ``a``, cost ``max(a, 0)**2`` (or a fixed cost schedule); truncated (or terminated) after ``T`` steps."""
 
-    def __init__(self, T: int = 10, fixed_cost: bool = False, with_cost: bool = True, terminate: bool = False):
+    def __init__(self, T: int = 10, fixed_cost: bool = False, with_cost: bool = True, terminate: bool = False,
+                 penalty: float | None = None):
         self.T, self.fixed_cost, self.with_cost, self.terminate = T, fixed_cost, with_cost, terminate
+        self.penalty = penalty  # mimic clsafe.penalty: reward - p with info["penalty"] = p
         self.observation_space = spaces.Box(0.0, 1.0, (1,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
         self.t = 0
@@ -50,8 +52,12 @@ class Tradeoff(gym.Env):
         info = {"robot_xy": np.array([a, self.t / self.T])}
         if self.with_cost:
             info["cost"] = cost
+        reward = a
+        if self.penalty is not None:
+            info["penalty"] = self.penalty
+            reward = a - self.penalty
         end = self.t >= self.T
-        return np.array([self.t / self.T], np.float32), a, end and self.terminate, end and not self.terminate, info
+        return np.array([self.t / self.T], np.float32), reward, end and self.terminate, end and not self.terminate, info
 
 
 def tiny_vec(n_envs=4, seed=0, **kw):
@@ -210,7 +216,7 @@ def test_episode_cost_is_summed_over_steps_not_copied_from_the_last_step(tmp_pat
     # cost 1 at every step but the last: EpCost = T - 1; Monitor's last-step info would say 0
     T = 5
     model = PPOLagrangian(
-        "MlpPolicy", tiny_vec(n_envs=2, T=T, fixed_cost=True), n_steps=20, batch_size=20, seed=0,
+        "MlpPolicy", tiny_vec(n_envs=2, T=T, fixed_cost=True, penalty=0.25), n_steps=20, batch_size=20, seed=0,
         policy_kwargs=TINY_NET,
     )
     model.set_logger(configure(str(tmp_path), ["csv"]))
@@ -221,12 +227,16 @@ def test_episode_cost_is_summed_over_steps_not_copied_from_the_last_step(tmp_pat
         assert row["Episodes"] == 8
         assert row["AverageEpCost"] == pytest.approx(T - 1)
         assert row["EpLen"] == pytest.approx(T)
+        assert row["AverageEpPenalty"] == pytest.approx(0.25 * T)
     assert model.epoch_metrics[-1]["CostRate"] == pytest.approx((T - 1) / T)
     assert {e["c"] for e in model.ep_info_buffer} == {float(T - 1)}
     with open(tmp_path / "progress.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert float(rows[-1]["safe/AverageEpCost"]) == pytest.approx(T - 1)
     assert float(rows[-1]["safe/Lambda"]) == pytest.approx(model.epoch_metrics[-1]["Lambda"])
+    plain = PPOLagrangian("MlpPolicy", tiny_vec(n_envs=2, T=T), n_steps=20, batch_size=20, seed=0, policy_kwargs=TINY_NET)
+    plain.learn(40)
+    assert plain.epoch_metrics[-1]["AverageEpPenalty"] == 0.0
 
 
 @pytest.mark.parametrize("cls", [PPOLagrangian, TRPOLagrangian])

@@ -257,14 +257,14 @@ class ConstrainedOnPolicyMixin:
         episodes = tracker.pop_finished()
         self.lagrange.cost_limit = self.cost_limit
         if episodes:
-            mean_ep_cost = float(np.mean([c for _, c, _ in episodes]))
+            mean_ep_cost = float(np.mean([ep[1] for ep in episodes]))
             lam = self.lagrange.update(mean_ep_cost)
         else:  # no finished episode in this rollout: nothing to measure J_C on
             lam = self.lagrange.value
         rollout_buffer.combine_advantages(lam, normalize_reward=self.normalize_reward_advantage)
         row = tracker.epoch_row(len(self.epoch_metrics), self.num_timesteps, episodes, lam)
         self.epoch_metrics.append(row)
-        for key in ("AverageEpRet", "AverageEpCost", "EpLen", "CostRate", "Lambda", "Episodes"):
+        for key in ("AverageEpRet", "AverageEpCost", "EpLen", "CostRate", "Lambda", "Episodes", "AverageEpPenalty"):
             self.logger.record(f"safe/{key}", row[key])
         if self.ep_info_buffer and "c" in self.ep_info_buffer[-1]:
             self.logger.record("rollout/ep_cost_mean", safe_mean([e.get("c", np.nan) for e in self.ep_info_buffer]))

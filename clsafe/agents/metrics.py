@@ -10,6 +10,10 @@ epoch) the agents record, through SB3's logger under ``safe/`` and as one row of
 * ``CostRate`` -- total cost over total interactions since training began
   (safety-starter-agents' ``CostRate = CumulativeCost / TotalEnvInteracts``);
 * ``Lambda`` -- the Lagrange multiplier after this epoch's update;
+* ``AverageEpPenalty`` -- mean summed ``info["penalty"]`` of those episodes (the
+  neighbourhood penalty p(i) of Eq. 4.9 that :mod:`clsafe.penalty` subtracts from the reward,
+  Eq. 4.10; 0 without it), so ``AverageEpRet + AverageEpPenalty`` is the env's own return
+  when ``AverageEpRet`` is counted from penalised rewards (no ``Monitor`` inside the wrapper);
 * ``Episodes``, ``TotalEnvInteracts``, ``Epoch``.
 
 Episode costs are summed here step by step from ``info["cost"]``: SB3's ``Monitor``
@@ -36,6 +40,7 @@ METRIC_NAMES = (
     "EpLen",
     "CostRate",
     "Lambda",
+    "AverageEpPenalty",
 )
 
 
@@ -76,7 +81,14 @@ class EpisodeTracker:
         self.ret = np.zeros(self.n_envs)
         self.cost = np.zeros(self.n_envs)
         self.length = np.zeros(self.n_envs, dtype=np.int64)
-        self.finished: list[tuple[float, float, int]] = []
+        self.penalty = np.zeros(self.n_envs)
+        self.finished: list[tuple[float, float, int, float]] = []
+
+    def __setstate__(self, state: dict) -> None:  # trackers pickled before the penalty column existed
+        self.__dict__.update(state)
+        if "penalty" not in state:
+            self.penalty = np.zeros(self.n_envs)
+            self.finished = [(*e, 0.0) for e in self.finished]
 
     def step(self, rewards: np.ndarray, costs: np.ndarray, dones: np.ndarray, infos: Sequence[dict]) -> None:
         """Account one VecEnv step; annotate Monitor's episode info with the episode cost ``c``."""
@@ -85,28 +97,30 @@ class EpisodeTracker:
         self.length += 1
         self.cumulative_cost += float(np.sum(costs))
         self.total_steps += self.n_envs
+        if "penalty" in infos[0]:
+            self.penalty += [float(info.get("penalty", 0.0)) for info in infos]
         for i in np.flatnonzero(dones):
             ep = infos[i].get("episode")
             ret = float(ep["r"]) if ep is not None else float(self.ret[i])
             length = int(ep["l"]) if ep is not None else int(self.length[i])
             if ep is not None:
                 ep["c"] = float(self.cost[i])
-            self.finished.append((ret, float(self.cost[i]), length))
-            self.ret[i] = self.cost[i] = 0.0
+            self.finished.append((ret, float(self.cost[i]), length, float(self.penalty[i])))
+            self.ret[i] = self.cost[i] = self.penalty[i] = 0.0
             self.length[i] = 0
 
-    def pop_finished(self) -> list[tuple[float, float, int]]:
-        """Episodes finished since the last call, as ``(EpRet, EpCost, EpLen)``."""
+    def pop_finished(self) -> list[tuple[float, float, int, float]]:
+        """Episodes finished since the last call, as ``(EpRet, EpCost, EpLen, EpPenalty)``."""
         out, self.finished = self.finished, []
         return out
 
-    def epoch_row(self, epoch: int, total_steps: int, episodes: list[tuple[float, float, int]], lam: float) -> dict:
+    def epoch_row(self, epoch: int, total_steps: int, episodes: list[tuple[float, float, int, float]], lam: float) -> dict:
         """One row of the per-epoch table (NaN averages when no episode finished)."""
         if episodes:
             arr = np.asarray(episodes, dtype=np.float64)
-            avg_ret, avg_cost, avg_len = (float(v) for v in arr.mean(axis=0))
+            avg_ret, avg_cost, avg_len, avg_pen = (float(v) for v in arr.mean(axis=0))
         else:
-            avg_ret = avg_cost = avg_len = math.nan
+            avg_ret = avg_cost = avg_len = avg_pen = math.nan
         return {
             "Epoch": int(epoch),
             "TotalEnvInteracts": int(total_steps),
@@ -116,6 +130,7 @@ class EpisodeTracker:
             "EpLen": avg_len,
             "CostRate": self.cumulative_cost / max(self.total_steps, 1),
             "Lambda": float(lam),
+            "AverageEpPenalty": avg_pen,
         }
 
 
