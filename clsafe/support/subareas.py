@@ -151,8 +151,8 @@ def _learn_one_area(task: dict) -> dict:
 
 
 def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float = 1.0, samples_per_area: int = 200,
-                              seed: int = 0, workers: int = 2, *, hops: int = 2, timeout: float = 6.0,
-                              mu0: float = 1.0, mult: float = 2.0, tolerance: Any = (0.01, 0.25), nb: float = 5.0,
+                              seed: int = 0, workers: int = 2, *, hops: int = 4, timeout: float = 4.0,
+                              mu0: float = 1.5, mult: float = 2.0, tolerance: Any = (0.01, 0.25), nb: float = 5.0,
                               carry: bool = True,
                               backend: str = "z3", refine: bool = True, refine_position: float = 0.3,
                               low_factor: float | None = 0.5, clause_sides: tuple[int, int] | None = (4, 8),
@@ -173,7 +173,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
         hops, timeout: Algorithm 1 budget per sub-area (hops x seconds per hop). The thesis
             used 8 x 180 s (``paper`` profile); these defaults keep Env-3 (16 sub-areas) within
             the benchmark's 120 s on 2 cores.
-        mu0, mult: Eq. 4.7 (thesis 1.5 and 2; mu0 = 1.0 measured better here, see the benchmark).
+        mu0, mult: Eq. 4.7 (thesis 1.5 and 2).
         tolerance: alpha, or ``(alpha_pos, alpha_neg)`` (thesis 0.2 for both).
         nb: negatives bootstrap coefficient (thesis 1).
         backend: ``"z3"`` or ``"milp"``.
