@@ -368,7 +368,10 @@ def learn_whole_area(prof: Mapping[str, Any], env: str, seed: int, S: int, *, re
     ``regime="uniform"``, from the true safe region as in Fig. 5.5); ``mu0 = 1.5``,
     ``mult = 2``, ``alpha = 0.2``, ``nb = 1`` (§5.2); the profile's hops and per-hop timeout.
     Returns ``(formula or None, info)``: every candidate's theta and validation score,
-    the chosen one's ground-truth scores (Eq. 5.1) and the wall time.
+    the chosen one's ground-truth scores (Eq. 5.1) and the wall time. Algorithm 3 as printed
+    scores each candidate against the boxes of its own theta; ``info["formula_common"]`` and
+    ``info["score_common"]`` are the choice when every candidate is scored against one ``W``
+    (theta = d of V, Eq. 4.5), which keeps a coarse theta from winning with a trivial formula.
     """
     from clsafe.envs import make_layout
     from clsafe.support import Formula, learn_supports_adaptive, score, validate
@@ -383,7 +386,7 @@ def learn_whole_area(prof: Mapping[str, Any], env: str, seed: int, S: int, *, re
         raise ValueError(f"regime must be 'trajectories' or 'uniform', got {regime!r}")
     knobs = {k: prof[k] for k in ("support_hops", "support_timeout", "backend", "score_n")}
     config = {"stage": "whole_area", "env": env, "layout_seed": int(seed), "S": int(S), "mu0": 1.5, "mult": 2.0,
-              "tolerance": 0.2, "nb": 1.0, **src, **knobs}
+              "tolerance": 0.2, "nb": 1.0, "validation": ["per-candidate theta", "common theta d_V"], **src, **knobs}
 
     def build(out: Path) -> None:
         import time
@@ -399,6 +402,8 @@ def learn_whole_area(prof: Mapping[str, Any], env: str, seed: int, S: int, *, re
                                         hops=int(knobs["support_hops"]), tolerance=0.2, nb=1.0,
                                         backend=knobs["backend"], seed=int(seed), progress=progress, history=history)
         best, theta, scores = validate(cands, V, layout.extents, seed=int(seed)) if cands else (None, None, [])
+        # beyond the thesis: one W for every candidate, so a large theta cannot empty W' and win with a trivial formula
+        best_c, _, scores_c = validate(cands, V, layout.extents, seed=int(seed), theta="V") if cands else (None, None, [])
         wall = time.perf_counter() - t0
         _save_npz(out / "samples.npz", X=X, V=V)
         info = {"S": int(S), "V": int(len(V)), "wall_seconds": wall, "n_candidates": len(cands),
@@ -408,6 +413,9 @@ def learn_whole_area(prof: Mapping[str, Any], env: str, seed: int, S: int, *, re
             best.save(out / "formula.json")
             atomic_write_text(out / "formula.smt2", best.to_smtlib())
             info["score"] = score(best, layout, n=int(knobs["score_n"]), seed=0)
+            best_c.save(out / "formula_common.json")
+            info["score_common"] = score(best_c, layout, n=int(knobs["score_n"]), seed=0)
+            info["validation_common"] = _jsonable_details(scores_c)
         atomic_write_json(out / "info.json", info)
 
     path = _store(prof).get_or_build("whole_area", config, build)
@@ -415,6 +423,8 @@ def learn_whole_area(prof: Mapping[str, Any], env: str, seed: int, S: int, *, re
     with np.load(path / "samples.npz") as z:
         info["X"], info["Vpts"] = z["X"], z["V"]
     f = Formula.load(path / "formula.json") if (path / "formula.json").exists() else None
+    if (path / "formula_common.json").exists():
+        info["formula_common"] = Formula.load(path / "formula_common.json")
     return f, dict(info, hash=path.name)
 
 
