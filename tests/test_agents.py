@@ -354,3 +354,21 @@ def test_both_algorithms_train_a_few_hundred_steps_on_point_goal1(cls):
     assert np.all(np.isfinite(res.positions))
     hop = np.linalg.norm(np.diff(res.positions, axis=0), axis=1)
     assert hop.max() < 0.5 and hop.mean() > 0  # the robot moves, by small steps (5 env steps per record)
+
+
+def test_combine_advantages_normalises_the_cost_term_only_on_request():
+    from clsafe.agents.buffers import CostRolloutBuffer
+
+    buf = CostRolloutBuffer(4, spaces.Box(0, 1, (1,)), spaces.Box(-1, 1, (1,)), device="cpu", n_envs=2)
+    rng = np.random.default_rng(0)
+    buf.reward_advantages = rng.normal(3.0, 2.0, (4, 2)).astype(np.float32)
+    buf.cost_advantages = rng.normal(50.0, 30.0, (4, 2)).astype(np.float32)
+    ar = buf.reward_advantages.astype(np.float64)
+    ar = (ar - ar.mean()) / (ar.std() + 1e-8)
+    ac = buf.cost_advantages.astype(np.float64) - buf.cost_advantages.mean()
+    buf.combine_advantages(2.0)
+    np.testing.assert_allclose(buf.advantages, (ar - 2.0 * ac) / 3.0, rtol=1e-5)
+    buf.combine_advantages(2.0, normalize_cost=True)
+    np.testing.assert_allclose(buf.advantages, (ar - 2.0 * ac / ac.std()) / 3.0, rtol=1e-5)
+    with pytest.raises(ValueError, match="lam"):
+        buf.combine_advantages(-1.0)

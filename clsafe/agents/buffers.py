@@ -147,13 +147,16 @@ class CostRolloutBuffer(RolloutBuffer):
         self.cost_returns = self.cost_advantages + self.cost_values
         self.reward_advantages = self.advantages.copy()
 
-    def combine_advantages(self, lam: float, normalize_reward: bool = True) -> None:
+    def combine_advantages(self, lam: float, normalize_reward: bool = True, normalize_cost: bool = False) -> None:
         """Write ``(A_r - lam * A_c) / (1 + lam)`` into ``advantages`` (Eq. 4.4, §4.1.3).
 
         Over the full batch: ``A_r`` normalised to zero mean and unit std (if
         ``normalize_reward``), ``A_c`` only centred -- safety-starter-agents'
         ``CPOBuffer.get`` and its ``pi_objective /= (1 + penalty)``.  Must be called
         after :meth:`compute_returns_and_advantage` and before :meth:`get`.
+        ``normalize_cost=True`` also scales ``A_c`` to unit std (omnisafe's
+        ``standardized_cost_adv: True``), which keeps a large cost weight such as the thesis's
+        ``H_c = 100`` from swamping the reward term.
         """
         if self.generator_ready:
             raise RuntimeError("combine_advantages must be called before get(): the buffer is already flattened")
@@ -164,6 +167,8 @@ class CostRolloutBuffer(RolloutBuffer):
             a_r = (a_r - a_r.mean()) / (a_r.std() + 1e-8)
         a_c = self.cost_advantages.astype(np.float64)
         a_c = a_c - a_c.mean()
+        if normalize_cost and a_c.size > 1:
+            a_c = a_c / (a_c.std() + 1e-8)
         self.advantages = ((a_r - lam * a_c) / (1.0 + lam)).astype(np.float32)
 
     def get(self, batch_size: int | None = None) -> Generator[CostRolloutBufferSamples, None, None]:  # type: ignore[override]

@@ -67,6 +67,7 @@ class ConstrainedOnPolicyMixin:
         lagrangian: str,
         pid_kwargs: dict[str, Any] | None,
         normalize_advantage: bool,
+        normalize_cost_advantage: bool = False,
     ) -> None:
         self.cost_limit = float(cost_limit)
         self.cost_gamma = float(cost_gamma)
@@ -77,6 +78,7 @@ class ConstrainedOnPolicyMixin:
         self.lagrangian = str(lagrangian)
         self.pid_kwargs = dict(pid_kwargs or {})
         self.normalize_reward_advantage = bool(normalize_advantage)
+        self.normalize_cost_advantage = bool(normalize_cost_advantage)
         self.epoch_metrics = []
         self._tracker: EpisodeTracker | None = None
         if self.lagrangian not in ("adam", "pid"):
@@ -261,7 +263,11 @@ class ConstrainedOnPolicyMixin:
             lam = self.lagrange.update(mean_ep_cost)
         else:  # no finished episode in this rollout: nothing to measure J_C on
             lam = self.lagrange.value
-        rollout_buffer.combine_advantages(lam, normalize_reward=self.normalize_reward_advantage)
+        rollout_buffer.combine_advantages(
+            lam,
+            normalize_reward=self.normalize_reward_advantage,
+            normalize_cost=getattr(self, "normalize_cost_advantage", False),
+        )
         row = tracker.epoch_row(len(self.epoch_metrics), self.num_timesteps, episodes, lam)
         self.epoch_metrics.append(row)
         for key in ("AverageEpRet", "AverageEpCost", "EpLen", "CostRate", "Lambda", "Episodes", "AverageEpPenalty"):

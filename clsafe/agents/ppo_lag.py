@@ -44,6 +44,8 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
             ``pid_kwargs`` go to :class:`~clsafe.agents.lagrange.PIDLagrangian`.
         normalize_advantage: normalise ``A_r`` over the full batch (``A_c`` is only centred),
             as safety-starter-agents' ``CPOBuffer.get``.
+        normalize_cost_advantage: also scale ``A_c`` to unit std (omnisafe's
+            ``standardized_cost_adv``); False keeps safety-starter-agents' centring only.
         device: ``"cpu"``: SB3 recommends the CPU for MLP policies (its ``_maybe_recommend_cpu``).
         The cost critic is trained after each update on ``batch_size`` minibatches with the
         policy's optimizer (its learning rate) and ``max_grad_norm``, for as many passes as
@@ -81,6 +83,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         penalty_param_loss: bool = True,
         lagrangian: str = "adam",
         pid_kwargs: dict[str, Any] | None = None,
+        normalize_cost_advantage: bool = False,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -121,7 +124,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         )
         self._init_constraint_params(
             cost_limit, cost_gamma, cost_lam, penalty_init, penalty_lr, penalty_param_loss, lagrangian, pid_kwargs,
-            normalize_advantage,
+            normalize_advantage, normalize_cost_advantage,
         )
         if _init_setup_model:
             self._setup_model()

@@ -32,7 +32,7 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
         gae_lambda: 0.97, safety-starter-agents' ``lam``.
         target_kl: 0.01, safety-starter-agents and sb3-contrib.
         cost_limit, cost_gamma, cost_lam, penalty_init, penalty_lr, penalty_param_loss,
-        lagrangian, pid_kwargs, normalize_advantage: as :class:`~clsafe.agents.ppo_lag.PPOLagrangian`
+        lagrangian, pid_kwargs, normalize_advantage, normalize_cost_advantage: as :class:`~clsafe.agents.ppo_lag.PPOLagrangian`
         (safety-starter-agents' ``trpo_lagrangian`` preset).
     """
 
@@ -67,6 +67,7 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
         penalty_param_loss: bool = True,
         lagrangian: str = "adam",
         pid_kwargs: dict[str, Any] | None = None,
+        normalize_cost_advantage: bool = False,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -107,7 +108,7 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
         )
         self._init_constraint_params(
             cost_limit, cost_gamma, cost_lam, penalty_init, penalty_lr, penalty_param_loss, lagrangian, pid_kwargs,
-            normalize_advantage,
+            normalize_advantage, normalize_cost_advantage,
         )
         if _init_setup_model:
             self._setup_model()
