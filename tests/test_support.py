@@ -106,7 +106,7 @@ def test_json_round_trip_is_atomic(tmp_path):
 def _random_formula(seed) -> Formula:
     rng = np.random.default_rng(seed)
     parts = []
-    for area in create_subsets((-2, -2, 2, 2), 1.0):
+    for area in create_subsets((-2, -2, 2, 2), 1.0, rule="thesis"):
         hs = rng.normal(size=(5, 3)) * [1, 1, 0.5]
         hs[0, 0] = 1e-7  # tiny and exponent-notation numbers must survive
         parts.append(Formula.cnf(hs, [(0, 1, 2), (3, 4)], area=area))
@@ -287,10 +287,10 @@ def test_adaptive_returns_formulas_with_theta_and_validation_picks_one():
 
 
 def test_create_subsets_rules():
-    assert len(create_subsets((-1.5, -1.5, 1.5, 1.5), 1)) == 4
-    assert len(create_subsets((-2.5, -2.5, 2.5, 2.5), 1)) == 16
-    assert len(create_subsets((-1.5, -1.5, 1.5, 1.5), 1, rule="alg4")) == 9
-    assert len(create_subsets((-2.5, -2.5, 2.5, 2.5), 1, rule="alg4")) == 25
+    assert len(create_subsets((-1.5, -1.5, 1.5, 1.5), 1, rule="thesis")) == 4  # the thesis's reported M
+    assert len(create_subsets((-2.5, -2.5, 2.5, 2.5), 1, rule="thesis")) == 16
+    assert len(create_subsets((-1.5, -1.5, 1.5, 1.5), 1)) == 9  # Algorithm 4 as printed (default)
+    assert len(create_subsets((-2.5, -2.5, 2.5, 2.5), 1)) == 25
     assert create_subsets((0, 0, 0.5, 0.5), 1) == [(0, 0, 0.5, 0.5)]
     areas = create_subsets((-2.5, -2.5, 2.5, 2.5), 1)
     assert sum((a[2] - a[0]) * (a[3] - a[1]) for a in areas) == pytest.approx(25)

@@ -11,8 +11,8 @@ detailed support); after a hop that found none, it *increases* (Eq. 4.7)::
 
 Defaults: ``mu0 = 1.5`` and ``mult = 2`` (thesis §5.2, "Parameters Setting"); the
 thesis's hops and per-hop timeout (8 x 180 s in §5.2.2) live in the ``paper`` profile of
-``book.toml`` (``support_hops``, ``support_timeout``); the function defaults are the small
-budget that meets the benchmark goal (see :mod:`clsafe.support.subareas`).
+``book.toml`` (``support_hops``, ``support_timeout``); the defaults here (4 hops x 5 s)
+are a small budget (see :mod:`clsafe.support.subareas` for the measured one).
 """
 
 from __future__ import annotations

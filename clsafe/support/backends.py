@@ -45,6 +45,9 @@ reproducible bit for bit.
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
 import time
 from dataclasses import dataclass
 from fractions import Fraction
@@ -314,8 +317,9 @@ class MilpCnfSolver(CnfSolver):
         if remaining <= 0:
             return SolveResult("unknown", seconds=time.monotonic() - t0)
         try:
-            prob.solve(solver=cp.HIGHS, time_limit=float(remaining), random_seed=self.seed % (2**31),
-                       mip_rel_gap=1.0, threads=1)
+            with _quiet_stdout_fd():
+                prob.solve(solver=cp.HIGHS, time_limit=float(remaining), random_seed=self.seed % (2**31),
+                           mip_rel_gap=1.0, threads=1, output_flag=False)
         except cp.error.SolverError:
             return SolveResult("unknown", seconds=time.monotonic() - t0)
         if prob.status in ("infeasible", "infeasible_inaccurate"):
@@ -327,6 +331,25 @@ class MilpCnfSolver(CnfSolver):
         clauses = [tuple(int(j) for j in np.flatnonzero(s.value[c] > 0.5)) for c in range(k)]
         hs, clauses = _compact(hs, clauses)
         return self._checked(hs, clauses, t0, skip_pos, skip_neg)
+
+
+@contextlib.contextmanager
+def _quiet_stdout_fd():
+    """Silence file descriptor 1 for a call: HiGHS prints its banner from C even with output_flag off,
+    which would corrupt JSON written to stdout (benchmarks)."""
+    try:
+        sys.stdout.flush()
+        saved = os.dup(1)
+    except (OSError, ValueError, AttributeError):
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def make_solver(backend: str, k: int, h: int, seed: int = 0, **options) -> CnfSolver:

@@ -283,7 +283,9 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
 
     Returns:
         The formula (single part, ``area=None``; ``meta`` holds ``theta``, ``mu``, ``k``,
-        ``h``) or ``None`` if none was found within ``timeout``.
+        ``h``) or ``None`` if none was found within ``timeout``. Clauses that reject no
+        bootstrapped negative are dropped (an unsafe region without evidence; with no
+        negatives at all the formula is True).
     """
     t0 = time.monotonic()
     X = check_points(X, "X", allow_empty=False)

@@ -9,9 +9,14 @@ intervals, which gives 3 x 3 = 9 sub-areas for the 3 x 3 extents of Env-1/2 and
 5 x 5 = 25 for Env-3 with ``dimension = 1``; the thesis reports ``M = 4`` and ``M = 16``
 (§5.2.2), i.e. 2 x 2 and 4 x 4 grids. Those counts are what ``numpy.linspace(lo, hi,
 l // dimension)`` gives when its points are taken as interval *edges* (``n`` edges make
-``n - 1`` intervals). ``rule="thesis"`` (the default) reproduces the reported counts,
-``max(1, l // dimension - 1)`` intervals per axis; ``rule="alg4"`` is Algorithm 4 as
-written, ``max(1, l // dimension)``. The benchmark measures both.
+``n - 1`` intervals). ``rule="alg4"`` (the default) is Algorithm 4 as written,
+``max(1, l // dimension)`` intervals per axis; ``rule="thesis"`` reproduces the reported
+counts, ``max(1, l // dimension - 1)``. Measured with ``benchmarks/support_learning.py``
+(regime (a), 200 points per sub-area, 2 busy cores): PointGoal3 layout 0, 2 hops x 6 s,
+``alg4`` macro F1 0.849 in 98 s against ``thesis`` 0.759 in 61 s; PointGoal2 layouts 0/1
+(earlier settings) 0.79 / 0.90 against 0.74 / 0.74. With the same ``S_j = 200`` a smaller
+sub-area holds denser data, so Eq. 4.5's ``d`` and ``theta`` shrink and the negatives
+reach closer to the hazard edges; the price is more sub-areas (time).
 
 Parallelism (the thesis names it as future work): sub-areas are independent, so they
 are learned in worker processes (``multiprocessing`` ``spawn`` context, so z3 and
@@ -54,14 +59,14 @@ def _intervals(length: float, dimension: float, rule: str) -> int:
 
 
 def create_subsets(extents: Sequence[float], dimension: float = 1.0,
-                   rule: str = "thesis") -> list[tuple[float, float, float, float]]:
+                   rule: str = "alg4") -> list[tuple[float, float, float, float]]:
     """CREATESUBSETS (Algorithm 4): the sub-areas ``(xmin, ymin, xmax, ymax)``, x-major order.
 
     Args:
         extents: ``(xmin, ymin, xmax, ymax)`` (``placement_extents``).
         dimension: desired minimal side of a sub-area (thesis §5.2.2: 1).
-        rule: ``"thesis"`` (intervals per axis ``l // dimension - 1``, the reported M = 4 / 16)
-            or ``"alg4"`` (``l // dimension``, Algorithm 4 as printed); at least one interval.
+        rule: ``"alg4"`` (default, ``l // dimension`` intervals per axis, Algorithm 4 as printed) or
+            ``"thesis"`` (``l // dimension - 1``, the reported M = 4 / 16); at least one interval.
     """
     x0, y0, x1, y1 = check_extents(extents)
     try:
@@ -194,9 +199,13 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
         details: if a list is given, one dict per sub-area is appended (seconds, hops, scores).
         learn_kwargs: further options of :func:`~clsafe.support.incremental.learn_support`.
 
-    The defaults that differ from the thesis (``mu0``, ``tolerance``, ``nb``, ``refine``) are
-    the ones ``benchmarks/support_learning.py`` measured to meet macro F1 >= 0.90; pass the
-    thesis values to reproduce §5.2.2.
+    The defaults that differ from the thesis (``tolerance``, ``nb``, ``refine``, ``low_factor``,
+    ``clause_sides``, ``carry``, ``select``, ``validation_theta``, ``rule``, the budget) are the
+    ones ``benchmarks/support_learning.py`` measured best within 120 s per preset on 2 cores
+    (macro F1, 3 layouts each: PointGoal1 0.940, PointGoal2 0.810, PointGoal3 0.897; the
+    thesis's Table 5.4: 0.848 / 0.771 / 0.769). Pass the thesis values (``tolerance=0.2,
+    nb=1, refine=False, low_factor=None, clause_sides=None, carry=False, select="random",
+    validation_theta=None, rule="thesis"``) to reproduce §5.2.2.
     """
     X = check_points(X, "X", allow_empty=False)
     extents = check_extents(extents)
