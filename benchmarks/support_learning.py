@@ -110,12 +110,24 @@ def main(argv=None) -> int:
 
     summary: dict = {}
     if args.dataset:
-        data = np.load(args.dataset)
+        data = np.load(args.dataset, allow_pickle=False)
+        meta = json.loads(str(data["metadata"])) if "metadata" in data.files else {}
+        seed = int(meta.get("layout_seed", seeds[0]) if meta.get("layout_seed") is not None else seeds[0])
         if {"hazards", "hazards_size", "extents"} <= set(data.files):
             layout = Layout(data["hazards"], float(data["hazards_size"]), tuple(data["extents"]))
         else:
-            layout = make_layout(presets[0], seeds[0])
-        runs = [("dataset", presets[0], seeds[0], layout, np.asarray(data["positions"], dtype=float))]
+            layout = make_layout(presets[0], seed)
+            if meta.get("env_config"):
+                from clsafe.envs import EnvConfig
+
+                try:
+                    layout = make_layout(EnvConfig(**{k: (tuple(v) if isinstance(v, list) else v)
+                                                      for k, v in meta["env_config"].items()}), seed)
+                except (TypeError, ValueError) as e:
+                    print(f"# env_config in the dataset not usable ({e}); using {presets[0]}", file=sys.stderr)
+        pos = np.asarray(data["positions"], dtype=float)
+        pos = pos[layout.contains(pos)]  # support learning works inside the placement extents
+        runs = [("b", presets[0], seed, layout, pos)]
     else:
         runs = []
         for preset in presets:
