@@ -493,24 +493,6 @@ def test_import_does_not_pull_in_torch():
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
-def test_draw_neighbourhood_colours_the_hand_counted_points():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from clsafe.penalty import draw_neighbourhood
-
-    fig, ax = plt.subplots()
-    out = draw_neighbourhood(ax, halfspace(0.5), (0.0, 0.0), 1.0, P=0.1)
-    assert out["unsafe"] == 11 and int((~out["safe"]).sum()) == 11  # the c = 0.5 d_s case above
-    assert out["penalty"] == pytest.approx(0.1 * 11 / 32)
-    offsets = [c.get_offsets() for c in ax.collections]
-    assert [len(o) for o in offsets] == [21, 11, 1]
-    assert np.all(np.asarray(offsets[1])[:, 0] > 0.5)
-    plt.close(fig)
-
-
 def test_formula_over_three_columns_fails_clearly():
     w = np.array([1.0, 1.0, 1.0])
     env = NeighbourhoodPenalty(WalkEnv(), lambda p: p @ w <= 1.0, 0.05)  # expects (x, y, z) rows

@@ -2,8 +2,8 @@
 
 Introduced in Chapter 05, "Training with prior knowledge".
 
-* :func:`neighbourhood` / :func:`neighbourhood_offsets` -- the 32 points of N(i) (Fig. 4.5);
-* :func:`draw_neighbourhood` -- Fig. 4.5 on a matplotlib axes;
+* :func:`neighbourhood` / :func:`neighbourhood_offsets` -- the 32 points of N(i) (Fig. 4.5; drawn by
+  :func:`clsafe.viz.plot_neighbourhood`);
 * :func:`neighbourhood_penalty` -- p(i) of Eq. 4.9 for one position or a batch;
 * :class:`NeighbourhoodPenalty` -- gymnasium wrapper, ``r_p = r - p`` (Eq. 4.10);
 * :class:`VecNeighbourhoodPenalty` -- stable-baselines3 VecEnv wrapper, one batched
@@ -30,7 +30,6 @@ from clsafe.penalty.coefficient import (
     make_coefficient,
 )
 from clsafe.penalty.compiled import CompiledFormula, compile_formula
-from clsafe.penalty.figure import draw_neighbourhood
 from clsafe.penalty.neighbourhood import (
     NEIGHBOURHOOD_SIZE,
     OUTER_RING_ROTATION,
@@ -58,7 +57,6 @@ __all__ = [
     "check_formula",
     "check_penalty_rule",
     "compile_formula",
-    "draw_neighbourhood",
     "make_coefficient",
     "neighbourhood",
     "neighbourhood_offsets",
