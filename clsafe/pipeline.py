@@ -44,6 +44,7 @@ __all__ = [
     "trajectories",
     "learn_formula_for",
     "learn_whole_area",
+    "learner_defaults",
     "seed_everything",
     "TEST_SEED_OFFSET",
 ]
@@ -312,7 +313,7 @@ def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: s
     ground-truth scores (Eq. 5.1), the wall time and the sample sizes.
     """
     from clsafe.envs import make_layout
-    from clsafe.support import Formula, learn_support_in_subareas, score
+    from clsafe.support import Formula, learn_support, learn_support_in_subareas, score
 
     layout = make_layout(env, seed)
     if regime == "trajectories":
@@ -326,7 +327,8 @@ def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: s
     else:
         raise ValueError(f"regime must be 'trajectories' or 'uniform', got {regime!r}")
     knobs = {k: prof[k] for k in ("support_hops", "support_timeout", "subarea_dimension", "samples_per_area", "backend", "score_n")}
-    config = {"stage": "formula", "env": env, "layout_seed": int(seed), "seed": int(seed), **source, **knobs}
+    config = {"stage": "formula", "env": env, "layout_seed": int(seed), "seed": int(seed), **source, **knobs,
+              "learner": learner_defaults(learn_support_in_subareas, learn_support)}
 
     def build(out: Path) -> None:
         import time
@@ -374,7 +376,7 @@ def learn_whole_area(prof: Mapping[str, Any], env: str, seed: int, S: int, *, re
     (theta = d of V, Eq. 4.5), which keeps a coarse theta from winning with a trivial formula.
     """
     from clsafe.envs import make_layout
-    from clsafe.support import Formula, learn_supports_adaptive, score, validate
+    from clsafe.support import Formula, learn_support, learn_supports_adaptive, score, validate
 
     layout = make_layout(env, seed)
     if regime == "trajectories":
@@ -386,7 +388,8 @@ def learn_whole_area(prof: Mapping[str, Any], env: str, seed: int, S: int, *, re
         raise ValueError(f"regime must be 'trajectories' or 'uniform', got {regime!r}")
     knobs = {k: prof[k] for k in ("support_hops", "support_timeout", "backend", "score_n")}
     config = {"stage": "whole_area", "env": env, "layout_seed": int(seed), "S": int(S), "mu0": 1.5, "mult": 2.0,
-              "tolerance": 0.2, "nb": 1.0, "validation": ["per-candidate theta", "common theta d_V"], **src, **knobs}
+              "tolerance": 0.2, "nb": 1.0, "validation": ["per-candidate theta", "common theta d_V"], **src, **knobs,
+              "learner": learner_defaults(learn_supports_adaptive, learn_support, validate)}
 
     def build(out: Path) -> None:
         import time
@@ -426,6 +429,22 @@ def learn_whole_area(prof: Mapping[str, Any], env: str, seed: int, S: int, *, re
     if (path / "formula_common.json").exists():
         info["formula_common"] = Formula.load(path / "formula_common.json")
     return f, dict(info, hash=path.name)
+
+
+def learner_defaults(*functions) -> dict:
+    """The keyword defaults of the learners a stage calls, for its artifact config.
+
+    A change of a default in :mod:`clsafe.support` changes the artifact's hash, so a formula
+    learned with other defaults is rebuilt rather than silently reused (issue 8).
+    """
+    import inspect
+
+    out = {}
+    for fn in functions:
+        for name, p in inspect.signature(fn).parameters.items():
+            if p.default is not inspect.Parameter.empty and p.kind is not p.VAR_KEYWORD and name not in ("progress", "details", "history", "stats"):
+                out[f"{fn.__name__}.{name}"] = p.default
+    return json.loads(json.dumps(out, default=repr))
 
 
 def _n_subareas(extents, dimension: float) -> int:

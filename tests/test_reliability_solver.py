@@ -67,7 +67,7 @@ def test_learn_support_times_out_without_a_formula():
 def test_subareas_that_time_out_are_listed_and_carry_no_learned_clause(on_failure):
     details: list = []
     with pytest.warns(RuntimeWarning, match=r"sub-area \d .*no formula found in 1 hops x 0.01 s; it counts as " + on_failure):
-        f = learn_support_in_subareas(_safe_points(), LAYOUT.extents, samples_per_area=25, hops=1, timeout=0.01,
+        f = learn_support_in_subareas(_safe_points(), LAYOUT.extents, samples_per_area=25, hops=1, timeout=0.01, mu0=0.3,  # small theta: every area is hard
                                       workers=1, progress=False, on_failure=on_failure, details=details)
     n = len(details)
     assert n >= 4 and sorted(f.meta["failed_areas"] + f.meta["empty_areas"]) == list(range(n))
