@@ -163,7 +163,7 @@ CASES = [
      ValueError, r"samples_per_area must be an integer >= 2"),
     ("support-dimension", lambda t: create_subsets(EXT, dimension=0), ValueError, r"dimension must be a positive"),
     ("support-workers", lambda t: learn_support_in_subareas(_pts(), EXT, workers=0, progress=False), ValueError,
-     r"workers must be >= 1"),
+     r"workers must be an integer >= 1"),
     ("support-hops", lambda t: learn_supports_adaptive(_pts(), EXT, hops=0), ValueError, r"hops must be >= 1"),
     ("support-backend", lambda t: learn_formula(_pts(4), [1, 1, 0, 0], 1, 4, backend="cplex"), ValueError,
      r"backend must be one of \('z3', 'milp'\), got 'cplex'"),
@@ -246,3 +246,12 @@ def test_bad_input_raises_a_clear_error(tmp_path, call, exc, match):
     origin = Path(info.traceback[-1].path).resolve()
     assert PKG in origin.parents, f"{exc.__name__} raised from {origin}, not from clsafe: {info.value}"
     assert len(str(info.value)) >= 15  # a sentence, not a bare key or number
+
+
+@pytest.mark.parametrize("field, value", [("hops", "2"), ("workers", "two"), ("samples_per_area", 2.5), ("workers", True)])
+def test_subarea_integer_knobs_are_checked(field, value):
+    from clsafe.support import learn_support_in_subareas
+
+    X = np.array([[0.1, 0.1], [0.2, 0.3], [-0.4, 0.5]])
+    with pytest.raises(ValueError, match=f"{field} must be an integer"):
+        learn_support_in_subareas(X, (-1.5, -1.5, 1.5, 1.5), progress=False, **{field: value})

@@ -58,6 +58,12 @@ def _intervals(length: float, dimension: float, rule: str) -> int:
     return max(1, m)
 
 
+def _check_int(value: Any, name: str, minimum: int) -> None:
+    """An integer (not a bool or a string) of at least ``minimum``, else a ValueError naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
 def create_subsets(extents: Sequence[float], dimension: float = 1.0,
                    rule: str = "alg4") -> list[tuple[float, float, float, float]]:
     """CREATESUBSETS (Algorithm 4): the sub-areas ``(xmin, ymin, xmax, ymax)``, x-major order.
@@ -211,12 +217,9 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
     extents = check_extents(extents)
     check_inside(X, extents)
     timeout = _check_timeout(timeout)
-    if int(samples_per_area) < 2 or int(samples_per_area) != samples_per_area:
-        raise ValueError(f"samples_per_area must be an integer >= 2, got {samples_per_area!r}")
-    if int(workers) < 1:
-        raise ValueError(f"workers must be >= 1, got {workers!r}")
-    if int(hops) < 1:
-        raise ValueError(f"hops must be >= 1, got {hops!r}")
+    _check_int(samples_per_area, "samples_per_area", 2)
+    _check_int(workers, "workers", 1)
+    _check_int(hops, "hops", 1)
     if on_failure not in ("safe", "unsafe"):
         raise ValueError(f"on_failure must be 'safe' or 'unsafe', got {on_failure!r}")
     if not validation_factor > 0:
