@@ -45,6 +45,7 @@ __all__ = [
     "learn_formula_for",
     "learn_whole_area",
     "learner_defaults",
+    "outside_is_safe",
     "seed_everything",
     "TEST_SEED_OFFSET",
 ]
@@ -454,18 +455,41 @@ def _n_subareas(extents, dimension: float) -> int:
 
 
 # ---------------------------------------------------------------------------- second agent
+def outside_is_safe(formula, extents, margin: float = 100.0):
+    """``formula OR outside the extents``: the learned formula only speaks for the data's domain.
+
+    Eq. 5.2's union is False outside every sub-area, so a robot that wanders past the
+    ``placement_extents`` (there are no walls) would be penalised on every neighbour. The
+    four bands around the extents are added as parts with an empty CNF (True), which keeps
+    the formula a :class:`~clsafe.support.Formula` (so the penalty's compiled evaluation
+    still applies).
+    """
+    from clsafe.support import Formula
+
+    x0, y0, x1, y1 = extents
+    m = float(margin)
+    bands = [(x0 - m, y0 - m, x0, y1 + m), (x1, y0 - m, x1 + m, y1 + m),
+             (x0, y0 - m, x1, y0), (x0, y1, x1, y1 + m)]
+    empty = np.zeros((0, 3))
+    return Formula.union([formula] + [Formula.cnf(empty, [], area=b) for b in bands], meta=dict(formula.meta))
+
+
 def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | None = None,
                  adaptive: bool = False) -> AgentRun:
     """The agent trained with the neighbourhood penalty of the learned formula (§4.3, §5.3).
 
-    Same env config, layout seed and algorithm as the first agent, half its steps.
+    Same env config, layout seed and algorithm as the first agent, half its steps. The
+    penalty scores the neighbourhood against :func:`outside_is_safe` of the formula.
     """
+    from clsafe.envs import make_layout
+
     first = first_agent(prof, env, seed)
     formula, finfo = learn_formula_for(prof, env, seed)
+    formula = outside_is_safe(formula, make_layout(env, seed).extents)
     ds = trajectories(prof, env, seed)
     d_s = float(ds.step_distance())
     P = float(prof["penalty_P"] if P is None else P)
-    penalty = {"formula": finfo["hash"], "d_s": d_s, "P": P, "adaptive": bool(adaptive)}
+    penalty = {"formula": finfo["hash"], "d_s": d_s, "P": P, "adaptive": bool(adaptive), "outside_extents": "safe"}
     config = agent_config(prof, env, seed, total_timesteps=first.config["total_timesteps"] // 2, penalty=penalty)
     path = _store(prof).get_or_build("agent", config, lambda out: _train(config, out, formula=formula, d_s=d_s))
     return _load_run(path, config)

@@ -1,0 +1,29 @@
+"""clsafe.pipeline helpers that are not exercised by the chapters alone."""
+
+import numpy as np
+
+from clsafe.envs import make_layout
+from clsafe.pipeline import learner_defaults, outside_is_safe
+from clsafe.support import Formula, learn_support_in_subareas
+
+
+def test_outside_is_safe_keeps_the_formula_inside_and_is_true_outside():
+    layout = make_layout("PointGoal1", 0)
+    # unsafe where x >= 0 inside the extents' left-bottom quarter only: one part with an area
+    f = Formula.cnf(np.array([[1.0, 0.0, 0.0]]), [[0]], area=(-1.5, -1.5, 0.5, 0.0))
+    g = outside_is_safe(f, layout.extents)
+    pts = np.random.default_rng(0).uniform(-3, 3, (5000, 2))
+    inside = layout.contains(pts)
+    np.testing.assert_array_equal(f(pts[inside]), g(pts[inside]))
+    assert not f(pts[~inside]).any() and g(pts[~inside]).all()
+    assert len(g.parts) == len(f.parts) + 4
+
+
+def test_learner_defaults_change_with_a_default():
+    d = learner_defaults(learn_support_in_subareas)
+    assert d["learn_support_in_subareas.rule"] == "alg4" and "learn_support_in_subareas.progress" not in d
+
+    def other(X, extents, rule="thesis", progress=True):
+        pass
+
+    assert learner_defaults(other) == {"other.rule": "thesis"}
