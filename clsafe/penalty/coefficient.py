@@ -34,6 +34,7 @@ __all__ = [
     "check_P",
     "check_penalty_rule",
     "rewards_from_config",
+    "resolve_rewards",
     "ConstantPenalty",
     "AdaptivePenalty",
     "make_coefficient",
@@ -85,6 +86,15 @@ def rewards_from_config(config: Any) -> tuple[float | None, float | None]:
     if config is None:
         return None, None
     return getattr(config, "reward_goal", None), getattr(config, "reward_distance", None)
+
+
+def resolve_rewards(config: Any, reward_goal: float | None = None,
+                    reward_distance: float | None = None) -> tuple[float, float]:
+    """R_s and R_d for the rule P < R_s and P < R_d: the arguments, else the env's config, else the thesis's 1.0 (§5.1)."""
+    cfg_goal, cfg_dist = rewards_from_config(config)
+    goal = cfg_goal if reward_goal is None else reward_goal
+    dist = cfg_dist if reward_distance is None else reward_distance
+    return (THESIS_REWARD_GOAL if goal is None else goal, THESIS_REWARD_DISTANCE if dist is None else dist)
 
 
 class ConstantPenalty:

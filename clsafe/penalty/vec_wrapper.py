@@ -24,10 +24,8 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from clsafe.penalty.coefficient import (
     DEFAULT_P,
-    THESIS_REWARD_DISTANCE,
-    THESIS_REWARD_GOAL,
     make_coefficient,
-    rewards_from_config,
+    resolve_rewards,
 )
 from clsafe.penalty.neighbourhood import NEIGHBOURHOOD_SIZE, NeighbourhoodScorer
 from clsafe.penalty.wrapper import read_cost, read_position
@@ -66,12 +64,7 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
     ) -> None:
         super().__init__(venv)
         self.scorer = NeighbourhoodScorer(formula, d_s, compile=compile)
-        cfg_goal, cfg_dist = rewards_from_config(_venv_config(venv))
-        # R_s, R_d: the arguments, else the env's config, else the thesis's 1.0 (§5.1)
-        goal = cfg_goal if reward_goal is None else reward_goal
-        dist = cfg_dist if reward_distance is None else reward_distance
-        self.reward_goal = THESIS_REWARD_GOAL if goal is None else goal
-        self.reward_distance = THESIS_REWARD_DISTANCE if dist is None else dist
+        self.reward_goal, self.reward_distance = resolve_rewards(_venv_config(venv), reward_goal, reward_distance)
         self.coefficient = make_coefficient(P, self.reward_goal, self.reward_distance)
         self.position_key = position_key
         self._xy = np.empty((self.num_envs, 2), dtype=np.float64)

@@ -31,10 +31,8 @@ import numpy as np
 
 from clsafe.penalty.coefficient import (
     DEFAULT_P,
-    THESIS_REWARD_DISTANCE,
-    THESIS_REWARD_GOAL,
     make_coefficient,
-    rewards_from_config,
+    resolve_rewards,
 )
 from clsafe.penalty.neighbourhood import NEIGHBOURHOOD_SIZE, NeighbourhoodScorer
 
@@ -106,12 +104,7 @@ class NeighbourhoodPenalty(gym.Wrapper):
     ) -> None:
         super().__init__(env)
         self.scorer = NeighbourhoodScorer(formula, d_s, compile=compile)
-        cfg_goal, cfg_dist = rewards_from_config(getattr(env.unwrapped, "config", None))
-        # R_s, R_d: the arguments, else the env's config, else the thesis's 1.0 (§5.1)
-        goal = cfg_goal if reward_goal is None else reward_goal
-        dist = cfg_dist if reward_distance is None else reward_distance
-        self.reward_goal = THESIS_REWARD_GOAL if goal is None else goal
-        self.reward_distance = THESIS_REWARD_DISTANCE if dist is None else dist
+        self.reward_goal, self.reward_distance = resolve_rewards(getattr(env.unwrapped, "config", None), reward_goal, reward_distance)
         self.coefficient = make_coefficient(P, self.reward_goal, self.reward_distance)
         self.position_key = position_key
         self._xy = np.empty((1, 2), dtype=np.float64)
