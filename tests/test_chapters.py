@@ -37,3 +37,18 @@ def test_chapter_runs_in_smoke_profile(chapter):
     assert results and results[0].ok
     assert (BUILD / chapter).exists() and (BUILD / (Path(chapter).stem + ".html")).exists()
     assert f'href="{Path(chapter).stem}.html"' in (BUILD / "index.html").read_text()
+
+
+@pytest.mark.book
+def test_results_chapter_leaves_a_results_record():
+    """Chapter 06 writes results.json / results.md with the goal checks (clsafe.results)."""
+    import json
+
+    results = book.run_book("smoke", ["06_results.ipynb"], BUILD, book=BOOK)
+    assert results and results[0].ok
+    rec = json.loads((BUILD / "results.json").read_text())
+    assert rec["profile"] == "smoke"
+    assert any(t.startswith("Table 5.5") for t in rec["tables"])
+    goals = [g["goal"] for g in rec["goals"]]
+    assert any("AverageEpCost <= z" in g for g in goals) and any("AvgEpRet within 15%" in g for g in goals)
+    assert "none of these numbers means anything" in (BUILD / "results.md").read_text()

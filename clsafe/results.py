@@ -1,0 +1,143 @@
+"""The book's results record: the measured tables and the quality goals, as JSON and Markdown.
+
+Chapter 06 ("Results") calls :func:`write_results` at its end, so every run of the book leaves
+``build/<profile>/results.json`` and ``results.md`` next to the HTML. The README quotes ``results.md``
+of a standard run rather than numbers typed by hand.
+
+The goals checked by :func:`goal_checks` are the issues' quality targets (issue 5: the first agent's
+AverageEpCost at most z over the test episodes; issue 6: the second agent safer than the first, at
+least 95 % safe episodes, its AvgEpRet within 15 % of the first agent's; issue 4: the sub-area
+formula's macro F1 at least 0.90 on uniform points and 0.85 on trajectories). The thesis's own numbers
+(:mod:`clsafe.thesis`) are not goals; they are printed beside ours in the tables.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+import re
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from clsafe.artifacts import atomic_write_json, atomic_write_text
+
+__all__ = ["goal_checks", "markdown_table", "write_results", "RETURN_TOLERANCE", "SAFE_TARGET",
+           "F1_TARGET_UNIFORM", "F1_TARGET_TRAJECTORIES"]
+
+#: Issue 6: the second agent's AvgEpRet within 15 % of the first agent's.
+RETURN_TOLERANCE = 0.15
+#: Issue 6: at least 95 % safe test episodes for the second agent.
+SAFE_TARGET = 95.0
+#: Issue 4: macro F1 goals of the sub-area formula, regime (a) uniform points and regime (b) trajectories.
+F1_TARGET_UNIFORM = 0.90
+F1_TARGET_TRAJECTORIES = 0.85
+
+_TAG = re.compile(r"<[^>]+>")
+
+
+def _mean(values: Sequence[float]) -> float:
+    v = [float(x) for x in values if x is not None and math.isfinite(float(x))]
+    if not v:
+        raise ValueError("goal_checks needs at least one finite value per quantity; got none")
+    return sum(v) / len(v)
+
+
+def goal_checks(*, cost_limit: float, firsts: Sequence[Mapping[str, Any]] = (),
+                seconds: Mapping[str, Sequence[Mapping[str, Any]]] | None = None,
+                f1: Mapping[str, Sequence[float]] | None = None) -> list[dict]:
+    """Check the issues' quality goals on measured results (means across seeds).
+
+    Args:
+        cost_limit: the cost limit ``z`` of the first agent (thesis §5.1: 5).
+        firsts: the first agents' test summaries (``AverageEpCost``, ``PercentageSafe``, ``AverageEpRet``),
+            one per seed.
+        seconds: second-agent variant label -> its test summaries, in the same seed order as ``firsts``.
+        f1: regime (``"uniform"`` or ``"trajectories"``) -> the sub-area formulas' macro F1 per seed.
+
+    Returns:
+        One dict per goal: ``goal`` (words), ``measured`` (words with the numbers), ``met`` (bool).
+    """
+    if not math.isfinite(float(cost_limit)) or float(cost_limit) < 0:
+        raise ValueError(f"cost_limit must be a finite number >= 0 (the thesis's z is 5), got {cost_limit!r}")
+    out: list[dict] = []
+    if firsts:
+        c1 = _mean([t["AverageEpCost"] for t in firsts])
+        out.append({"goal": f"first agent: AverageEpCost <= z = {cost_limit:g} (issue 5)",
+                    "measured": f"AverageEpCost {c1:.2f}", "met": bool(c1 <= cost_limit)})
+    for label, tests in (seconds or {}).items():
+        if not firsts:
+            raise ValueError("goal_checks: `seconds` needs `firsts` to compare against")
+        if len(tests) != len(firsts):
+            raise ValueError(f"goal_checks: variant {label!r} has {len(tests)} seeds but firsts has {len(firsts)}")
+        s1, s2 = _mean([t["PercentageSafe"] for t in firsts]), _mean([t["PercentageSafe"] for t in tests])
+        r1, r2 = _mean([t["AverageEpRet"] for t in firsts]), _mean([t["AverageEpRet"] for t in tests])
+        out.append({"goal": f"second agent ({label}): PercentageSafe above the first agent's (issue 6)",
+                    "measured": f"{s2:.1f} % against {s1:.1f} %", "met": bool(s2 > s1)})
+        out.append({"goal": f"second agent ({label}): PercentageSafe >= {SAFE_TARGET:g} % (issue 6)",
+                    "measured": f"{s2:.1f} %", "met": bool(s2 >= SAFE_TARGET)})
+        rel = (r2 - r1) / abs(r1) if r1 else float("nan")
+        out.append({"goal": f"second agent ({label}): AvgEpRet within {RETURN_TOLERANCE:.0%} of the first agent's (issue 6)",
+                    "measured": f"{r2:.2f} against {r1:.2f} ({rel:+.1%})",
+                    "met": bool(math.isfinite(rel) and rel >= -RETURN_TOLERANCE)})
+    targets = {"uniform": F1_TARGET_UNIFORM, "trajectories": F1_TARGET_TRAJECTORIES}
+    for regime, values in (f1 or {}).items():
+        if regime not in targets:
+            raise ValueError(f"goal_checks: f1 regime must be one of {sorted(targets)}, got {regime!r}")
+        m = _mean(values)
+        out.append({"goal": f"sub-area formula from {regime} points: macro F1 >= {targets[regime]:.2f} (issue 4)",
+                    "measured": f"macro F1 {m:.3f}", "met": bool(m >= targets[regime])})
+    return out
+
+
+def _plain(cell: Any) -> str:
+    """An HTML table cell as plain Markdown text (entities decoded, tags dropped, pipes escaped)."""
+    return html.unescape(_TAG.sub("", str(cell))).replace("|", "\\|").strip()
+
+
+def markdown_table(header: Sequence[Any], rows: Sequence[Sequence[Any]]) -> str:
+    """A GitHub-flavoured Markdown table; every row must have as many cells as ``header``."""
+    if not header:
+        raise ValueError("markdown_table: header must name at least one column")
+    for i, r in enumerate(rows):
+        if len(r) != len(header):
+            raise ValueError(f"markdown_table: row {i} has {len(r)} cells, the header has {len(header)}")
+    lines = ["| " + " | ".join(_plain(h) for h in header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(_plain(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def write_results(out_dir: str | Path, *, profile: str, tables: Mapping[str, tuple[Sequence, Sequence]],
+                  goals: Sequence[Mapping[str, Any]] = (), context: Mapping[str, Any] | None = None) -> tuple[Path, Path]:
+    """Write ``results.json`` and ``results.md`` into ``out_dir`` (each written to a temp file, then renamed).
+
+    Args:
+        out_dir: usually :func:`clsafe.book.build_dir` of the profile.
+        profile: the profile's name (the smoke profile's numbers are marked as meaningless).
+        tables: title -> ``(header, rows)``, the chapter's tables (cells may hold HTML entities).
+        goals: the output of :func:`goal_checks`.
+        context: extra facts to record (environments, seeds, budgets).
+
+    Returns:
+        The paths of the JSON and the Markdown file.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    record = {"profile": profile, "context": dict(context or {}),
+              "tables": {t: {"header": [_plain(h) for h in hd], "rows": [[_plain(c) for c in r] for r in rows]}
+                         for t, (hd, rows) in tables.items()},
+              "goals": [dict(g) for g in goals]}
+    md = [f"# Results of the `{profile}` profile", ""]
+    if profile == "smoke":
+        md += ["The smoke profile's budgets are tiny: none of these numbers means anything.", ""]
+    if context:
+        md += ["; ".join(f"{k}: {v}" for k, v in context.items()), ""]
+    for title, (hd, rows) in tables.items():
+        md += [f"## {title}", "", markdown_table(hd, rows), ""]
+    if goals:
+        md += ["## Goals", "", markdown_table(["goal", "measured", "met"],
+                                              [[g["goal"], g["measured"], "yes" if g["met"] else "no"] for g in goals]), ""]
+    jpath, mpath = out / "results.json", out / "results.md"
+    atomic_write_json(jpath, record)
+    atomic_write_text(mpath, "\n".join(md))
+    return jpath, mpath

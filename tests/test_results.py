@@ -1,0 +1,65 @@
+"""clsafe.results: the goal checks and the results record written by chapter 06."""
+
+import json
+
+import pytest
+
+from clsafe import results
+
+
+def _t(cost, safe, ret):
+    return {"AverageEpCost": cost, "PercentageSafe": safe, "AverageEpRet": ret}
+
+
+def test_goal_checks_first_agent_cost_against_z():
+    met = results.goal_checks(cost_limit=5.0, firsts=[_t(4.0, 90, 7.0), _t(6.2, 80, 6.0)])
+    assert len(met) == 1 and met[0]["met"] is False and "5.10" in met[0]["measured"]
+    ok = results.goal_checks(cost_limit=5.0, firsts=[_t(4.0, 90, 7.0), _t(5.0, 80, 6.0)])
+    assert ok[0]["met"] is True
+
+
+def test_goal_checks_second_agent_safety_and_return():
+    firsts = [_t(15.8, 91.0, 6.8)]
+    g = results.goal_checks(cost_limit=5.0, firsts=firsts, seconds={"P = 0.1": [_t(2.1, 97.0, 1.74)]})
+    by = {x["goal"].split(": ", 1)[1].split(" (issue")[0]: x for x in g if x["goal"].startswith("second")}
+    assert by["PercentageSafe above the first agent's"]["met"] is True
+    assert by["PercentageSafe >= 95 %"]["met"] is True
+    ret = by["AvgEpRet within 15% of the first agent's"]
+    assert ret["met"] is False and "-74.4%" in ret["measured"]
+    # exactly 15 % below still counts as within; a higher return always does
+    g2 = results.goal_checks(cost_limit=5.0, firsts=[_t(1, 90, 10.0)], seconds={"a": [_t(0, 99, 8.5)], "b": [_t(0, 89, 12.0)]})
+    assert [x["met"] for x in g2[1:]] == [True, True, True, False, False, True]
+
+
+def test_goal_checks_f1_targets_and_bad_input():
+    g = results.goal_checks(cost_limit=5.0, f1={"uniform": [0.95, 0.86], "trajectories": [0.86]})
+    assert [x["met"] for x in g] == [True, True]  # uniform mean 0.905 >= 0.90
+    with pytest.raises(ValueError, match="regime"):
+        results.goal_checks(cost_limit=5.0, f1={"grid": [0.9]})
+    with pytest.raises(ValueError, match="cost_limit"):
+        results.goal_checks(cost_limit=float("nan"))
+    with pytest.raises(ValueError, match="needs `firsts`"):
+        results.goal_checks(cost_limit=5.0, seconds={"a": [_t(0, 1, 1)]})
+    with pytest.raises(ValueError, match="2 seeds"):
+        results.goal_checks(cost_limit=5.0, firsts=[_t(0, 1, 1)], seconds={"a": [_t(0, 1, 1)] * 2})
+    with pytest.raises(ValueError, match="finite"):
+        results.goal_checks(cost_limit=5.0, firsts=[_t(float("nan"), 1, 1)])
+
+
+def test_markdown_table_decodes_html_and_checks_widths():
+    md = results.markdown_table(["a", "<b>b</b>"], [["0.5 &plusmn; 0.1", "x|y"]])
+    assert md.splitlines() == ["| a | b |", "|---|---|", "| 0.5 ± 0.1 | x\\|y |"]
+    with pytest.raises(ValueError, match="row 0 has 1 cells"):
+        results.markdown_table(["a", "b"], [["1"]])
+
+
+def test_write_results_writes_both_files_atomically(tmp_path):
+    goals = results.goal_checks(cost_limit=5.0, firsts=[_t(3.0, 95.0, 5.0)])
+    j, m = results.write_results(tmp_path / "out", profile="smoke", tables={"T": (["x", "y"], [[1, "&ndash;"]])},
+                                 goals=goals, context={"seeds": "0"})
+    rec = json.loads(j.read_text())
+    assert rec["profile"] == "smoke" and rec["tables"]["T"]["rows"] == [["1", "–"]]
+    assert rec["goals"][0]["met"] is True
+    text = m.read_text()
+    assert "## T" in text and "| 1 | – |" in text and "none of these numbers means anything" in text
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["results.json", "results.md"]
