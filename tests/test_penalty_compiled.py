@@ -170,4 +170,51 @@ def test_pruned_neighbourhood_evaluation_is_exact_on_a_grid_formula(seed):
         for b in (2, 7):  # several robots, one call
             batch = xy[:b]
             np.testing.assert_array_equal(around(batch), f(neighbourhood(batch, d_s).reshape(-1, 2)))
-    assert len(around._dense) > 1  # it pruned: different cells use different part lists
+    assert len(around._cell_dense) > 1  # it pruned: different cells use different restricted formulas
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_cell_lookup_and_restricted_formulas_equal_the_formula_itself(seed):
+    """Decided cells (table lookup) and MIXED cells (restricted bitmask formulas) give Formula.__call__'s counts,
+    for robots anywhere, including exactly on the grid's cell edges and a rounding step beside them."""
+    from clsafe.penalty import neighbourhood, neighbourhood_offsets
+    from clsafe.penalty.compiled import MIXED, SAFE, UNSAFE
+
+    rng = np.random.default_rng(300 + seed)
+    f = grid_formula(rng) if seed % 2 else random_formula(rng, n_parts=5)
+    d_s = float(rng.uniform(0.005, 0.1))
+    around = compile_formula(f).around(neighbourhood_offsets(d_s))
+    ex, ey = around._grid
+    edges = np.column_stack([rng.choice(ex, 600), rng.choice(ey, 600)])
+    edges += rng.choice([0.0, 1e-16, -1e-16, 1e-13, -1e-13], size=edges.shape)
+    xy = np.vstack([rng.uniform(-3.2, 3.2, size=(1500, 2)), edges])
+    expected = 32 - f(neighbourhood(xy, d_s).reshape(-1, 2)).reshape(-1, 32).sum(axis=1)
+    np.testing.assert_array_equal(around.unsafe_counts(xy), expected)
+    for b in (1, 4):
+        for i in range(0, 80, b):
+            np.testing.assert_array_equal(around.unsafe_counts(xy[i:i + b]), expected[i:i + b])
+            np.testing.assert_array_equal(around(xy[i:i + b]), f(neighbourhood(xy[i:i + b], d_s).reshape(-1, 2)))
+    status = around.cell_status(xy)
+    assert {SAFE, MIXED} <= set(status)  # both paths were exercised
+    decided = np.array(status) != MIXED
+    assert np.all(expected[np.array(status) == SAFE] == 0) and np.all(expected[np.array(status) == UNSAFE] == 32)
+    assert decided.any()
+
+
+def test_robots_past_the_extents_of_an_outside_is_safe_formula_are_decided():
+    """Far bands (areas 100 wide around the extents) keep small cells at their inner edges."""
+    from clsafe.penalty import neighbourhood, neighbourhood_offsets
+    from clsafe.penalty.compiled import SAFE
+
+    rng = np.random.default_rng(7)
+    inner = grid_formula(rng, n=3, extent=1.5)
+    m = 100.0
+    bands = [(-1.5 - m, -1.5 - m, -1.5, 1.5 + m), (1.5, -1.5 - m, 1.5 + m, 1.5 + m),
+             (-1.5, -1.5 - m, 1.5, -1.5), (-1.5, 1.5, 1.5, 1.5 + m)]
+    f = FakeFormula(list(inner.parts) + [FakePart(b, np.zeros((0, 3)), ()) for b in bands])
+    d_s = 0.0167
+    around = compile_formula(f).around(neighbourhood_offsets(d_s))
+    xy = np.array([[-1.7, 0.3], [1.8, -1.9], [0.2, 1.65], [-30.0, 40.0]])
+    assert around.cell_status(xy) == [SAFE] * 4
+    expected = 32 - f(neighbourhood(xy, d_s).reshape(-1, 2)).reshape(4, 32).sum(1)
+    np.testing.assert_array_equal(around.unsafe_counts(xy), expected)

@@ -30,6 +30,16 @@ are those of one or a few areas, not of all 16: in a training loop every
 kilobyte a step touches evicts torch's and mujoco's working set, which costs
 more than the arithmetic.
 
+Most steps need no evaluation at all. Each grid cell is classified once: SAFE
+(resp. UNSAFE) when chi-hat is provably True (False) at every point a robot's
+neighbours in that cell can reach, by interval bounds of each literal over the
+cell's box with a margin far above rounding, so the answer is the formula's own
+for any evaluation order. A robot in such a cell costs a table lookup. For the
+other cells the formula is restricted once to the cell (decided literals and
+clauses dropped) and evaluated with bitmasks in pure Python (:class:`_Masks`).
+On the standard run's PointGoal1 formula, 95-97% of the first and second agents'
+test positions fall in decided cells.
+
 :func:`compile_formula` compiles anything with the structure of
 :class:`clsafe.support.Formula` (``parts``, each with ``area``, ``halfspaces`` and
 ``clauses``) and checks that the compiled evaluator agrees with the formula's own
@@ -42,11 +52,15 @@ a point lying exactly on a halfspace's line may be classified differently
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from typing import Any
 
 import numpy as np
 
 __all__ = ["CompiledFormula", "NeighbourhoodEvaluator", "compile_formula"]
+
+# a grid cell's status: chi-hat at its robots' neighbours varies / is True at all / is False at all
+MIXED, SAFE, UNSAFE = 0, 1, 2
 
 _FALSE = (0.0, 0.0, -1.0)  # 0 <= -1: a literal that never holds (pads a clause)
 _TRUE = (0.0, 0.0, 1.0)  # 0 <= 1: a literal that always holds (a padding clause)
@@ -109,6 +123,15 @@ class CompiledFormula:
         return NeighbourhoodEvaluator(self.parts, offsets)
 
 
+class _Part:
+    """A part ``(area, halfspaces, clauses)`` with the structure of :class:`clsafe.support.Part` (a restricted copy)."""
+
+    __slots__ = ("area", "halfspaces", "clauses")
+
+    def __init__(self, area: Any, halfspaces: np.ndarray, clauses: tuple) -> None:
+        self.area, self.halfspaces, self.clauses = area, halfspaces, clauses
+
+
 class _Dense:
     """chi-hat of some parts at ``xy[i] + offsets[j]``: ``a . o <= b - a . xy`` with ``a . o`` precomputed."""
 
@@ -128,23 +151,145 @@ class _Dense:
         return self.formula._reduce(lit, b * self.n_offsets)
 
 
+class _Masks:
+    """A small restricted formula at one robot's 32 neighbours in pure Python: bitmasks, no numpy call.
+
+    For a literal ``a . (xy + o) <= b``, i.e. ``a . o <= b - a . xy``, the offsets that
+    satisfy it are a prefix of the offsets sorted by ``a . o``: one bisection finds the
+    prefix, and a precomputed bitmask (bit j = offset j) holds it. A clause is the OR of
+    its literals' masks, a part the AND of its clauses (its area box is four more
+    one-literal clauses), chi-hat the OR of the parts; the unsafe count is
+    ``O - popcount``. ``a . o`` is computed by the same numpy product as :class:`_Dense`
+    and compared with ``b - a . xy`` by the same ``<=``, so both give the same answer.
+    """
+
+    def __init__(self, parts: list, offsets: np.ndarray) -> None:
+        self.n_offsets = o = len(offsets)
+        self.full = (1 << o) - 1
+        rows: list[tuple[float, float, float]] = []
+        self.parts: list[list[list[int]]] = []
+        for part in parts:
+            hs = np.asarray(part.halfspaces, dtype=np.float64).reshape(-1, 3)
+            clauses = []
+            for clause in part.clauses:
+                lits = []
+                for i in clause:
+                    lits.append(len(rows))
+                    rows.append(tuple(float(v) for v in hs[int(i)]))
+                clauses.append(lits)
+            if part.area is not None:
+                x0, y0, x1, y1 = (float(v) for v in part.area)
+                for row in ((-1.0, 0.0, -x0), (1.0, 0.0, x1), (0.0, -1.0, -y0), (0.0, 1.0, y1)):
+                    clauses.append([len(rows)])
+                    rows.append(row)
+            self.parts.append(clauses)
+        a = np.array([r[:2] for r in rows], dtype=np.float64).reshape(-1, 2)
+        self.rows = rows
+        ao = a @ np.asarray(offsets, dtype=np.float64).T  # (R, O), as _Dense computes it
+        self.sorted: list[list[float]] = []
+        self.prefix: list[list[int]] = []
+        for r in range(len(rows)):
+            order = np.argsort(ao[r], kind="stable")
+            self.sorted.append(ao[r][order].tolist())
+            masks, m = [0], 0
+            for j in order.tolist():
+                m |= 1 << j
+                masks.append(m)
+            self.prefix.append(masks)
+        # b - a . xy with numpy's own (R, 2) @ (2, 1) product, as _Dense does
+        self._a = a
+        self._b = np.array([r[2] for r in rows], dtype=np.float64)
+
+    def safe_mask(self, xy: np.ndarray) -> int:
+        """Bit j set when chi-hat is True at ``xy + offsets[j]``; ``xy`` is ``(1, 2)``."""
+        slack = (self._b - (self._a @ xy.T)[:, 0]).tolist() if len(self.rows) else []
+        srt, pre, full = self.sorted, self.prefix, self.full
+        out = 0
+        for clauses in self.parts:
+            pm = full
+            for lits in clauses:
+                cm = 0
+                for r in lits:
+                    cm |= pre[r][bisect_right(srt[r], slack[r])]
+                pm &= cm
+                if not pm:
+                    break
+            out |= pm
+            if out == full:
+                break
+        return out
+
+
+def _boxes_cover(q: tuple, boxes: list) -> bool:
+    """Whether the closed boxes ``(x0, y0, x1, y1)`` together cover the closed box ``q``.
+
+    The boxes' edges cut ``q`` into elementary rectangles that no edge crosses; each
+    lies in a box exactly when its centre does, so ``q`` is covered when every centre is.
+    """
+    qx0, qy0, qx1, qy1 = q
+    xs = sorted({qx0, qx1, *(v for b in boxes for v in (b[0], b[2]) if qx0 < v < qx1)})
+    ys = sorted({qy0, qy1, *(v for b in boxes for v in (b[1], b[3]) if qy0 < v < qy1)})
+    for xa, xb in zip(xs[:-1], xs[1:]):
+        cx = 0.5 * (xa + xb)
+        for ya, yb in zip(ys[:-1], ys[1:]):
+            cy = 0.5 * (ya + yb)
+            if not any(b[0] <= cx <= b[2] and b[1] <= cy <= b[3] for b in boxes):
+                return False
+    return True
+
+
+def _axis_edges(lo: np.ndarray, hi: np.ndarray, reach: float, max_cells: int) -> np.ndarray:
+    """Cell edges along one axis: every area edge +- reach is an edge; segments are cut to ~2 reach.
+
+    The segments between consecutive breakpoints are split into pieces about twice the
+    reach wide; if that gives more than ``max_cells`` cells, the widest segments stay
+    one wide cell between two cells of 2 reach (a far band of an ``outside_is_safe``
+    formula needs no fine cells, but a robot just past the extents is in a small one).
+    """
+    br = np.unique(np.concatenate([lo - reach, lo + reach, hi - reach, hi + reach]))
+    widths = np.diff(br)
+    pieces = np.maximum(1, np.ceil(widths / (2.0 * reach))).astype(np.int64)
+    whole = np.zeros(len(widths), dtype=bool)
+    for j in np.argsort(-widths, kind="stable"):
+        if pieces.sum() <= max_cells:
+            break
+        pieces[j], whole[j] = 3, True
+    edges = [br[:1]]
+    for a, b, n, w in zip(br[:-1], br[1:], pieces.tolist(), whole.tolist()):
+        if w:  # one wide cell, with a cell of 2 reach at each end (robots just past an edge stay decidable)
+            edges.append(np.array([a + 2.0 * reach, b - 2.0 * reach, b]) if b - a > 6.0 * reach else np.array([b]))
+        else:
+            edges.append(np.linspace(a, b, n + 1)[1:])
+    out = np.concatenate(edges)
+    out[-1] = br[-1]
+    return out
+
+
 class NeighbourhoodEvaluator:
     """chi-hat at ``xy[i] + offsets[j]`` for all i, j: ``(B, 2) -> (B * O,)`` bool, row ``i * O + j``.
 
     Exact pruning by locality: the neighbours lie within ``reach = max |o|`` of their
     robot, so a part whose area box, grown by ``reach``, misses the robot's grid
     cell cannot hold any of them, and its disjunct is False there. The bounded
-    areas' bounding box, grown by the reach, is cut into a grid of cells about twice
-    the reach wide (at most 256 per axis), so most cells see a single area; each
-    cell lists the parts that can matter (plus every part without an area);
-    a robot outside the grid sees only the parts without an area. A step takes the
-    union of the robots' lists and calls ONE dense evaluator over just those parts
+    areas' bounding box, grown by the reach, is cut into a grid whose lines are the
+    area edges plus and minus the reach, with the segments between them cut into
+    cells about twice the reach wide (at most 256 per axis; the widest segments, such
+    as the far bands of :func:`clsafe.pipeline.outside_is_safe`, stay one cell). Each
+    cell lists the parts that can matter (plus every part without an area) and has a
+    status (:meth:`_cell_status`): ``SAFE`` or ``UNSAFE`` when chi-hat provably has
+    that value at every neighbour of every robot in the cell, else ``MIXED``. A
+    robot outside the grid sees only the parts without an area.
+
+    :meth:`unsafe_counts` answers the robots in decided cells by table lookup (no numpy
+    evaluation: most of an arena is far from every learned boundary) and evaluates the
+    others together with ONE dense evaluator over the union of their cells' parts
     (built once per distinct list and cached), so a 16-area Env-3 formula costs a
-    step about what a single area's CNF costs.
+    step at most about what a single area's CNF costs.
     """
 
     _MAX_CELLS = 256  # per axis
     _MAX_CACHED = 256
+    _MAX_JOINT = 20000  # cells checked for joint coverage at construction (a Python loop)
 
     def __init__(self, parts: Any, offsets: np.ndarray) -> None:
         self.parts = list(parts)
@@ -161,56 +306,277 @@ class NeighbourhoodEvaluator:
         if not bounded:
             return
         boxes = np.array([self.parts[j].area for j in bounded], dtype=np.float64)
-        x0, y0 = boxes[:, 0].min() - reach, boxes[:, 1].min() - reach
-        x1, y1 = boxes[:, 2].max() + reach, boxes[:, 3].max() + reach
-        # cells of about twice the reach (most cells then see one area), at most _MAX_CELLS per axis
-        cell = max(2.0 * reach, (x1 - x0) / self._MAX_CELLS, (y1 - y0) / self._MAX_CELLS)
-        nx, ny = max(1, int(np.ceil((x1 - x0) / cell))), max(1, int(np.ceil((y1 - y0) / cell)))
-        cw, ch = (x1 - x0) / nx, (y1 - y0) / ny
+        ex = _axis_edges(boxes[:, 0], boxes[:, 2], reach, self._MAX_CELLS)
+        ey = _axis_edges(boxes[:, 1], boxes[:, 3], reach, self._MAX_CELLS)
+        nx, ny = len(ex) - 1, len(ey) - 1
+        sx = 1e-9 * (1.0 + float(np.max(np.abs(ex))))  # rounding slack of the cell boxes
+        sy = 1e-9 * (1.0 + float(np.max(np.abs(ey))))
         occupied = np.zeros((nx, ny, len(self.parts)), dtype=bool)
         occupied[:, :, list(self._always)] = True
         for j, (a0, b0, a1, b1) in zip(bounded, boxes):
-            # cells [i*cw, (i+1)*cw] that meet the area grown by reach (one cell of slack on each side)
-            i0 = max(0, int(np.floor((a0 - reach - x0) / cw)) - 1)
-            i1 = min(nx - 1, int(np.floor((a1 + reach - x0) / cw)) + 1)
-            k0 = max(0, int(np.floor((b0 - reach - y0) / ch)) - 1)
-            k1 = min(ny - 1, int(np.floor((b1 + reach - y0) / ch)) + 1)
-            ci = x0 + np.arange(i0, i1 + 1) * cw
-            ck = y0 + np.arange(k0, k1 + 1) * ch
-            hit_x = (a0 - reach <= ci + cw) & (a1 + reach >= ci)
-            hit_y = (b0 - reach <= ck + ch) & (b1 + reach >= ck)
-            occupied[i0:i1 + 1, k0:k1 + 1, j] = hit_x[:, None] & hit_y[None, :]
+            # cells [ex[i], ex[i+1]] x [ey[k], ey[k+1]] that meet the area grown by reach (and the slack)
+            hit_x = (ex[:-1] - sx <= a1 + reach) & (ex[1:] + sx >= a0 - reach)
+            hit_y = (ey[:-1] - sy <= b1 + reach) & (ey[1:] + sy >= b0 - reach)
+            occupied[:, :, j] = hit_x[:, None] & hit_y[None, :]
         sets, ids = np.unique(occupied.reshape(nx * ny, -1), axis=0, return_inverse=True)
         self._sets = [tuple(int(j) for j in np.flatnonzero(row)) for row in sets]
         self._cell_ids = ids.reshape(nx, ny).tolist()  # nested lists: fast scalar lookup
-        self._grid = (x0, y0, cw, ch, nx, ny)
+        self._grid = (ex, ey)
+        self._edges = (ex.tolist(), ey.tolist())
+        self._slack = (sx, sy)
+        self._status = self._cell_status(ex, ey, sx, sy).tolist()
+        self._cell_dense: dict[tuple[int, int], _Masks | None] = {}
+
+    def _cell_status(self, ex: np.ndarray, ey: np.ndarray, sx: float, sy: float) -> np.ndarray:
+        """``(nx, ny)`` int8: ``SAFE`` / ``UNSAFE`` where chi-hat is provably constant at every neighbour, else MIXED.
+
+        A robot in cell ``(i, k)`` has all its neighbours in the cell grown by the reach
+        (plus a rounding slack), a box ``Q``. A part's CNF is True on all of ``Q`` clipped
+        to its closed area when every clause has a literal ``a . q <= b`` whose maximum
+        over the clipped box's corners is below ``b`` by a margin, and False on all of it
+        when some clause has only literals whose minimum exceeds ``b`` by the margin (an
+        empty clause is always False). The cell is ``SAFE`` when the areas of the parts
+        True there cover ``Q`` (one area, or jointly, as a tiling of sub-areas does at
+        its edges), ``UNSAFE`` when every part misses ``Q`` or is False on it. The
+        margin, ``1e-9`` of the terms' magnitude, is millions of times any rounding
+        error of ``a . (xy + o)``, so on a decided cell every evaluation order --
+        :meth:`clsafe.support.Formula.__call__` on the points included -- gives the
+        same answer. Both tests are sufficient, not necessary: a cell they cannot
+        decide stays ``MIXED`` and is evaluated densely.
+        """
+        nx, ny = len(ex) - 1, len(ey) - 1
+        qx0 = np.repeat(ex[:-1] - self.reach - sx, ny)
+        qx1 = np.repeat(ex[1:] + self.reach + sx, ny)
+        qy0 = np.tile(ey[:-1] - self.reach - sy, nx)
+        qy1 = np.tile(ey[1:] + self.reach + sy, nx)
+        n = nx * ny
+        true_on = np.zeros((len(self.parts), n), dtype=bool)  # the part is True on all of Q inside its area
+        unsafe = np.ones(n, dtype=bool)
+        for j, part in enumerate(self.parts):
+            if part.area is None:
+                cx0, cx1, cy0, cy1 = qx0, qx1, qy0, qy1
+                meets = np.ones(n, dtype=bool)
+            else:  # Q clipped to the closed area: the part can only be True there
+                a0, b0, a1, b1 = (float(v) for v in part.area)
+                cx0, cx1 = np.maximum(qx0, a0), np.minimum(qx1, a1)
+                cy0, cy1 = np.maximum(qy0, b0), np.minimum(qy1, b1)
+                meets = (qx1 >= a0) & (qx0 <= a1) & (qy1 >= b0) & (qy0 <= b1)
+            cnf_true, cnf_false = self._cnf_on_boxes(part, cx0, cx1, cy0, cy1)
+            true_on[j] = meets & cnf_true
+            unsafe &= ~meets | cnf_false
+        covered = np.zeros(n, dtype=bool)  # one part's area holds all of Q and its CNF is True there
+        for j, part in enumerate(self.parts):
+            if part.area is None:
+                covered |= true_on[j]
+            else:
+                a0, b0, a1, b1 = (float(v) for v in part.area)
+                covered |= true_on[j] & (qx0 >= a0) & (qx1 <= a1) & (qy0 >= b0) & (qy1 <= b1)
+        # Q straddling area edges (a tiling of sub-areas, Alg. 4): covered jointly by the True parts' areas
+        joint = np.flatnonzero(~covered & ~unsafe & (true_on.sum(axis=0) >= 2))
+        if len(joint) <= self._MAX_JOINT:
+            areas = [p.area for p in self.parts]
+            for c in joint.tolist():
+                boxes = [areas[j] for j in np.flatnonzero(true_on[:, c]).tolist()]
+                covered[c] = _boxes_cover((qx0[c], qy0[c], qx1[c], qy1[c]), boxes)
+        status = np.full(n, MIXED, dtype=np.int8)
+        status[unsafe] = UNSAFE
+        status[covered] = SAFE
+        return status.reshape(nx, ny)
+
+    @staticmethod
+    def _cnf_on_boxes(part: Any, x0: np.ndarray, x1: np.ndarray, y0: np.ndarray,
+                      y1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Whether a part's CNF is True on ALL / False on ALL of each box (sufficient tests, with a margin)."""
+        n = len(x0)
+        hs = np.asarray(part.halfspaces, dtype=np.float64).reshape(-1, 3)
+        ax, ay, b = hs[:, 0], hs[:, 1], hs[:, 2]
+        big = np.maximum(np.maximum(np.abs(x0), np.abs(x1)), np.maximum(np.abs(y0), np.abs(y1)))[:, None]
+        hi = (np.where(ax > 0, x1[:, None], x0[:, None]) * ax
+              + np.where(ay > 0, y1[:, None], y0[:, None]) * ay)  # (C, h): max of a . q over the box
+        lo = (np.where(ax > 0, x0[:, None], x1[:, None]) * ax
+              + np.where(ay > 0, y0[:, None], y1[:, None]) * ay)  # min of a . q over the box
+        margin = 1e-9 * (1.0 + np.abs(b) + (np.abs(ax) + np.abs(ay)) * big)
+        lit_true, lit_false = hi <= b - margin, lo > b + margin
+        cnf_true = np.ones(n, dtype=bool)
+        cnf_false = np.zeros(n, dtype=bool)
+        for clause in part.clauses:
+            idx = [int(j) for j in clause]
+            if idx:
+                cnf_true &= lit_true[:, idx].any(axis=1)
+                cnf_false |= lit_false[:, idx].all(axis=1)
+            else:  # an empty clause is False everywhere
+                cnf_true[:] = False
+                cnf_false[:] = True
+        return cnf_true, cnf_false
+
+    def _cells(self, c: np.ndarray) -> list:
+        """The grid cell ``(i, k)`` of each robot, or None outside the grid (bisection on the edges)."""
+        ex, ey = self._edges
+        nx, ny = len(ex) - 1, len(ey) - 1
+        out = []
+        for x, y in c.tolist():
+            i, k = bisect_right(ex, x) - 1, bisect_right(ey, y) - 1
+            out.append((i, k) if (0 <= i < nx and 0 <= k < ny) else None)
+        return out
 
     def _relevant(self, c: np.ndarray) -> tuple[int, ...]:
         if self._grid is None:
             return self._always
-        x0, y0, cw, ch, nx, ny = self._grid
         ids, sets = self._cell_ids, self._sets
-        if len(c) == 1:
-            fx, fy = (float(c[0, 0]) - x0) / cw, (float(c[0, 1]) - y0) / ch
-            if 0.0 <= fx < nx and 0.0 <= fy < ny:
-                return sets[ids[int(fx)][int(fy)]]
-            return self._always
+        cells = self._cells(c)
+        if len(cells) == 1:
+            return self._always if cells[0] is None else sets[ids[cells[0][0]][cells[0][1]]]
         union: set[int] = set()
-        for fx, fy in zip(((c[:, 0] - x0) / cw).tolist(), ((c[:, 1] - y0) / ch).tolist()):
-            union.update(sets[ids[int(fx)][int(fy)]] if (0.0 <= fx < nx and 0.0 <= fy < ny) else self._always)
+        for cell in cells:
+            union.update(self._always if cell is None else sets[ids[cell[0]][cell[1]]])
         return tuple(sorted(union))
 
-    def __call__(self, xy: np.ndarray) -> np.ndarray:
-        c = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        key = self._relevant(c)
+    def _dense_for(self, key: tuple[int, ...]) -> "_Dense | None":
         dense = self._dense.get(key, False)
         if dense is False:
             if len(self._dense) >= self._MAX_CACHED:
                 self._dense.clear()
             dense = self._dense[key] = _Dense([self.parts[j] for j in key], self.offsets) if key else None
+        return dense
+
+    def _evaluate(self, c: np.ndarray) -> np.ndarray:
+        """chi-hat at every neighbour of every robot in ``c``, densely over the union of their parts."""
+        dense = self._dense_for(self._relevant(c))
         if dense is None:  # no part can hold a neighbour: all unsafe
             return np.zeros(len(c) * self.n_offsets, dtype=np.bool_)
         return dense(c)
+
+    def _q_box(self, cell: tuple[int, int]) -> tuple[float, float, float, float]:
+        """The box ``Q`` holding every neighbour of a robot in ``cell`` (see :meth:`_cell_status`)."""
+        (ex, ey), (sx, sy), r = self._edges, self._slack, self.reach
+        i, k = cell
+        return ex[i] - r - sx, ey[k] - r - sy, ex[i + 1] + r + sx, ey[k + 1] + r + sy
+
+    def _dense_of_cell(self, cell: tuple[int, int]) -> "_Masks | None":
+        """A dense evaluator of chi-hat restricted to ``Q`` of a MIXED cell, built on first use and cached.
+
+        On ``Q`` most literals are decided (the margin tests of :meth:`_cell_status`):
+        a clause with a literal True on all of ``Q`` (clipped to the part's area) is
+        dropped, a literal False on all of it is dropped from its clause, a part False
+        on ``Q`` is dropped, and an area holding all of ``Q`` needs no box test. What
+        remains is usually one clause of one or two literals: a few rows instead of
+        every row of the cell's parts, evaluated by :class:`_Masks` without numpy.
+        Decided literals are decided for every evaluation order (the margin), so the
+        restricted formula equals chi-hat at every neighbour.
+        """
+        dense = self._cell_dense.get(cell, False)
+        if dense is not False:
+            return dense
+        qx0, qy0, qx1, qy1 = self._q_box(cell)
+        kept = []
+        for j in self._sets[self._cell_ids[cell[0]][cell[1]]]:
+            part = self.parts[j]
+            area = part.area
+            if area is not None:
+                a0, b0, a1, b1 = (float(v) for v in area)
+                if qx1 < a0 or qx0 > a1 or qy1 < b0 or qy0 > b1:
+                    continue
+                box = (max(qx0, a0), min(qx1, a1), max(qy0, b0), min(qy1, b1))
+                if qx0 >= a0 and qx1 <= a1 and qy0 >= b0 and qy1 <= b1:
+                    area = None  # Q lies in the area: no box test
+            else:
+                box = (qx0, qx1, qy0, qy1)
+            one = [np.array([v]) for v in box]
+            hs = np.asarray(part.halfspaces, dtype=np.float64).reshape(-1, 3)
+            clauses, false_part = [], False
+            for clause in part.clauses:
+                idx = [int(i) for i in clause]
+                if not idx:
+                    false_part = True
+                    break
+                sub = _Part(None, hs[idx], (tuple(range(len(idx))),))
+                lt, lf = self._literals_on_box(sub, *one)
+                if lt.any():
+                    continue  # True on the whole clipped box
+                keep = [i for i, f in zip(idx, lf.tolist()) if not f]
+                if not keep:
+                    false_part = True
+                    break
+                clauses.append(tuple(keep))
+            if false_part:
+                continue
+            used = sorted({i for c in clauses for i in c})
+            remap = {i: n for n, i in enumerate(used)}
+            kept.append(_Part(area, hs[used] if used else np.zeros((0, 3)),
+                              tuple(tuple(remap[i] for i in c) for c in clauses)))
+        dense = _Masks(kept, self.offsets) if kept else None
+        if len(self._cell_dense) >= 4096:
+            self._cell_dense.clear()
+        self._cell_dense[cell] = dense
+        return dense
+
+    @staticmethod
+    def _literals_on_box(part: Any, x0: np.ndarray, x1: np.ndarray, y0: np.ndarray,
+                         y1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per literal of a one-box query: True on the whole box / False on the whole box (with the margin)."""
+        hs = np.asarray(part.halfspaces, dtype=np.float64).reshape(-1, 3)
+        ax, ay, b = hs[:, 0], hs[:, 1], hs[:, 2]
+        big = max(abs(float(x0[0])), abs(float(x1[0])), abs(float(y0[0])), abs(float(y1[0])))
+        hi = np.where(ax > 0, x1, x0) * ax + np.where(ay > 0, y1, y0) * ay
+        lo = np.where(ax > 0, x0, x1) * ax + np.where(ay > 0, y0, y1) * ay
+        margin = 1e-9 * (1.0 + np.abs(b) + (np.abs(ax) + np.abs(ay)) * big)
+        return hi <= b - margin, lo > b + margin
+
+    def cell_status(self, xy: np.ndarray) -> list[int]:
+        """``SAFE``, ``UNSAFE`` or ``MIXED`` for each robot of ``xy`` ``(B, 2)`` (see :meth:`_cell_status`)."""
+        c = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        if self._grid is None:
+            return [MIXED] * len(c)
+        status = self._status
+        return [MIXED if cell is None else status[cell[0]][cell[1]] for cell in self._cells(c)]
+
+    def unsafe_counts(self, xy: np.ndarray) -> np.ndarray:
+        """``(B,)`` int64: how many of each robot's neighbours chi-hat calls unsafe.
+
+        A robot in a decided cell costs a table lookup (0 or ``n_offsets``, no numpy
+        evaluation); a robot in a ``MIXED`` cell is evaluated with its cell's
+        restricted formula (:meth:`_dense_of_cell`, bitmasks); robots outside the
+        grid together, densely, with the parts without an area.
+        """
+        o = self.n_offsets
+        return np.array([o - (s if isinstance(s, int) else int(np.count_nonzero(s)))
+                         for s in self._safe(xy, rows=False)], dtype=np.int64)
+
+    def _safe(self, xy: np.ndarray, rows: bool) -> list:
+        """Per robot: its number of safe neighbours (an int), or its ``(O,)`` bool row.
+
+        With ``rows`` every entry is a row.
+        """
+        c = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        o = self.n_offsets
+        if self._grid is None:
+            return list(self._evaluate(c).reshape(len(c), o))
+        status, out, outside = self._status, [], []
+        bits = np.left_shift(1, np.arange(o, dtype=np.int64)) if rows else None
+        for r, cell in enumerate(self._cells(c)):
+            if cell is None:
+                outside.append(r)
+                out.append(None)
+                continue
+            s = status[cell[0]][cell[1]]
+            if s != MIXED:
+                n = o if s == SAFE else 0
+                out.append(np.full(o, bool(n)) if rows else n)
+                continue
+            masks = self._dense_of_cell(cell)
+            m = 0 if masks is None else masks.safe_mask(c[r:r + 1])
+            out.append((np.bitwise_and(m, bits) != 0) if rows else m.bit_count())
+        if outside:
+            found = self._evaluate(c[outside]).reshape(len(outside), o)
+            for r, row in zip(outside, found):
+                out[r] = row
+        return out
+
+    def __call__(self, xy: np.ndarray) -> np.ndarray:
+        safe = self._safe(xy, rows=True)
+        if not safe:
+            return np.zeros(0, dtype=np.bool_)
+        return np.concatenate(safe).astype(np.bool_, copy=False)
 
 
 def _probe_points(parts: list, seed: int = 0, n: int = 4096) -> np.ndarray:

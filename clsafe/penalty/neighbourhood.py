@@ -190,9 +190,11 @@ class NeighbourhoodScorer:
     A formula with the structure of :class:`clsafe.support.Formula` (``parts`` of
     areas, halfspaces and clauses) is compiled once by
     :func:`clsafe.penalty.compiled.compile_formula` into a stacked evaluator, checked
-    against the formula's own ``__call__`` first; a step then costs about seven numpy
-    calls, whatever the formula's size, because ``a . (xy + o)`` is split into a
-    precomputed ``a . o`` for the 32 offsets and one ``a . xy`` per robot
+    against the formula's own ``__call__`` first. A robot whose grid cell is provably
+    all safe or all unsafe for every neighbour (most of the arena) then costs a table
+    lookup and no numpy evaluation; the others cost about seven numpy calls, whatever
+    the formula's size, because ``a . (xy + o)`` is split into a precomputed ``a . o``
+    for the 32 offsets and one ``a . xy`` per robot
     (:meth:`~clsafe.penalty.compiled.CompiledFormula.around`). Any other callable is
     called on the ``(B * 32, 2)`` neighbourhood points.
 
@@ -230,11 +232,8 @@ class NeighbourhoodScorer:
         if xy.ndim != 2 or xy.shape[1] != 2:
             raise ValueError(f"xy must be a (B, 2) batch of robot positions, got shape {xy.shape}")
         b = xy.shape[0]
-        if self._around is not None:  # compiled: a . o precomputed, no points built
-            safe = self._around(xy)
-            if b == 1:  # the book's n_envs = 1: count_nonzero without an axis is the fast path
-                return np.array([NEIGHBOURHOOD_SIZE - np.count_nonzero(safe)])
-            return NEIGHBOURHOOD_SIZE - np.count_nonzero(safe.reshape(b, NEIGHBOURHOOD_SIZE), axis=1)
+        if self._around is not None:  # compiled: decided cells by lookup, the rest with a . o precomputed
+            return self._around.unsafe_counts(xy)
         flat = self.points(xy).reshape(b * NEIGHBOURHOOD_SIZE, 2)
         try:
             safe = self.evaluator(flat)
