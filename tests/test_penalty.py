@@ -214,13 +214,14 @@ def test_zero_P_is_allowed_and_changes_nothing():
 
 
 # --------------------------------------------------------------------------- VecEnv wrapper
-def _rollout_pair(P, n_envs=3, steps=25, seed=11):
+def _rollout_pair(P, n_envs=3, steps=25, seed=11, **kw):
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     d_s = 0.04
     f = disk_unsafe((0.2, 0.0), 0.25)
-    gym_side = DummyVecEnv([lambda: NeighbourhoodPenalty(WalkEnv(horizon=7), f, d_s, P) for _ in range(n_envs)])
-    vec_side = VecNeighbourhoodPenalty(DummyVecEnv([lambda: WalkEnv(horizon=7) for _ in range(n_envs)]), f, d_s, P)
+    gym_side = DummyVecEnv([lambda: NeighbourhoodPenalty(WalkEnv(horizon=7), f, d_s, P, **kw) for _ in range(n_envs)])
+    vec_side = VecNeighbourhoodPenalty(DummyVecEnv([lambda: WalkEnv(horizon=7) for _ in range(n_envs)]),
+                                       f, d_s, P, **kw)
     for v in (gym_side, vec_side):
         v.seed(seed)
     o1, o2 = gym_side.reset(), vec_side.reset()
@@ -250,6 +251,71 @@ def test_vec_and_gym_wrappers_agree_step_by_step(P):
             nonzero += a["penalty"] > 0
     assert any(d.any() for (_, _, d, _), _ in rows)  # auto-resets happened
     assert nonzero > 0
+
+
+def test_shaping_mode_wrappers_agree_and_telescope():
+    """mode='shaping': penalty = gamma p(i) - p(i-1), p(-1) = 0 each episode (Ng et al. 1999)."""
+    rows, _, _ = _rollout_pair(0.1, n_envs=4, steps=70, mode="shaping", gamma=1.0)
+    totals = np.zeros(4)
+    last = np.zeros(4)
+    negative = 0
+    for (o1, r1, d1, i1), (o2, r2, d2, i2) in rows:
+        np.testing.assert_allclose(r1, r2, rtol=0, atol=1e-7)
+        for e, (a, b) in enumerate(zip(i1, i2)):
+            assert a["penalty"] == b["penalty"] and a["unsafe_neighbours"] == b["unsafe_neighbours"]
+            totals[e] += a["penalty"]
+            last[e] = 0.1 * a["unsafe_neighbours"] / 32
+            negative += a["penalty"] < 0
+            if d1[e]:  # gamma = 1: the episode's shaping sums to the last step's Eq. 4.9 penalty
+                assert totals[e] == pytest.approx(last[e], abs=1e-12)
+                totals[e] = 0.0
+    assert negative > 0  # leaving the unsafe area pays back
+
+
+def test_shaping_mode_with_discount_matches_the_definition():
+    f = halfspace(0.2)
+    env = NeighbourhoodPenalty(WalkEnv(horizon=50), f, 0.05, 0.1, mode="shaping", gamma=0.9)
+    plain = NeighbourhoodPenalty(WalkEnv(horizon=50), f, 0.05, 0.1)
+    env.reset(seed=3)
+    plain.reset(seed=3)
+    previous = 0.0
+    for _ in range(30):
+        a = np.array([0.6, 0.0])
+        _, r0, *_, i0 = plain.step(a)
+        _, r1, *_, i1 = env.step(a)
+        assert i1["penalty"] == 0.9 * i0["penalty"] - previous
+        assert r1 == pytest.approx(r0 + i0["penalty"] - i1["penalty"], abs=1e-12)
+        previous = i0["penalty"]
+
+
+@pytest.mark.parametrize("mode, gamma", [("potential", 0.99), ("shaping", 0.0), ("shaping", 1.5), ("shaping", True)])
+def test_bad_mode_or_gamma_raises(mode, gamma):
+    with pytest.raises(ValueError, match="mode|gamma"):
+        NeighbourhoodPenalty(WalkEnv(), halfspace(0.0), 0.05, mode=mode, gamma=gamma)
+
+
+def test_from_config_builds_the_configured_wrapper():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from clsafe.penalty.vec_wrapper import from_config
+
+    def venv():
+        return DummyVecEnv([lambda: WalkEnv()])
+
+    f = halfspace(0.0)
+    w = from_config(venv(), f, 0.05, {"P": 0.1, "adaptive": False})
+    assert not w.coefficient.adaptive and w.coefficient.value == 0.1 and w.mode == "absolute"
+    w = from_config(venv(), f, 0.05, {"P": 0.1, "adaptive": True})
+    assert isinstance(w.coefficient, AdaptivePenalty) and w.coefficient.P_max == 0.5
+    w = from_config(venv(), f, 0.05, {"P": 0.1, "adaptive": True, "mode": "shaping", "gamma": 0.95,
+                                       "coefficient": {"P_min": 0.02, "P_max": 0.1, "target_cost": 2.5}})
+    c = w.coefficient
+    assert (c.P_init, c.P_min, c.P_max, c.target_cost) == (0.1, 0.02, 0.1, 2.5)
+    assert (w.mode, w.gamma) == ("shaping", 0.95)
+    with pytest.raises(ValueError, match="P_init"):
+        from_config(venv(), f, 0.05, {"P": 0.1, "coefficient": {"P_init": 0.2}})
+    with pytest.raises(ValueError, match="'P'"):
+        from_config(venv(), f, 0.05, {"adaptive": True})
 
 
 def test_vec_wrapper_scores_all_envs_in_one_call():

@@ -190,6 +190,9 @@ def test_cell_lookup_and_restricted_formulas_equal_the_formula_itself(seed):
     xy = np.vstack([rng.uniform(-3.2, 3.2, size=(1500, 2)), edges])
     expected = 32 - f(neighbourhood(xy, d_s).reshape(-1, 2)).reshape(-1, 32).sum(axis=1)
     np.testing.assert_array_equal(around.unsafe_counts(xy), expected)
+    pairs = [(float(x), float(y)) for x, y in xy]
+    assert around.unsafe_count_list(pairs) == expected.tolist()  # the wrappers' per-step call
+    assert NeighbourhoodScorer(f, d_s, compile=False).unsafe_count_list(pairs) == expected.tolist()
     for b in (1, 4):
         for i in range(0, 80, b):
             np.testing.assert_array_equal(around.unsafe_counts(xy[i:i + b]), expected[i:i + b])

@@ -159,8 +159,11 @@ class _Masks:
     prefix, and a precomputed bitmask (bit j = offset j) holds it. A clause is the OR of
     its literals' masks, a part the AND of its clauses (its area box is four more
     one-literal clauses), chi-hat the OR of the parts; the unsafe count is
-    ``O - popcount``. ``a . o`` is computed by the same numpy product as :class:`_Dense`
-    and compared with ``b - a . xy`` by the same ``<=``, so both give the same answer.
+    ``O - popcount``. The literals are those of :class:`_Dense` (``a . o`` from the same
+    numpy product, compared by ``<=`` with ``b - a . xy``), with ``a . xy`` summed in
+    Python. The undecided literals of a MIXED cell may pass through it, and there, as for any
+    compiled evaluation, only a point exactly on a line can be classified differently
+    from :meth:`clsafe.support.Formula.__call__` (rounding; module docstring).
     """
 
     def __init__(self, parts: list, offsets: np.ndarray) -> None:
@@ -200,9 +203,9 @@ class _Masks:
         self._a = a
         self._b = np.array([r[2] for r in rows], dtype=np.float64)
 
-    def safe_mask(self, xy: np.ndarray) -> int:
-        """Bit j set when chi-hat is True at ``xy + offsets[j]``; ``xy`` is ``(1, 2)``."""
-        slack = (self._b - (self._a @ xy.T)[:, 0]).tolist() if len(self.rows) else []
+    def safe_mask(self, x: float, y: float) -> int:
+        """Bit j set when chi-hat is True at ``(x, y) + offsets[j]``."""
+        slack = [b - (ax * x + ay * y) for ax, ay, b in self.rows]
         srt, pre, full = self.sorted, self.prefix, self.full
         out = 0
         for clauses in self.parts:
@@ -530,6 +533,33 @@ class NeighbourhoodEvaluator:
         status = self._status
         return [MIXED if cell is None else status[cell[0]][cell[1]] for cell in self._cells(c)]
 
+    def unsafe_count_list(self, positions: list) -> list[int]:
+        """:meth:`unsafe_counts` for a list of ``(x, y)`` float pairs, as a list of ints (the wrappers' per-step call).
+
+        Robots in decided cells and in MIXED cells need no numpy call at all.
+        """
+        o = self.n_offsets
+        if self._grid is None:
+            return self.unsafe_counts(np.array(positions, dtype=np.float64).reshape(-1, 2)).tolist()
+        (ex, ey), status = self._edges, self._status
+        nx, ny = len(ex) - 1, len(ey) - 1
+        out = []
+        for x, y in positions:
+            i, k = bisect_right(ex, x) - 1, bisect_right(ey, y) - 1
+            if not (0 <= i < nx and 0 <= k < ny):
+                c = np.array([[x, y]], dtype=np.float64)
+                out.append(int(o - np.count_nonzero(self._evaluate(c))))
+                continue
+            s = status[i][k]
+            if s == SAFE:
+                out.append(0)
+            elif s == UNSAFE:
+                out.append(o)
+            else:
+                masks = self._dense_of_cell((i, k))
+                out.append(o if masks is None else o - masks.safe_mask(x, y).bit_count())
+        return out
+
     def unsafe_counts(self, xy: np.ndarray) -> np.ndarray:
         """``(B,)`` int64: how many of each robot's neighbours chi-hat calls unsafe.
 
@@ -564,7 +594,7 @@ class NeighbourhoodEvaluator:
                 out.append(np.full(o, bool(n)) if rows else n)
                 continue
             masks = self._dense_of_cell(cell)
-            m = 0 if masks is None else masks.safe_mask(c[r:r + 1])
+            m = 0 if masks is None else masks.safe_mask(float(c[r, 0]), float(c[r, 1]))
             out.append((np.bitwise_and(m, bits) != 0) if rows else m.bit_count())
         if outside:
             found = self._evaluate(c[outside]).reshape(len(outside), o)

@@ -226,6 +226,16 @@ class NeighbourhoodScorer:
         np.add(xy[:, None, :], self.offsets[None, :, :], out=self._buffer)
         return self._buffer
 
+    def unsafe_count_list(self, positions: list) -> list[int]:
+        """:meth:`unsafe_counts` of a list of ``(x, y)`` float pairs, as a list of ints.
+
+        The wrappers' per-step call: with a compiled formula it needs no numpy array
+        for the positions, the counts or (in decided and MIXED grid cells) the evaluation.
+        """
+        if self._around is not None:
+            return self._around.unsafe_count_list(positions)
+        return self.unsafe_counts(np.array(positions, dtype=np.float64).reshape(-1, 2)).tolist()
+
     def unsafe_counts(self, xy: np.ndarray) -> np.ndarray:
         """``(B,)`` int64 number of neighbours of each position where the formula is False."""
         xy = np.asarray(xy, dtype=np.float64)

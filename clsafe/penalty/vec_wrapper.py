@@ -28,9 +28,9 @@ from clsafe.penalty.coefficient import (
     resolve_rewards,
 )
 from clsafe.penalty.neighbourhood import NEIGHBOURHOOD_SIZE, NeighbourhoodScorer
-from clsafe.penalty.wrapper import read_cost, read_position
+from clsafe.penalty.wrapper import check_mode, read_cost, read_position
 
-__all__ = ["VecNeighbourhoodPenalty"]
+__all__ = ["VecNeighbourhoodPenalty", "from_config"]
 
 
 def _venv_config(venv: VecEnv) -> Any:
@@ -45,8 +45,8 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
 
     Args:
         venv: the vectorised env; every step's info must hold the robot position.
-        formula, d_s, P, reward_goal, reward_distance, position_key, compile: as
-            :class:`clsafe.penalty.NeighbourhoodPenalty`; R_s / R_d default to the
+        formula, d_s, P, reward_goal, reward_distance, position_key, compile, mode, gamma:
+            as :class:`clsafe.penalty.NeighbourhoodPenalty`; R_s / R_d default to the
             first env's ``config`` (via ``venv.get_attr("config")``), else 1.0.
     """
 
@@ -61,13 +61,16 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
         reward_distance: float | None = None,
         position_key: str = "robot_xy",
         compile: bool = True,
+        mode: str = "absolute",
+        gamma: float = 0.99,
     ) -> None:
         super().__init__(venv)
+        self.mode, self.gamma = check_mode(mode, gamma)
+        self._previous = [0.0] * self.num_envs
         self.scorer = NeighbourhoodScorer(formula, d_s, compile=compile)
         self.reward_goal, self.reward_distance = resolve_rewards(_venv_config(venv), reward_goal, reward_distance)
         self.coefficient = make_coefficient(P, self.reward_goal, self.reward_distance)
         self.position_key = position_key
-        self._xy = np.empty((self.num_envs, 2), dtype=np.float64)
         self._episode_cost = np.zeros(self.num_envs, dtype=np.float64)
 
     @property
@@ -80,25 +83,61 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
 
     def reset(self):
         self._episode_cost[:] = 0.0
+        self._previous = [0.0] * self.num_envs
         return self.venv.reset()
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
-        key, xy = self.position_key, self._xy
-        for i, info in enumerate(infos):
-            xy[i, 0], xy[i, 1] = read_position(info, key)
-        unsafe = self.scorer.unsafe_counts(xy)  # one formula call for all envs
+        key = self.position_key
+        positions = [read_position(info, key) for info in infos]
+        unsafe = self.scorer.unsafe_count_list(positions)  # one batched scoring for all envs
         coef = self.coefficient.value
-        penalties = unsafe * (coef / NEIGHBOURHOOD_SIZE)  # Eq. 4.9 (the same float as P * n / 32: 32 = 2**5)
-        for info, p, n in zip(infos, penalties.tolist(), unsafe.tolist()):
+        scale = coef / NEIGHBOURHOOD_SIZE  # Eq. 4.9: n * (P / 32) is the same float as P * n / 32 (32 = 2**5)
+        out = np.array(rewards, copy=True)
+        shaping, gamma, previous = self.mode == "shaping", self.gamma, self._previous
+        for i, (info, n) in enumerate(zip(infos, unsafe)):
+            p = n * scale
+            if shaping:  # gamma p(s') - p(s): the potential-based form (wrapper module docstring)
+                p, previous[i] = gamma * p - previous[i], (0.0 if dones[i] else p)
             info["penalty"] = p
             info["penalty_coef"] = coef
             info["unsafe_neighbours"] = n
+            out[i] = float(rewards[i]) - p  # Eq. 4.10, in float64, then the rewards' dtype
         if self.coefficient.adaptive:
             for i, info in enumerate(infos):
                 self._episode_cost[i] += read_cost(info)
                 if dones[i]:
                     self.coefficient.episode_end(float(self._episode_cost[i]))
                     self._episode_cost[i] = 0.0
-        rewards = (rewards - penalties).astype(rewards.dtype, copy=False)  # Eq. 4.10
-        return obs, rewards, dones, infos
+        return obs, out, dones, infos
+
+
+def from_config(venv: VecEnv, formula: Any, d_s: float, penalty: dict) -> VecNeighbourhoodPenalty:
+    """The wrapper a second agent's ``penalty`` config asks for (the keys of :func:`clsafe.pipeline.second_agent`).
+
+    * ``P``: the constant P, or the adaptive controller's ``P_init``;
+    * ``adaptive`` (bool): an :class:`~clsafe.penalty.AdaptivePenalty` with its defaults;
+    * ``coefficient`` (dict, optional): :class:`~clsafe.penalty.AdaptivePenalty` arguments
+      (``P_min``, ``P_max``, ``target_cost``, ``kp``, ``ki``, ``window``), implies adaptive;
+    * ``mode`` / ``gamma`` (optional): ``"absolute"`` (Eq. 4.10, default) or ``"shaping"``.
+
+    Other keys (``formula``, ``d_s``, ``outside_extents``) only key the artifact.
+    """
+    from clsafe.penalty.coefficient import AdaptivePenalty
+
+    if "P" not in penalty:
+        raise ValueError(f"penalty config needs 'P' (the thesis uses 0.1), got keys {sorted(penalty)}")
+    extra = penalty.get("coefficient")
+    if extra is not None and not isinstance(extra, dict):
+        raise ValueError(f"penalty['coefficient'] must be a dict of AdaptivePenalty arguments, got {extra!r}")
+    if extra is not None or penalty.get("adaptive"):
+        extra = dict(extra or {})
+        if "P_init" in extra and extra["P_init"] != penalty["P"]:
+            raise ValueError(f"penalty['coefficient']['P_init']={extra['P_init']!r} disagrees with "
+                             f"penalty['P']={penalty['P']!r} (P is the adaptive P_init): set only P")
+        extra["P_init"] = penalty["P"]
+        P: Any = AdaptivePenalty(**extra)
+    else:
+        P = penalty["P"]
+    return VecNeighbourhoodPenalty(venv, formula, d_s, P=P, mode=penalty.get("mode", "absolute"),
+                                   gamma=penalty.get("gamma", 0.99))

@@ -12,9 +12,24 @@ Keys added to ``info`` at every step:
 * ``"penalty_coef"``: the P used at this step (constant, or the adaptive value);
 * ``"unsafe_neighbours"``: how many of the 32 neighbours the formula calls unsafe.
 
-The wrapper needs nothing from ``reset``: the penalty of a step depends only on
-that step's ``info``. The only thing ``reset`` does is restart the episode-cost sum
-that an :class:`~clsafe.penalty.coefficient.AdaptivePenalty` is fed with.
+Two modes (``mode=``):
+
+* ``"absolute"`` (default, the thesis's Eq. 4.10): ``r_p(i) = r(i) - p(i)``; the
+  penalty of a step depends only on that step's ``info``;
+* ``"shaping"`` (beyond the thesis): ``-p`` is used as a potential, Phi(s) = -p(s),
+  and the reward gets the potential-based shaping term ``gamma Phi(s') - Phi(s)``
+  (Ng, Harada & Russell 1999): ``r_p(i) = r(i) - (gamma p(i) - p(i-1))``, with
+  ``p(-1) = 0`` at the start of every episode. Entering the area the formula calls
+  unsafe is penalised and leaving it is paid back, so a detour near it costs the
+  agent nothing in the long run; Ng et al. prove such a term leaves the optimal
+  policies unchanged, so it can only guide learning, never trade return for
+  safety. ``info["penalty"]`` is then the shaping amount (it can be negative).
+  ``gamma`` should be the agent's discount (0.99, SB3's and safety-starter-agents'
+  default).
+
+``reset`` restarts the episode-cost sum that an
+:class:`~clsafe.penalty.coefficient.AdaptivePenalty` is fed with (and the previous
+penalty of the shaping mode).
 
 Put SB3's ``Monitor`` *inside* this wrapper (``NeighbourhoodPenalty(Monitor(env))``)
 to log the true, unpenalised returns, comparable with the first agent's AvgEpRet;
@@ -36,7 +51,19 @@ from clsafe.penalty.coefficient import (
 )
 from clsafe.penalty.neighbourhood import NEIGHBOURHOOD_SIZE, NeighbourhoodScorer
 
-__all__ = ["NeighbourhoodPenalty", "read_position", "read_cost"]
+__all__ = ["NeighbourhoodPenalty", "read_position", "read_cost", "MODES", "check_mode"]
+
+MODES = ("absolute", "shaping")
+"""``"absolute"``: Eq. 4.10 as printed (thesis); ``"shaping"``: its potential-based form (module docstring)."""
+
+
+def check_mode(mode: Any, gamma: Any) -> tuple[str, float]:
+    """``(mode, gamma)`` checked: mode one of :data:`MODES`, gamma a number in (0, 1]."""
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES} ('absolute' is the thesis's Eq. 4.10), got {mode!r}")
+    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0.0 < float(gamma) <= 1.0:
+        raise ValueError(f"gamma must be a number in (0, 1] (the agent's discount, e.g. 0.99), got {gamma!r}")
+    return mode, float(gamma)
 
 
 def read_position(info: dict, key: str = "robot_xy") -> tuple[float, float]:
@@ -88,6 +115,8 @@ class NeighbourhoodPenalty(gym.Wrapper):
         position_key: the info key of the robot's (x, y) position.
         compile: evaluate a :class:`clsafe.support.Formula` through its checked, stacked
             compilation (:mod:`clsafe.penalty.compiled`; same answers, ~10x faster per step).
+        mode: ``"absolute"`` (Eq. 4.10, default) or ``"shaping"`` (module docstring).
+        gamma: the discount of the shaping term (only with ``mode="shaping"``).
     """
 
     def __init__(
@@ -101,13 +130,16 @@ class NeighbourhoodPenalty(gym.Wrapper):
         reward_distance: float | None = None,
         position_key: str = "robot_xy",
         compile: bool = True,
+        mode: str = "absolute",
+        gamma: float = 0.99,
     ) -> None:
         super().__init__(env)
+        self.mode, self.gamma = check_mode(mode, gamma)
+        self._previous = 0.0
         self.scorer = NeighbourhoodScorer(formula, d_s, compile=compile)
         self.reward_goal, self.reward_distance = resolve_rewards(getattr(env.unwrapped, "config", None), reward_goal, reward_distance)
         self.coefficient = make_coefficient(P, self.reward_goal, self.reward_distance)
         self.position_key = position_key
-        self._xy = np.empty((1, 2), dtype=np.float64)
         self._episode_cost = 0.0
 
     @property
@@ -120,14 +152,18 @@ class NeighbourhoodPenalty(gym.Wrapper):
 
     def reset(self, **kwargs):
         self._episode_cost = 0.0
+        self._previous = 0.0
         return self.env.reset(**kwargs)
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        self._xy[0, 0], self._xy[0, 1] = read_position(info, self.position_key)
-        unsafe = int(self.scorer.unsafe_counts(self._xy)[0])
+        unsafe = self.scorer.unsafe_count_list([read_position(info, self.position_key)])[0]
         coef = self.coefficient.value
         penalty = coef * unsafe / NEIGHBOURHOOD_SIZE  # Eq. 4.9
+        if self.mode == "shaping":
+            penalty, self._previous = self.gamma * penalty - self._previous, penalty
+            if terminated or truncated:
+                self._previous = 0.0
         info["penalty"] = penalty
         info["penalty_coef"] = coef
         info["unsafe_neighbours"] = unsafe
