@@ -83,6 +83,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="0,1,2", help="layout seeds")
     ap.add_argument("--backends", default="z3", help="comma list of z3, milp")
     ap.add_argument("--refine", default="on", help="comma list of on, off")
+    ap.add_argument("--decompose", default="", help="comma list of on, off (learn_support's decompose); "
+                    "empty: the function default")
     ap.add_argument("--thesis", action="store_true", help="also run the thesis's §5.2 settings")
     ap.add_argument("--rule", default="alg4", choices=["thesis", "alg4"])
     ap.add_argument("--dimension", type=float, default=1.0)
@@ -104,7 +106,11 @@ def main(argv=None) -> int:
     configs = []
     for backend in args.backends.split(","):
         for ref in args.refine.split(","):
-            configs.append({"backend": backend, "refine": ref == "on", **extra})
+            for dec in (args.decompose.split(",") if args.decompose else [None]):
+                cfg = {"backend": backend, "refine": ref == "on", **extra}
+                if dec is not None:
+                    cfg["decompose"] = dec == "on"
+                configs.append(cfg)
     if args.thesis:
         configs.append({"backend": "z3", **THESIS_SETTINGS, "label": "thesis"})
 
@@ -139,10 +145,12 @@ def main(argv=None) -> int:
     for regime, preset, s, layout, X in runs:
         for cfg in configs:
             cfg = dict(cfg)
-            label = cfg.pop("label", f"{cfg['backend']}{'+refine' if cfg.get('refine') else ''}")
+            label = cfg.pop("label", f"{cfg['backend']}{'+refine' if cfg.get('refine') else ''}"
+                                     f"{'' if 'decompose' not in cfg else ('+decompose' if cfg['decompose'] else '-decompose')}")
             res = run_one(layout, X, cfg, args)
             rec = {"regime": regime, "preset": preset, "layout_seed": s, "config": label,
-                   "backend": cfg["backend"], "refinement": bool(cfg.get("refine")), "rule": args.rule, **res}
+                   "backend": cfg["backend"], "refinement": bool(cfg.get("refine")),
+                   "decompose": cfg.get("decompose"), "rule": args.rule, **res}
             print(json.dumps(rec), flush=True)
             summary.setdefault((preset, label), []).append(res)
     for (preset, label), rs in summary.items():

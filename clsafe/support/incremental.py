@@ -33,6 +33,7 @@ __all__ = [
     "in_boxes",
     "bootstrap_negatives",
     "complexity_schedule",
+    "negative_components",
 ]
 
 
@@ -237,7 +238,7 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
                   symmetries: str = "", negations: bool = False, polish: int = 20,
                   refine: bool = False, refine_position: float = 0.5, low_factor: float | None = None,
                   solver_tolerance: bool = False, clause_sides: tuple[int, int] | None = None,
-                  carry: bool = False,
+                  carry: bool = False, decompose: bool = False, negatives: Any = None,
                   stats: dict | None = None) -> Formula | None:
     """LEARN SUPPORT (Algorithm 2): a ``CNF(k, h)`` covering ``X`` but not the far-away region.
 
@@ -273,6 +274,21 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
         carry: beyond the thesis: bootstrap the negatives once and start each new ``(k, h)``
             from the previous level's subset ``D`` (the examples that refuted it), as INCAL's
             parameter-free learner passes its data on, instead of a fresh random tenth.
+        decompose: beyond the thesis: split the bootstrapped negatives into their clusters
+            (:func:`negative_components`, links no longer than ``theta``) and learn one CNF per
+            cluster against all of ``X`` with the same Eq. 4.8 schedule, then AND them (their
+            clauses stacked). A hazard is one cluster, so each needs its own clause(s); learning
+            them one at a time replaces one joint search over which clause rejects which negative
+            -- the part of the problem whose refutation at too small ``k`` eats the time budget --
+            by small independent ones. Each cluster gets one clause (a convex polygon of up to
+            ``clause_sides[1]`` sides, 8 without it, along Eq. 4.8's ``k = 1`` levels); a
+            cluster that no such polygon holds (two touching hazards) is split in two by a
+            deterministic 2-means and each half is learned in turn. Pieces are learned largest
+            first, each with a share of the time left in proportion to its size (what it leaves
+            over flows on); a piece with no formula in its share is left out, and its negatives
+            count as errors for the tolerance check of the whole. Same seeds give the same formula.
+        negatives: beyond the thesis: use these ``(M, 2)`` negatives instead of bootstrapping
+            them (``decompose`` passes each cluster this way).
         solver_tolerance: beyond the thesis: let each solver call skip up to ``alpha`` of the
             active positives / negatives (:mod:`clsafe.support.backends`), so a few stray
             bootstrapped negatives in the subset do not force extra clauses or *unsat*.
@@ -314,6 +330,22 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
     if backend == "z3":
         opts.update(symmetries=symmetries, negations=negations)
 
+    fixed_neg = None if negatives is None else check_points(negatives, "negatives", allow_empty=True)
+    if decompose:
+        if fixed_neg is not None:
+            raise ValueError("decompose=True bootstraps its own negatives; pass negatives=None")
+        neg = bootstrap_negatives(X, extents, theta, n_draws, rng, low_factor)
+        comps = negative_components(neg, theta)
+        if comps:
+            return _learn_decomposed(
+                X, extents, neg, comps, deadline, st, tol_pos=tol_pos, tol_neg=tol_neg,
+                meta={"theta": list(theta), "mu": float(mu), "d": float(d), "backend": backend, "seed": int(seed)},
+                refine=refine, refine_position=refine_position,
+                kwargs=dict(mu=mu, nb=nb, backend=backend, k0=k0, h0=h0, w_k=w_k, w_h=w_h,
+                            initial_fraction=initial_fraction, d=d, max_k=max_k, max_h=max_h, margin=margin,
+                            symmetries=symmetries, negations=negations, polish=polish,
+                            solver_tolerance=solver_tolerance, clause_sides=clause_sides, carry=carry))
+        fixed_neg = neg  # no negatives: the plain scheme (the formula True)
     if max_h is not None:
         max_k = max_h if max_k is None else min(max_k, max_h)
     cap_cost = w_k * max_k + w_h * max_h if (max_k is not None and max_h is not None) else math.inf
@@ -329,7 +361,7 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
             st["status"] = "timeout"
             return None
         if not carry or carried is None:  # Algorithm 2, line 6: fresh negatives for this (k, h)
-            neg = bootstrap_negatives(X, extents, theta, n_draws, rng, low_factor)
+            neg = bootstrap_negatives(X, extents, theta, n_draws, rng, low_factor) if fixed_neg is None else fixed_neg
             S = np.vstack([X, neg])
             lab = np.concatenate([np.ones(len(X), bool), np.zeros(len(neg), bool)])
         n_pos_allowed = int(math.floor(tol_pos * len(X)))
@@ -405,3 +437,114 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
             active[pick] = True
             solver.add(S[pick], lab[pick])
     return None
+
+
+def negative_components(neg: np.ndarray, theta: tuple[float, float]) -> list[np.ndarray]:
+    """Clusters of bootstrapped negatives: connected components of the graph linking two
+    negatives no farther apart than ``theta`` (per axis, the box of Eq. 4.6).
+
+    Returns index arrays, largest cluster first (ties by the smallest index), so the order
+    depends on the negatives only.
+    """
+    if len(neg) == 0:
+        return []
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    P = np.asarray(neg, dtype=np.float64) / np.asarray(theta, dtype=np.float64)
+    pairs = cKDTree(P).query_pairs(1.0, p=np.inf, output_type="ndarray")
+    n = len(P)
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)) if len(pairs) else coo_matrix((n, n))
+    _, comp = connected_components(g, directed=False)
+    groups = [np.flatnonzero(comp == c) for c in range(int(comp.max()) + 1)]
+    return sorted(groups, key=lambda g_: (-len(g_), int(g_[0])))
+
+
+def _split_two(P: np.ndarray, iters: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    """Deterministic 2-means: start from the two ends of the cluster's longest extent."""
+    a = int(np.argmax(np.sum((P - P[0]) ** 2, axis=1)))
+    b = int(np.argmax(np.sum((P - P[a]) ** 2, axis=1)))
+    c = P[[a, b]].astype(np.float64)
+    lab = np.zeros(len(P), dtype=bool)
+    for _ in range(iters):
+        new = np.sum((P - c[1]) ** 2, axis=1) < np.sum((P - c[0]) ** 2, axis=1)
+        if new.all() or not new.any():
+            new = np.arange(len(P)) >= len(P) // 2  # degenerate (coincident points): halve by index
+        if (new == lab).all():
+            break
+        lab = new
+        c = np.array([P[~lab].mean(axis=0), P[lab].mean(axis=0)])
+    return np.flatnonzero(~lab), np.flatnonzero(lab)
+
+
+def _learn_decomposed(X: np.ndarray, extents, neg: np.ndarray, comps: list[np.ndarray], deadline: float, st: dict,
+                      tol_pos: float, tol_neg: float, meta: dict, refine: bool, refine_position: float,
+                      kwargs: dict) -> Formula | None:
+    """``decompose=True`` of :func:`learn_support`: one convex polygon (a clause) per piece, ANDed."""
+    from .formula import Part
+
+    seed = int(meta["seed"])
+    rows, clauses, failed = [], [], []
+    st["components"] = len(comps)
+    cs = kwargs.get("clause_sides")
+    h_cap = int(cs[1]) if cs is not None else 8
+    if kwargs.get("max_h") is not None:
+        h_cap = min(h_cap, int(kwargs["max_h"]))
+    kw = dict(kwargs, max_k=1, max_h=max(h_cap, int(kwargs.get("h0", 4))))
+    queue = [np.asarray(c) for c in comps]
+    pos_wrong = np.zeros(len(X), dtype=bool)
+    n_pieces = 0
+    n_fail_neg = 0
+    while queue:
+        idx = queue.pop(0)
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            st["levels"].append((None, None, "timeout"))
+            failed.extend(range(n_pieces, n_pieces + 1 + len(queue)))
+            n_fail_neg += len(idx) + sum(len(c) for c in queue)
+            break
+        sub: dict = {}
+        share = remaining * len(idx) / (len(idx) + sum(len(c) for c in queue))  # by size; leftovers flow on
+        # the positives the pieces may misclassify share one budget, alpha_pos |X| (an upper bound on the whole's)
+        pos_left = max(0, math.floor(tol_pos * len(X)) - pos_wrong.sum())
+        f = learn_support(X, extents, timeout=share, tolerance=(pos_left / len(X) + 1e-12, tol_neg),
+                          seed=int(np.random.SeedSequence([seed, 7, n_pieces]).generate_state(1)[0]),
+                          refine=False, negatives=neg[idx], stats=sub, **kw)
+        st["rounds"] += sub.get("rounds", 0)
+        st["levels"].extend(sub.get("levels", []))
+        if f is None and sub.get("status") == "exhausted" and len(idx) >= 2:
+            a, b = _split_two(neg[idx])  # no convex polygon holds the cluster: split it
+            queue = sorted([idx[a], idx[b]], key=len, reverse=True) + queue
+            continue
+        if f is None:
+            failed.append(n_pieces)
+            n_fail_neg += len(idx)
+        else:
+            part = f.parts[0]
+            pos_wrong |= ~part.cnf(X)
+            off = sum(len(r) for r in rows)
+            rows.append(part.halfspaces)
+            clauses.extend(tuple(j + off for j in c) for c in part.clauses)
+        n_pieces += 1
+    hs = np.vstack(rows) if rows else np.zeros((0, 3))
+    f = Formula.cnf(hs, clauses)
+    S = np.vstack([X, neg])
+    lab = np.concatenate([np.ones(len(X), bool), np.zeros(len(neg), bool)])
+    wrong = f(S) != lab
+    e_pos, e_neg = int(wrong[: len(X)].sum()), int(wrong[len(X):].sum())
+    st.update(failed_components=failed, pieces=n_pieces)
+    if e_pos > math.floor(tol_pos * len(X)) or e_neg > math.floor(tol_neg * len(neg)):
+        st["status"] = "timeout" if time.monotonic() >= deadline else "exhausted"
+        return None
+    k, h = len(clauses), len(hs)
+    st.update(status="found", k=k, h=h, n_neg=len(neg), errors=e_pos + e_neg, negatives=neg)
+    f = Formula((Part(None, hs, tuple(clauses)),),
+                dict(meta, k=k, h=h, n_pos=len(X), n_neg=int(len(neg)), errors_pos=e_pos, errors_neg=e_neg,
+                     components=len(comps), pieces=n_pieces, failed_components=failed))
+    f = _prune(f, neg)
+    if refine:
+        from .refine import refine_formula
+
+        f = refine_formula(f, X, neg, position=refine_position)
+    return f

@@ -164,7 +164,7 @@ def _learn_one_area(task: dict) -> dict:
 def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float = 1.0, samples_per_area: int = 200,
                               seed: int = 0, workers: int = 2, *, hops: int = 4, timeout: float = 4.0,
                               mu0: float = 1.5, mult: float = 2.0, tolerance: Any = (0.01, 0.25), nb: float = 5.0,
-                              carry: bool = True,
+                              carry: bool = True, decompose: bool = True,
                               backend: str = "z3", refine: bool = True, refine_position: float = 0.3,
                               low_factor: float | None = 0.5, clause_sides: tuple[int, int] | None = (4, 8),
                               rule: str = "alg4", select: str = "spread", validation_factor: float = 2.0,
@@ -193,6 +193,12 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             None is the thesis's bootstrap.
         clause_sides: per-clause halfspace range for Eq. 4.8's schedule
             (:func:`~clsafe.support.incremental.learn_support`); None is every level.
+        decompose: learn one clause per cluster of bootstrapped negatives
+            (:func:`~clsafe.support.incremental.learn_support`'s ``decompose``) instead of one
+            joint search (False: the thesis's). Measured (regime (a), z3 + refinement, 3 layouts,
+            same run): PointGoal2 macro F1 0.916 (min 0.888) against 0.810 (min 0.770) without,
+            in at most 52 s against 45 s -- the sub-areas with 2-3 touching hazards now get
+            their 2-3 clauses.
         rule: sub-area rule of :func:`create_subsets`.
         select: how ``S_j`` is drawn from a sub-area's points (:func:`select_sample`).
         validation_factor: ``|V_j| = validation_factor * |S_j|`` (thesis ``V = 2S``), disjoint from ``S_j``.
@@ -206,12 +212,12 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
         learn_kwargs: further options of :func:`~clsafe.support.incremental.learn_support`.
 
     The defaults that differ from the thesis (``tolerance``, ``nb``, ``refine``, ``low_factor``,
-    ``clause_sides``, ``carry``, ``select``, ``validation_theta``, ``rule``, the budget) are the
+    ``clause_sides``, ``carry``, ``decompose``, ``select``, ``validation_theta``, ``rule``, the budget) are the
     ones ``benchmarks/support_learning.py`` measured best within 120 s per preset on 2 cores
     (macro F1, 3 layouts each: PointGoal1 0.940, PointGoal2 0.810, PointGoal3 0.897; the
     thesis's Table 5.4: 0.848 / 0.771 / 0.769). Pass the thesis values (``tolerance=0.2,
     nb=1, refine=False, low_factor=None, clause_sides=None, carry=False, select="random",
-    validation_theta=None, rule="thesis"``) to reproduce §5.2.2.
+    validation_theta=None, rule="thesis", decompose=False``) to reproduce §5.2.2.
     """
     X = check_points(X, "X", allow_empty=False)
     extents = check_extents(extents)
@@ -229,7 +235,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
     spa = int(samples_per_area)
     adaptive = dict(mu0=mu0, timeout=timeout, mult=mult, hops=int(hops), tolerance=tolerance, nb=nb,
                     backend=backend, refine=refine, refine_position=refine_position, low_factor=low_factor,
-                    clause_sides=clause_sides, carry=carry, **learn_kwargs)
+                    clause_sides=clause_sides, carry=carry, decompose=decompose, **learn_kwargs)
     tasks, empty = [], []
     for j, (area, idx) in enumerate(zip(areas, members)):
         rng = np.random.default_rng(area_seed(seed, j))
