@@ -318,6 +318,37 @@ def test_from_config_builds_the_configured_wrapper():
         from_config(venv(), f, 0.05, {"adaptive": True})
 
 
+def test_ramp_penalty_grows_linearly_then_holds():
+    from clsafe.penalty import RampPenalty
+
+    r = RampPenalty(P_start=0.02, P_end=0.1, episodes=4)
+    assert r.value == 0.02 and r.adaptive and r.upper_bound == 0.1
+    got = [r.episode_end(c) for c in (0.0, 50.0, 0.0, 3.0, 0.0, 7.0)]
+    assert got == pytest.approx([0.04, 0.06, 0.08, 0.1, 0.1, 0.1])
+    assert r.history == pytest.approx([0.02] + got)
+    with pytest.raises(ValueError, match="episodes"):
+        RampPenalty(0.02, 0.1, episodes=0)
+    with pytest.raises(ValueError, match="P_max|P="):
+        make_coefficient(RampPenalty(0.02, 1.5, episodes=3))  # the rule P < R_s, R_d holds for the end value
+
+
+def test_from_config_builds_a_ramp_and_the_wrapper_follows_it():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from clsafe.penalty import RampPenalty
+    from clsafe.penalty.vec_wrapper import from_config
+
+    w = from_config(DummyVecEnv([lambda: WalkEnv(horizon=5)]), halfspace(-10.0), 0.05,
+                    {"P": 0.1, "coefficient": {"ramp": {"P_start": 0.02, "episodes": 2}}})
+    assert isinstance(w.coefficient, RampPenalty)
+    w.reset()
+    seen = []
+    for _ in range(15):
+        *_, infos = w.step(np.zeros((1, 2)))
+        seen.append(infos[0]["penalty"])  # every neighbour unsafe: the penalty is P itself
+    assert seen[0] == pytest.approx(0.02) and seen[5] == pytest.approx(0.06) and seen[-1] == pytest.approx(0.1)
+
+
 def test_vec_wrapper_scores_all_envs_in_one_call():
     from stable_baselines3.common.vec_env import DummyVecEnv
 

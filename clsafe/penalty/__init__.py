@@ -9,8 +9,9 @@ Introduced in Chapter 05, "Training with prior knowledge".
 * :class:`VecNeighbourhoodPenalty` -- stable-baselines3 VecEnv wrapper, one batched
   formula evaluation per step (§5.3);
 * :func:`compile_formula` -- a learned formula as stacked arrays, for a fast per-step call;
-* :class:`ConstantPenalty` (the thesis's P = 0.1) and :class:`AdaptivePenalty`
-  (beyond the thesis: P follows the recent episode cost), built by
+* :class:`ConstantPenalty` (the thesis's P = 0.1), :class:`AdaptivePenalty`
+  (beyond the thesis: P follows the recent episode cost) and :class:`RampPenalty`
+  (beyond the thesis: P ramps from the reward's per-step scale to the thesis's P), built by
   :func:`make_coefficient`, which checks ``P < R_s and P < R_d`` (§4.3.2).
 
 ``VecNeighbourhoodPenalty`` is imported lazily, so ``import clsafe.penalty`` pulls
@@ -25,6 +26,7 @@ from clsafe.penalty.coefficient import (
     DEFAULT_P,
     AdaptivePenalty,
     ConstantPenalty,
+    RampPenalty,
     check_P,
     check_penalty_rule,
     make_coefficient,
@@ -52,6 +54,7 @@ __all__ = [
     "ConstantPenalty",
     "NeighbourhoodPenalty",
     "NeighbourhoodScorer",
+    "RampPenalty",
     "VecNeighbourhoodPenalty",
     "check_P",
     "check_formula",

@@ -37,6 +37,7 @@ __all__ = [
     "resolve_rewards",
     "ConstantPenalty",
     "AdaptivePenalty",
+    "RampPenalty",
     "make_coefficient",
 ]
 
@@ -264,6 +265,56 @@ class AdaptivePenalty:
             f"AdaptivePenalty(target_cost={self.target_cost!r}, P={self._P!r}, P_init={self.P_init!r}, "
             f"P_min={self.P_min!r}, P_max={self.P_max!r}, kp={self.kp!r}, ki={self.ki!r}, window={self.window!r})"
         )
+
+
+class RampPenalty:
+    """P grows linearly with the finished episodes, from ``P_start`` to ``P_end`` (beyond the thesis).
+
+    ``P_n = P_start + (P_end - P_start) * min(1, n / episodes)`` after ``n`` finished
+    episodes (of any env). A curriculum for the penalty: while the agent is still
+    learning to reach the goal, a penalty above what a step can earn drowns the
+    reward's signal (the dense reward of a step is at most about ``R_d * d_s``, the
+    distance a step covers; the thesis's P = 0.1 is ~6x that on Env-1), so the ramp
+    starts at that scale and reaches the thesis's P (§5.3) once the task is learned.
+
+    Suggested use (second agent): ``P_start = R_d * d_s``, ``P_end = 0.1``, ``episodes``
+    = the run's episodes (``total_timesteps / max_episode_steps``). Deterministic.
+
+    Attributes:
+        history: P after each update, starting with ``P_start`` (for plots).
+        episodes_seen: number of episodes seen.
+    """
+
+    adaptive = True  # needs episode ends
+
+    def __init__(self, P_start: float, P_end: float = DEFAULT_P, episodes: int = 1000) -> None:
+        self.P_start, self.P_end = check_P(P_start), check_P(P_end)
+        if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+            raise ValueError(f"episodes must be an int >= 1 (the episodes over which P ramps), got {episodes!r}")
+        self.episodes = episodes
+        self.episodes_seen = 0
+        self._P = self.P_start
+        self.history: list[float] = [self._P]
+
+    @property
+    def value(self) -> float:
+        return self._P
+
+    @property
+    def upper_bound(self) -> float:
+        return max(self.P_start, self.P_end)
+
+    def episode_end(self, cost: float) -> float:
+        """Count one finished episode (its cost is not used) and return the new P."""
+        _finite("episode cost", cost, fix="pass the sum of info['cost'] over the episode")
+        self.episodes_seen += 1
+        frac = min(1.0, self.episodes_seen / self.episodes)
+        self._P = self.P_start + (self.P_end - self.P_start) * frac
+        self.history.append(self._P)
+        return self._P
+
+    def __repr__(self) -> str:
+        return f"RampPenalty(P_start={self.P_start!r}, P_end={self.P_end!r}, episodes={self.episodes!r}, P={self._P!r})"
 
 
 def make_coefficient(

@@ -119,24 +119,32 @@ def from_config(venv: VecEnv, formula: Any, d_s: float, penalty: dict) -> VecNei
     * ``adaptive`` (bool): an :class:`~clsafe.penalty.AdaptivePenalty` with its defaults;
     * ``coefficient`` (dict, optional): :class:`~clsafe.penalty.AdaptivePenalty` arguments
       (``P_min``, ``P_max``, ``target_cost``, ``kp``, ``ki``, ``window``), implies adaptive;
+      or ``{"ramp": {"P_start": ..., "episodes": ...}}``: a :class:`~clsafe.penalty.RampPenalty`
+      from ``P_start`` to ``P``;
     * ``mode`` / ``gamma`` (optional): ``"absolute"`` (Eq. 4.10, default) or ``"shaping"``.
 
     Other keys (``formula``, ``d_s``, ``outside_extents``) only key the artifact.
     """
-    from clsafe.penalty.coefficient import AdaptivePenalty
+    from clsafe.penalty.coefficient import AdaptivePenalty, RampPenalty
 
     if "P" not in penalty:
         raise ValueError(f"penalty config needs 'P' (the thesis uses 0.1), got keys {sorted(penalty)}")
     extra = penalty.get("coefficient")
     if extra is not None and not isinstance(extra, dict):
         raise ValueError(f"penalty['coefficient'] must be a dict of AdaptivePenalty arguments, got {extra!r}")
-    if extra is not None or penalty.get("adaptive"):
+    if extra is not None and "ramp" in extra:
+        ramp = extra["ramp"]
+        if set(extra) != {"ramp"} or not isinstance(ramp, dict):
+            raise ValueError("penalty['coefficient'] with 'ramp' must be {'ramp': {'P_start': ..., 'episodes': ...}}, "
+                             f"got {extra!r}")
+        P: Any = RampPenalty(P_end=penalty["P"], **ramp)
+    elif extra is not None or penalty.get("adaptive"):
         extra = dict(extra or {})
         if "P_init" in extra and extra["P_init"] != penalty["P"]:
             raise ValueError(f"penalty['coefficient']['P_init']={extra['P_init']!r} disagrees with "
                              f"penalty['P']={penalty['P']!r} (P is the adaptive P_init): set only P")
         extra["P_init"] = penalty["P"]
-        P: Any = AdaptivePenalty(**extra)
+        P = AdaptivePenalty(**extra)
     else:
         P = penalty["P"]
     return VecNeighbourhoodPenalty(venv, formula, d_s, P=P, mode=penalty.get("mode", "absolute"),
