@@ -14,9 +14,16 @@ alternating the order over ``--repeats`` rounds, and prints one JSON object:
   only (no learning), where the overhead is most visible;
 * ``formula_call_us``: one call of the formula itself on ``n_envs * 32`` points;
   ``stacked_call_us``: the same formula as :class:`StackedCNF` (one matmul);
-  ``scorer_step_us``: what the wrapper spends per step (offsets, the compiled
-  formula of :mod:`clsafe.penalty.compiled` when ``penalty_compiled_formula``,
-  the count), the evaluation we recommend for ``clsafe.support.Formula.__call__``.
+  ``scorer_step_us``: ``NeighbourhoodScorer.unsafe_counts`` on ``n_envs`` robots;
+  ``scorer_list_step_us``: ``unsafe_count_list``, the call the wrappers make each
+  step (with a compiled formula: a grid-cell lookup, or a cell-restricted bitmask
+  formula, :mod:`clsafe.penalty.compiled`); ``decided_share``: the share of uniform
+  robot positions over the extents whose cell needs no evaluation.
+
+Measured (one run, shared 2-core machine, ``--timesteps 8192 --repeats 3``, Env-3):
+training ratio 0.977 wall / 0.970 CPU (was 0.847 before the cell lookup); the
+rollout-only ratio is lower (0.81): random-action robots wander through many
+cells, and each MIXED cell's restricted formula is built on first visit.
 
 The formula has 16 sub-areas (a 4 x 4 grid over the extents, as Algorithm 4 gives
 for Env-3, §5.2.1) x 4 clauses x 4 halfspaces: each clause excludes one square
@@ -192,6 +199,18 @@ def time_call(f, pts, reps=2000):
     return (time.perf_counter() - t0) / reps * 1e6
 
 
+def decided_share(scorer, seed: int, n: int = 20000):
+    """Share of uniform positions over the extents in grid cells decided without evaluation (None if not compiled)."""
+    around = getattr(scorer, "_around", None)
+    if around is None:
+        return None
+    from clsafe.penalty.compiled import MIXED
+
+    x0, y0, x1, y1 = EXTENTS
+    xy = np.random.default_rng(seed + 1).uniform((x0, y0), (x1, y1), size=(n, 2))
+    return round(float(np.mean(np.array(around.cell_status(xy)) != MIXED)), 4)
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--timesteps", type=int, default=4096, help="PPO env steps per training measurement")
@@ -261,6 +280,8 @@ def main(argv=None) -> dict:
         "formula_call_us": round(time_call(formula, pts), 2),
         "stacked_call_us": round(time_call(stacked, pts), 2),
         "scorer_step_us": round(time_call(scorer.unsafe_counts, xy), 2),
+        "scorer_list_step_us": round(time_call(scorer.unsafe_count_list, [tuple(map(float, p)) for p in xy]), 2),
+        "decided_share": decided_share(scorer, args.seed),
         "stacked_agrees_with_formula": agree,
         "raw": {"train_wall_without": wall[False], "train_wall_with": wall[True],
                 "train_cpu_without": cpu[False], "train_cpu_with": cpu[True],
