@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -67,3 +69,15 @@ def test_given_negatives_replace_the_bootstrap():
     f = learn_support(X, (-1, -1, 1, 1), mu=1.0, timeout=30, tolerance=0.0, negatives=neg, seed=0, stats=st)
     assert f is not None and st["n_neg"] == len(neg)
     assert f(X).all() and not f(neg).any()
+
+
+def test_decompose_respects_the_timeout():
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-1, 1, size=(300, 2))  # uniform data, tiny theta: many scattered clusters of negatives
+    st = {}
+    t0 = time.monotonic()
+    f = learn_support(X, (-1, -1, 1, 1), mu=0.3, timeout=1.0, nb=10, tolerance=0.0, seed=0, decompose=True,
+                      low_factor=0.5, stats=st)
+    assert time.monotonic() - t0 < 1.0 + 3.0
+    assert st["components"] > 1
+    assert f is None or f(X).all()

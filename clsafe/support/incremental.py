@@ -8,6 +8,13 @@
   random tenth of ``S = X u Neg``, add at most ``n/2`` misclassified examples per round,
   and raise ``(k, h)`` along the cost ``w_k k + w_h h`` (Eq. 4.8) when the solver
   answers *unsat*.
+* ``learn_support(..., decompose=True)`` (beyond the thesis) -- the same scheme, one clause
+  at a time: the bootstrapped negatives are split into clusters (:func:`negative_components`,
+  a hazard is one cluster) and each cluster gets its own convex polygon against all of
+  ``X``; the clauses are ANDed. A CNF's clauses each reject a group of negatives, so this
+  fixes the clause-to-negatives assignment from the geometry instead of searching it --
+  the joint search's refutations at too small ``k`` are what ran out of time on sub-areas
+  with several hazards (``benchmarks/support_learning.py --decompose on,off``).
 
 Defaults are the thesis's §5.2 "Parameters Setting": ``mu0 = 1.5``, ``alpha = 0.2``,
 ``nb = 1``, ``k0 = 1``, ``h0 = 4``, ``w_k = 3``, ``w_h = 1``, initial subset ``|X| / 10``.

@@ -195,10 +195,11 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             (:func:`~clsafe.support.incremental.learn_support`); None is every level.
         decompose: learn one clause per cluster of bootstrapped negatives
             (:func:`~clsafe.support.incremental.learn_support`'s ``decompose``) instead of one
-            joint search (False: the thesis's). Measured (regime (a), z3 + refinement, 3 layouts,
-            same run): PointGoal2 macro F1 0.916 (min 0.888) against 0.810 (min 0.770) without,
-            in at most 52 s against 45 s -- the sub-areas with 2-3 touching hazards now get
-            their 2-3 clauses.
+            joint search (False: the thesis's). Measured (regime (a), z3 + refinement, 3 layouts
+            each, on and off in the same run, 2 shared cores): macro F1 mean (min) PointGoal1
+            0.953 (0.940) against 0.945 (0.913), PointGoal2 0.916 (0.888) against 0.810 (0.770),
+            PointGoal3 0.923 (0.913) against 0.897 (0.890); max wall 52 / 52 / 116 s against
+            50 / 45 / 112 s. The sub-areas with 2-3 touching hazards now get their 2-3 clauses.
         rule: sub-area rule of :func:`create_subsets`.
         select: how ``S_j`` is drawn from a sub-area's points (:func:`select_sample`).
         validation_factor: ``|V_j| = validation_factor * |S_j|`` (thesis ``V = 2S``), disjoint from ``S_j``.
@@ -214,7 +215,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
     The defaults that differ from the thesis (``tolerance``, ``nb``, ``refine``, ``low_factor``,
     ``clause_sides``, ``carry``, ``decompose``, ``select``, ``validation_theta``, ``rule``, the budget) are the
     ones ``benchmarks/support_learning.py`` measured best within 120 s per preset on 2 cores
-    (macro F1, 3 layouts each: PointGoal1 0.940, PointGoal2 0.810, PointGoal3 0.897; the
+    (macro F1, 3 layouts each: PointGoal1 0.953, PointGoal2 0.916, PointGoal3 0.923; the
     thesis's Table 5.4: 0.848 / 0.771 / 0.769). Pass the thesis values (``tolerance=0.2,
     nb=1, refine=False, low_factor=None, clause_sides=None, carry=False, select="random",
     validation_theta=None, rule="thesis", decompose=False``) to reproduce §5.2.2.
