@@ -168,7 +168,8 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
                               backend: str = "z3", refine: bool = True, refine_position: float = 0.3,
                               low_factor: float | None = 0.5, clause_sides: tuple[int, int] | None = (4, 8),
                               rule: str = "alg4", select: str = "spread", validation_factor: float = 2.0,
-                              n_mc: int = 10_000, validation_theta: Any = "V", progress: bool = True,
+                              n_mc: int = 10_000, validation_theta: Any = "V", thin: str = "reuse",
+                              progress: bool = True,
                               on_failure: str = "safe",
                               details: list | None = None, **learn_kwargs) -> Formula:
     """Learn the safe region sub-area by sub-area and return the union (§5.2.1, Eq. 5.2).
@@ -182,7 +183,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
         seed: global seed; sub-area seeds derive from it and the sub-area index.
         workers: processes; ``1`` learns in this process. The result does not depend on it.
         hops, timeout: Algorithm 1 budget per sub-area (hops x seconds per hop). The thesis
-            used 8 x 180 s (``paper`` profile); these defaults keep Env-3 (16 sub-areas) within
+            used 8 x 180 s (``paper`` profile); these defaults keep Env-3 (25 sub-areas with ``rule="alg4"``) within
             the benchmark's 120 s on 2 cores.
         mu0, mult: Eq. 4.7 (thesis 1.5 and 2).
         tolerance: alpha, or ``(alpha_pos, alpha_neg)`` (thesis 0.2 for both).
@@ -206,10 +207,16 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
         n_mc: Monte Carlo points of Algorithm 3 per sub-area.
         validation_theta: ``theta`` of :func:`~clsafe.support.validation.validate`: ``"V"`` (default,
             one ``W`` for all candidates) or ``None`` (the thesis: each candidate's own theta).
+        thin: a sub-area with fewer than ``(1 + validation_factor) * samples_per_area`` points:
+            ``"reuse"`` (default) trains on up to ``samples_per_area`` of them and validates on
+            the rest, or on ``S_j`` itself when none is left; ``"split"`` keeps ``V_j``
+            disjoint in the thesis's ratio (``|S_j| = n / (1 + validation_factor)``, ``V_j`` the
+            rest), so Algorithm 3 still sees held-out points.
         progress: tqdm bar over the sub-areas (and the hops when ``workers == 1``).
         on_failure: what a sub-area without any formula contributes: ``"safe"`` (the whole
             sub-area safe, the default) or ``"unsafe"``. Either way a warning is issued.
-        details: if a list is given, one dict per sub-area is appended (seconds, hops, scores).
+        details: if a list is given, one dict per sub-area is appended (seconds, hops, scores,
+            ``n_S`` and ``n_V``).
         learn_kwargs: further options of :func:`~clsafe.support.incremental.learn_support`.
 
     The defaults that differ from the thesis (``tolerance``, ``nb``, ``refine``, ``low_factor``,
@@ -227,6 +234,8 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
     _check_int(samples_per_area, "samples_per_area", 2)
     _check_int(workers, "workers", 1)
     _check_int(hops, "hops", 1)
+    if thin not in ("reuse", "split"):
+        raise ValueError(f"thin must be 'reuse' or 'split', got {thin!r}")
     if on_failure not in ("safe", "unsafe"):
         raise ValueError(f"on_failure must be 'safe' or 'unsafe', got {on_failure!r}")
     if not validation_factor > 0:
@@ -237,7 +246,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
     adaptive = dict(mu0=mu0, timeout=timeout, mult=mult, hops=int(hops), tolerance=tolerance, nb=nb,
                     backend=backend, refine=refine, refine_position=refine_position, low_factor=low_factor,
                     clause_sides=clause_sides, carry=carry, decompose=decompose, **learn_kwargs)
-    tasks, empty = [], []
+    tasks, empty, sizes = [], [], {}
     for j, (area, idx) in enumerate(zip(areas, members)):
         rng = np.random.default_rng(area_seed(seed, j))
         pool = X[idx]
@@ -246,10 +255,17 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             warnings.warn(f"sub-area {j} {area} holds {len(pool)} point(s): nothing to learn; it counts as "
                           f"{on_failure}", RuntimeWarning, stacklevel=2)
             continue
-        if len(pool) < spa:
+        n_s = min(spa, len(pool))
+        if thin == "split" and len(pool) < spa * (1 + validation_factor):
+            n_s = max(2, min(n_s, int(len(pool) // (1 + validation_factor))))
+            if n_s < spa:
+                warnings.warn(f"sub-area {j} {area} holds {len(pool)} points, fewer than samples_per_area={spa} "
+                              f"plus validation: S_j gets {n_s}, V_j the other {len(pool) - n_s}",
+                              RuntimeWarning, stacklevel=2)
+        elif len(pool) < spa:
             warnings.warn(f"sub-area {j} {area} holds {len(pool)} points, fewer than samples_per_area={spa}: "
                           "using all of them, and validating on the same points", RuntimeWarning, stacklevel=2)
-        s_idx = select_sample(pool, min(spa, len(pool)), rng, select)
+        s_idx = select_sample(pool, n_s, rng, select)
         rest = np.setdiff1d(np.arange(len(pool)), s_idx)
         n_v = int(round(validation_factor * len(s_idx)))
         if len(rest) == 0:
@@ -259,6 +275,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
                 warnings.warn(f"sub-area {j}: only {len(rest)} points left for validation (wanted {n_v})",
                               RuntimeWarning, stacklevel=2)
             v_idx = rest if len(rest) <= n_v else rng.choice(rest, size=n_v, replace=False)
+        sizes[j] = (int(len(s_idx)), int(len(v_idx)))
         tasks.append({"index": j, "area": area, "S": pool[s_idx], "V": pool[v_idx], "seed": area_seed(seed, j),
                       "adaptive": dict(adaptive, progress=bool(progress) and int(workers) == 1), "n_mc": int(n_mc),
                       "validation_theta": validation_theta})
@@ -299,6 +316,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
         for j in range(len(areas)):
             r = results.get(j)
             details.append({"index": j, "area": areas[j], "n_points": int(len(members[j])),
+                            "n_S": sizes.get(j, (0, 0))[0], "n_V": sizes.get(j, (0, 0))[1],
                             **({} if r is None else {k: r[k] for k in ("seconds", "history", "n_candidates",
                                                                         "scores", "theta", "meta")})})
     meta = {"method": "learn_support_in_subareas", "seed": int(seed), "dimension": float(dimension), "rule": rule,
