@@ -20,10 +20,11 @@ alternating the order over ``--repeats`` rounds, and prints one JSON object:
   formula, :mod:`clsafe.penalty.compiled`); ``decided_share``: the share of uniform
   robot positions over the extents whose cell needs no evaluation.
 
-Measured (one run, shared 2-core machine, ``--timesteps 8192 --repeats 3``, Env-3):
-training ratio 0.977 wall / 0.970 CPU (was 0.847 before the cell lookup); the
-rollout-only ratio is lower (0.81): random-action robots wander through many
-cells, and each MIXED cell's restricted formula is built on first visit.
+Measured (shared 2-core machine, ``--timesteps 8192 --repeats 3``, Env-3): training
+ratio 0.977 wall / 0.970 CPU, and 0.987 / 0.971 in a second run (was 0.847 before
+the cell lookup); the rollout-only ratio is lower (0.81-0.83): random-action robots
+wander through many cells, and each MIXED cell's restricted formula is built on
+first visit (~0.1 ms).
 
 The formula has 16 sub-areas (a 4 x 4 grid over the extents, as Algorithm 4 gives
 for Env-3, §5.2.1) x 4 clauses x 4 halfspaces: each clause excludes one square

@@ -221,3 +221,15 @@ def test_robots_past_the_extents_of_an_outside_is_safe_formula_are_decided():
     assert around.cell_status(xy) == [SAFE] * 4
     expected = 32 - f(neighbourhood(xy, d_s).reshape(-1, 2)).reshape(4, 32).sum(1)
     np.testing.assert_array_equal(around.unsafe_counts(xy), expected)
+
+
+def test_evaluator_with_more_offsets_than_an_int64_mask_holds():
+    """The bitmask formulas also serve offset sets larger than the neighbourhood's 32 (Python ints, no int64)."""
+    rng = np.random.default_rng(11)
+    f = grid_formula(rng)
+    offsets = rng.uniform(-0.1, 0.1, size=(70, 2))
+    around = compile_formula(f).around(offsets)
+    xy = rng.uniform(-2.6, 2.6, size=(400, 2))
+    expected = f((xy[:, None, :] + offsets[None, :, :]).reshape(-1, 2))
+    np.testing.assert_array_equal(around(xy), expected)
+    np.testing.assert_array_equal(around.unsafe_counts(xy), 70 - expected.reshape(-1, 70).sum(axis=1))

@@ -189,19 +189,19 @@ class _Masks:
         a = np.array([r[:2] for r in rows], dtype=np.float64).reshape(-1, 2)
         self.rows = rows
         ao = a @ np.asarray(offsets, dtype=np.float64).T  # (R, O), as _Dense computes it
-        self.sorted: list[list[float]] = []
         self.prefix: list[list[int]] = []
-        for r in range(len(rows)):
-            order = np.argsort(ao[r], kind="stable")
-            self.sorted.append(ao[r][order].tolist())
-            masks, m = [0], 0
-            for j in order.tolist():
-                m |= 1 << j
-                masks.append(m)
-            self.prefix.append(masks)
-        # b - a . xy with numpy's own (R, 2) @ (2, 1) product, as _Dense does
-        self._a = a
-        self._b = np.array([r[2] for r in rows], dtype=np.float64)
+        order = np.argsort(ao, axis=1, kind="stable")
+        self.sorted: list[list[float]] = np.take_along_axis(ao, order, axis=1).tolist()
+        if o <= 62:  # the masks fit an int64 (the neighbourhood has 32 offsets)
+            prefix = np.bitwise_or.accumulate(np.left_shift(np.int64(1), order.astype(np.int64)), axis=1)
+            self.prefix = [[0] + row for row in prefix.tolist()]
+        else:
+            for row in order.tolist():
+                masks, m = [0], 0
+                for j in row:
+                    m |= 1 << j
+                    masks.append(m)
+                self.prefix.append(masks)
 
     def safe_mask(self, x: float, y: float) -> int:
         """Bit j set when chi-hat is True at ``(x, y) + offsets[j]``."""
@@ -486,17 +486,16 @@ class NeighbourhoodEvaluator:
                 box = (qx0, qx1, qy0, qy1)
             one = [np.array([v]) for v in box]
             hs = np.asarray(part.halfspaces, dtype=np.float64).reshape(-1, 3)
+            lit_true, lit_false = (v.tolist() for v in self._literals_on_box(part, *one))
             clauses, false_part = [], False
             for clause in part.clauses:
                 idx = [int(i) for i in clause]
                 if not idx:
                     false_part = True
                     break
-                sub = _Part(None, hs[idx], (tuple(range(len(idx))),))
-                lt, lf = self._literals_on_box(sub, *one)
-                if lt.any():
+                if any(lit_true[i] for i in idx):
                     continue  # True on the whole clipped box
-                keep = [i for i, f in zip(idx, lf.tolist()) if not f]
+                keep = [i for i in idx if not lit_false[i]]
                 if not keep:
                     false_part = True
                     break
@@ -582,7 +581,7 @@ class NeighbourhoodEvaluator:
         if self._grid is None:
             return list(self._evaluate(c).reshape(len(c), o))
         status, out, outside = self._status, [], []
-        bits = np.left_shift(1, np.arange(o, dtype=np.int64)) if rows else None
+        bits = np.left_shift(1, np.arange(o, dtype=np.int64)) if rows and o <= 62 else None
         for r, cell in enumerate(self._cells(c)):
             if cell is None:
                 outside.append(r)
@@ -595,7 +594,12 @@ class NeighbourhoodEvaluator:
                 continue
             masks = self._dense_of_cell(cell)
             m = 0 if masks is None else masks.safe_mask(float(c[r, 0]), float(c[r, 1]))
-            out.append((np.bitwise_and(m, bits) != 0) if rows else m.bit_count())
+            if not rows:
+                out.append(m.bit_count())
+            elif bits is not None:
+                out.append(np.bitwise_and(m, bits) != 0)
+            else:  # more offsets than an int64 holds: unpack the Python int bit by bit
+                out.append(np.array([(m >> j) & 1 for j in range(o)], dtype=np.bool_))
         if outside:
             found = self._evaluate(c[outside]).reshape(len(outside), o)
             for r, row in zip(outside, found):
