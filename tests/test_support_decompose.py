@@ -81,3 +81,17 @@ def test_decompose_respects_the_timeout():
     assert time.monotonic() - t0 < 1.0 + 3.0
     assert st["components"] > 1
     assert f is None or f(X).all()
+
+
+def test_min_cluster_leaves_small_clusters_out():
+    layout = make_layout("PointGoal2", 2)
+    area = (-1.5, -1.5, -0.5, -0.5)
+    P = np.random.default_rng(0).uniform(area[:2], area[2:], size=(2000, 2))
+    X = P[layout.is_safe(P)][:200]
+    kw = dict(mu=1.0, timeout=60, nb=5, seed=3, low_factor=0.5, clause_sides=(4, 8), carry=True, decompose=True)
+    st = {}
+    f = learn_support(X, area, tolerance=(0.01, 0.25), min_cluster=10**6, stats=st, **kw)
+    assert f is None and st["components"] == 0  # every cluster left out: all negatives wrong, beyond alpha
+    st = {}
+    g = learn_support(X, area, tolerance=(0.01, 0.25), min_cluster=1, stats=st, **kw)
+    assert g is not None and g.k >= 2 and st["components"] == 2

@@ -245,7 +245,7 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
                   symmetries: str = "", negations: bool = False, polish: int = 20,
                   refine: bool = False, refine_position: float = 0.5, low_factor: float | None = None,
                   solver_tolerance: bool = False, clause_sides: tuple[int, int] | None = None,
-                  carry: bool = False, decompose: bool = False, negatives: Any = None,
+                  carry: bool = False, decompose: bool = False, min_cluster: int = 1, negatives: Any = None,
                   stats: dict | None = None) -> Formula | None:
     """LEARN SUPPORT (Algorithm 2): a ``CNF(k, h)`` covering ``X`` but not the far-away region.
 
@@ -294,6 +294,9 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
             first, each with a share of the time left in proportion to its size (what it leaves
             over flows on); a piece with no formula in its share is left out, and its negatives
             count as errors for the tolerance check of the whole. Same seeds give the same formula.
+        min_cluster: with ``decompose``, clusters of fewer negatives are left out (their
+            negatives count as errors for the tolerance): a few draws in a gap of the data
+            rather than a hazard. 1 keeps every cluster.
         negatives: beyond the thesis: use these ``(M, 2)`` negatives instead of bootstrapping
             them (``decompose`` passes each cluster this way).
         solver_tolerance: beyond the thesis: let each solver call skip up to ``alpha`` of the
@@ -342,8 +345,8 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
         if fixed_neg is not None:
             raise ValueError("decompose=True bootstraps its own negatives; pass negatives=None")
         neg = bootstrap_negatives(X, extents, theta, n_draws, rng, low_factor)
-        comps = negative_components(neg, theta)
-        if comps:
+        comps = [c for c in negative_components(neg, theta) if len(c) >= int(min_cluster)]
+        if len(neg):
             return _learn_decomposed(
                 X, extents, neg, comps, deadline, st, tol_pos=tol_pos, tol_neg=tol_neg,
                 meta={"theta": list(theta), "mu": float(mu), "d": float(d), "backend": backend, "seed": int(seed)},

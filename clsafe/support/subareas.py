@@ -164,11 +164,11 @@ def _learn_one_area(task: dict) -> dict:
 def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float = 1.0, samples_per_area: int = 200,
                               seed: int = 0, workers: int = 2, *, hops: int = 4, timeout: float = 4.0,
                               mu0: float = 1.5, mult: float = 2.0, tolerance: Any = (0.01, 0.25), nb: float = 5.0,
-                              carry: bool = True, decompose: bool = True,
+                              carry: bool = True, decompose: bool = True, min_cluster: int = 8,
                               backend: str = "z3", refine: bool = True, refine_position: float = 0.3,
                               low_factor: float | None = 0.5, clause_sides: tuple[int, int] | None = (4, 8),
                               rule: str = "alg4", select: str = "spread", validation_factor: float = 2.0,
-                              n_mc: int = 10_000, validation_theta: Any = "V", thin: str = "reuse",
+                              n_mc: int = 10_000, validation_theta: Any = "V", thin: str = "split",
                               progress: bool = True,
                               on_failure: str = "safe",
                               details: list | None = None, **learn_kwargs) -> Formula:
@@ -188,7 +188,9 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
         mu0, mult: Eq. 4.7 (thesis 1.5 and 2).
         tolerance: alpha, or ``(alpha_pos, alpha_neg)`` (thesis 0.2 for both).
         nb: negatives bootstrap coefficient (thesis 1).
-        backend: ``"z3"`` or ``"milp"``.
+        backend: ``"z3"`` (default) or ``"milp"``. With the defaults (decompose on, refinement),
+            regime (a), 3 layouts each, ``min_cluster=1``: milp macro F1 0.946 / 0.829 / 0.840 (PointGoal1/2/3, max
+            wall 56 / 57 / 117 s) against z3's 0.953 / 0.916 / 0.923 (separate runs, same machine).
         refine, refine_position: max-margin refinement (:mod:`clsafe.support.refine`).
         low_factor: hysteresis negatives (:func:`~clsafe.support.incremental.bootstrap_negatives`);
             None is the thesis's bootstrap.
@@ -201,6 +203,11 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             0.953 (0.940) against 0.945 (0.913), PointGoal2 0.916 (0.888) against 0.810 (0.770),
             PointGoal3 0.923 (0.913) against 0.897 (0.890); max wall 52 / 52 / 116 s against
             50 / 45 / 112 s. The sub-areas with 2-3 touching hazards now get their 2-3 clauses.
+        min_cluster: with ``decompose``, clusters of fewer bootstrapped negatives are left out
+            (within the tolerance): a few draws in a gap of the data, not a hazard. Regime (b)
+            (standard trajectories, ``thin="split"``): macro F1 0.824 with 8 (0.824 with 20)
+            against 0.807 with 1 (every cluster). Regime (a), z3, 3 layouts: PointGoal2 0.930
+            (min 0.923, max wall 55 s) with 8 against 0.916 (min 0.888) with 1.
         rule: sub-area rule of :func:`create_subsets`.
         select: how ``S_j`` is drawn from a sub-area's points (:func:`select_sample`).
         validation_factor: ``|V_j| = validation_factor * |S_j|`` (thesis ``V = 2S``), disjoint from ``S_j``.
@@ -208,10 +215,13 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
         validation_theta: ``theta`` of :func:`~clsafe.support.validation.validate`: ``"V"`` (default,
             one ``W`` for all candidates) or ``None`` (the thesis: each candidate's own theta).
         thin: a sub-area with fewer than ``(1 + validation_factor) * samples_per_area`` points:
-            ``"reuse"`` (default) trains on up to ``samples_per_area`` of them and validates on
-            the rest, or on ``S_j`` itself when none is left; ``"split"`` keeps ``V_j``
-            disjoint in the thesis's ratio (``|S_j| = n / (1 + validation_factor)``, ``V_j`` the
-            rest), so Algorithm 3 still sees held-out points.
+            ``"split"`` (default) uses all of them but keeps ``V_j`` disjoint in the thesis's
+            ratio (``|S_j| = n / (1 + validation_factor)``, ``V_j`` the rest), so Algorithm 3
+            still sees held-out points; ``"reuse"`` trains on up to ``samples_per_area`` of them
+            and validates on the rest, or on ``S_j`` itself when none is left. Regime (a) never
+            has thin sub-areas (the benchmark draws ``3 S_j`` per sub-area), so only (b) changes:
+            standard PointGoal1 seed 0 trajectories (the centre column holds 48 and 107 points),
+            macro F1 0.807 against 0.784 with ``"reuse"`` (z3, same code otherwise).
         progress: tqdm bar over the sub-areas (and the hops when ``workers == 1``).
         on_failure: what a sub-area without any formula contributes: ``"safe"`` (the whole
             sub-area safe, the default) or ``"unsafe"``. Either way a warning is issued.
@@ -245,7 +255,8 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
     spa = int(samples_per_area)
     adaptive = dict(mu0=mu0, timeout=timeout, mult=mult, hops=int(hops), tolerance=tolerance, nb=nb,
                     backend=backend, refine=refine, refine_position=refine_position, low_factor=low_factor,
-                    clause_sides=clause_sides, carry=carry, decompose=decompose, **learn_kwargs)
+                    clause_sides=clause_sides, carry=carry, decompose=decompose,
+                    min_cluster=min_cluster, **learn_kwargs)
     tasks, empty, sizes = [], [], {}
     for j, (area, idx) in enumerate(zip(areas, members)):
         rng = np.random.default_rng(area_seed(seed, j))
