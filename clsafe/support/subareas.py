@@ -206,8 +206,9 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
         min_cluster: with ``decompose``, clusters of fewer bootstrapped negatives are left out
             (within the tolerance): a few draws in a gap of the data, not a hazard. Regime (b)
             (standard trajectories, ``thin="split"``): macro F1 0.824 with 8 (0.824 with 20)
-            against 0.807 with 1 (every cluster). Regime (a), z3, 3 layouts: PointGoal2 0.930
-            (min 0.923, max wall 55 s) with 8 against 0.916 (min 0.888) with 1.
+            against 0.807 with 1 (every cluster). Regime (a), z3, 3 layouts, mean (min): with 8
+            PointGoal1 0.954 (0.943), PointGoal2 0.930 (0.923), PointGoal3 0.925 (0.911); with 1
+            0.953 (0.940), 0.916 (0.888), 0.923 (0.913) (separate runs).
         rule: sub-area rule of :func:`create_subsets`.
         select: how ``S_j`` is drawn from a sub-area's points (:func:`select_sample`).
         validation_factor: ``|V_j| = validation_factor * |S_j|`` (thesis ``V = 2S``), disjoint from ``S_j``.
@@ -232,8 +233,9 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
     The defaults that differ from the thesis (``tolerance``, ``nb``, ``refine``, ``low_factor``,
     ``clause_sides``, ``carry``, ``decompose``, ``select``, ``validation_theta``, ``rule``, the budget) are the
     ones ``benchmarks/support_learning.py`` measured best within 120 s per preset on 2 cores
-    (macro F1, 3 layouts each: PointGoal1 0.953, PointGoal2 0.916, PointGoal3 0.923; the
-    thesis's Table 5.4: 0.848 / 0.771 / 0.769). Pass the thesis values (``tolerance=0.2,
+    (regime (a), z3, 3 layouts each, macro F1 mean (min), max wall: PointGoal1 0.954 (0.943)
+    51 s, PointGoal2 0.930 (0.923) 55 s, PointGoal3 0.925 (0.911) 116 s; the thesis's Table
+    5.4: 0.848 / 0.771 / 0.769). Pass the thesis values (``tolerance=0.2,
     nb=1, refine=False, low_factor=None, clause_sides=None, carry=False, select="random",
     validation_theta=None, rule="thesis", decompose=False``) to reproduce §5.2.2.
     """
