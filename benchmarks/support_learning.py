@@ -16,7 +16,7 @@ Data regimes:
   ``--seeds``' first seed unless the file holds ``hazards``, ``hazards_size`` and ``extents``.
 
 Configurations compared in the same run (so the numbers share the machine's load):
-``--backends z3,milp``, ``--refine on,off`` and ``--thesis`` (the thesis's §5.2 settings:
+``--backends z3,milp``, ``--refine on,off``, ``--decompose on,off`` and ``--thesis`` (the thesis's §5.2 settings:
 mu0 = 1.5, alpha = 0.2, nb = 1, no refinement, random S).
 
 Goals (issue 4): macro F1 >= 0.90 on every preset in regime (a), <= 120 s wall per preset

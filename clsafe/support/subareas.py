@@ -205,8 +205,12 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             50 / 45 / 112 s. The sub-areas with 2-3 touching hazards now get their 2-3 clauses.
         min_cluster: with ``decompose``, clusters of fewer bootstrapped negatives are left out
             (within the tolerance): a few draws in a gap of the data, not a hazard. Regime (b)
-            (standard trajectories, ``thin="split"``): macro F1 0.824 with 8 (0.824 with 20)
-            against 0.807 with 1 (every cluster). Regime (a), z3, 3 layouts, mean (min): with 8
+            (standard trajectories, ``thin="split"``, one worker): macro F1 0.824 with 8 (0.824
+            with 20) against 0.807 with 1 (every cluster). With both new defaults the benchmark's
+            ``--dataset`` run gives 0.821 (negative precision 0.535) against 0.784 (0.462) with
+            ``thin="reuse", min_cluster=1`` in the same run: the goal of 0.85 is not met -- the
+            agent's trajectories keep away from the hazards, and the unvisited band around them
+            stays 'unsafe' (positive-only data cannot tell it apart). Regime (a), z3, 3 layouts, mean (min): with 8
             PointGoal1 0.954 (0.943), PointGoal2 0.930 (0.923), PointGoal3 0.925 (0.911); with 1
             0.953 (0.940), 0.916 (0.888), 0.923 (0.913) (separate runs).
         rule: sub-area rule of :func:`create_subsets`.
