@@ -38,6 +38,9 @@ from clsafe.artifacts import atomic_write_json, atomic_write_text, config_hash
 __all__ = [
     "AgentRun",
     "agent_config",
+    "agent_kwargs",
+    "AGENT_KNOBS",
+    "KEYLESS_AGENT_KWARGS",
     "first_agent",
     "second_agent",
     "test_agent",
@@ -48,6 +51,7 @@ __all__ = [
     "outside_is_safe",
     "seed_everything",
     "TEST_SEED_OFFSET",
+    "TEST_DETERMINISTIC",
 ]
 
 TEST_SEED_OFFSET = 10_000
@@ -79,10 +83,51 @@ def _env_name(env: str) -> str:
 
 
 # ---------------------------------------------------------------------------- agents
+#: Constructor arguments of the agents that shape training beyond the profile's knobs. Their
+#: resolved values (the class's defaults, updated by ``agent_kwargs``) are part of the agent's
+#: artifact key, so a changed training default rebuilds the agent rather than reusing an old one.
+AGENT_KNOBS = ("lagrangian", "pid_kwargs", "penalty_init", "penalty_lr", "cost_gamma", "cost_lam",
+               "normalize_cost_advantage", "ent_coef", "log_std_init")
+
+
+def agent_kwargs(algo: str, given: Mapping[str, Any] | None = None) -> dict:
+    """The resolved :data:`AGENT_KNOBS` of ``algo``: its constructor defaults updated by ``given``.
+
+    With ``lagrangian="pid"`` the PID gains are resolved too (:class:`clsafe.agents.PIDLagrangian`'s
+    defaults updated by ``given["pid_kwargs"]``).
+    """
+    import inspect
+
+    from clsafe.agents import PIDLagrangian, PPOLagrangian, TRPOLagrangian
+
+    cls = {"PPOLagrangian": PPOLagrangian, "TRPOLagrangian": TRPOLagrangian}[algo]
+    params = inspect.signature(cls.__init__).parameters
+    given = dict(given or {})
+    unknown = sorted(k for k in given if k not in AGENT_KNOBS or k not in params)
+    if unknown:
+        known = [k for k in AGENT_KNOBS if k in params]
+        raise ValueError(f"agent_kwargs {unknown} are not knobs of {algo}; use some of {known}")
+    out = {k: params[k].default for k in AGENT_KNOBS if k in params}
+    out.update(given)
+    if out["lagrangian"] == "pid":
+        pid = inspect.signature(PIDLagrangian.__init__).parameters
+        gains = {k: p.default for k, p in pid.items() if k.startswith("pid_") or k == "penalty_max"}
+        extra = sorted(set(out.get("pid_kwargs") or {}) - set(gains))
+        if extra:
+            raise ValueError(f"pid_kwargs {extra} are not PIDLagrangian arguments; use some of {sorted(gains)}")
+        out["pid_kwargs"] = {**gains, **(out.get("pid_kwargs") or {})}
+    return json.loads(json.dumps(out))
+
+
 def agent_config(prof: Mapping[str, Any], env: str, seed: int, *, algo: str | None = None,
                  total_timesteps: int | None = None, cost_limit: float | None = None,
-                 penalty: Mapping[str, Any] | None = None) -> dict:
-    """The config (and so the artifact key) of one training run."""
+                 penalty: Mapping[str, Any] | None = None, agent_kwargs: Mapping[str, Any] | None = None) -> dict:
+    """The config (and so the artifact key) of one training run.
+
+    ``agent_kwargs`` sets some of :data:`AGENT_KNOBS` (e.g. ``{"lagrangian": "pid"}``); the
+    config stores all of them, resolved by :func:`agent_kwargs`, unless they equal
+    :data:`KEYLESS_AGENT_KWARGS` (the knobs of the artifacts built before they joined the key).
+    """
     algo = algo or prof["algo"]
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
@@ -98,7 +143,23 @@ def agent_config(prof: Mapping[str, Any], env: str, seed: int, *, algo: str | No
         "cost_limit": float(cost_limit if cost_limit is not None else prof["cost_limit"]),
         "target_kl": float(prof["target_kl"]),
         "penalty": dict(penalty) if penalty else None,
-    }
+    } | _agent_kwargs_key(algo, agent_kwargs)
+
+
+_resolve_agent_kwargs = agent_kwargs
+
+#: The knobs every agent artifact built before ``agent_kwargs`` joined the key was trained with.
+#: A config whose resolved knobs equal these leaves them out of its key, so those artifacts are
+#: still found; any other value -- given, or a changed class default -- enters the key and rebuilds.
+KEYLESS_AGENT_KWARGS = {"lagrangian": "adam", "pid_kwargs": None, "penalty_init": 1.0, "penalty_lr": 0.05,
+                        "cost_gamma": 0.99, "cost_lam": 0.97, "normalize_cost_advantage": False, "ent_coef": 0.0,
+                        "log_std_init": None}
+
+
+def _agent_kwargs_key(algo: str, given: Mapping[str, Any] | None) -> dict:
+    resolved = _resolve_agent_kwargs(algo, given)
+    keyless = {k: v for k, v in KEYLESS_AGENT_KWARGS.items() if k in resolved}
+    return {} if resolved == keyless else {"agent_kwargs": resolved}
 
 
 @dataclass
@@ -157,6 +218,7 @@ def _train(config: dict, out: Path, *, formula=None, d_s: float | None = None, p
         if config["algo"] == "PPOLagrangian":
             kwargs["batch_size"] = min(1000, n_steps * n_envs)
             kwargs["target_kl"] = config["target_kl"]  # TRPO's own target_kl is its trust region: keep sb3-contrib's
+        kwargs.update(config.get("agent_kwargs") or {})
         return cls("MlpPolicy", venv, n_steps=n_steps, cost_limit=config["cost_limit"], seed=config["seed"], **kwargs)
 
     torch.set_num_threads(1)
@@ -221,7 +283,8 @@ def first_agent(prof: Mapping[str, Any], env: str, seed: int, **overrides: Any) 
     """Train (or load) the first agent of ``env``/``seed`` under the profile's budget (§5.1).
 
     ``overrides`` (``algo``, ``total_timesteps``, ``cost_limit``) make the variants of
-    Chapter 01: the z sweep and the TRPO comparison.
+    Chapter 01: the z sweep and the TRPO comparison; ``agent_kwargs`` sets training knobs
+    (:data:`AGENT_KNOBS`), which are part of the artifact key.
     """
     config = agent_config(prof, env, seed, **overrides)
     path = _store(prof).get_or_build("agent", config, lambda out: _train(config, out))
@@ -229,8 +292,19 @@ def first_agent(prof: Mapping[str, Any], env: str, seed: int, **overrides: Any) 
 
 
 # ---------------------------------------------------------------------------- test episodes
-def test_agent(prof: Mapping[str, Any], run: AgentRun, n_episodes: int | None = None, *, progress: bool = True) -> dict:
-    """Test ``run`` on ``n_episodes`` (default: the profile's ``test_episodes``) deterministic episodes (§4.2.1).
+#: Test episodes take the policy's mean action (the issue's ``evaluate(..., deterministic=True)``).
+#: safety-starter-agents' ``scripts/test_policy.py`` samples the actions of its PPO/TRPO-Lagrangian
+#: instead (``load_policy``: "'deterministic' is only a valid option for SAC policies"), and the
+#: Lagrangian constrains the stochastic policy; ``test_agent(..., deterministic=False)`` tests that way.
+TEST_DETERMINISTIC = True
+
+
+def test_agent(prof: Mapping[str, Any], run: AgentRun, n_episodes: int | None = None, *, progress: bool = True,
+               deterministic: bool = TEST_DETERMINISTIC) -> dict:
+    """Test ``run`` on ``n_episodes`` (default: the profile's ``test_episodes``) test episodes (§4.2.1).
+
+    ``deterministic`` (default :data:`TEST_DETERMINISTIC`, True) takes the policy's mean action;
+    False samples it (seeded). It is part of the test's artifact key.
 
     Returns a dict with the per-episode arrays ``EpRet``, ``EpCost``, ``EpLen``, the summary
     (``AverageEpRet``, ``AverageEpCost``, ``PercentageSafe``) and ``npz``, the path of the
@@ -238,12 +312,12 @@ def test_agent(prof: Mapping[str, Any], run: AgentRun, n_episodes: int | None = 
     """
     n = int(n_episodes if n_episodes is not None else prof["test_episodes"])
     config = {"stage": "test", "agent": run.hash, "n_episodes": n, "record_every": int(prof["record_every"]),
-              "deterministic": True, "seed": TEST_SEED_OFFSET + int(run.config["seed"])}
+              "deterministic": bool(deterministic), "seed": TEST_SEED_OFFSET + int(run.config["seed"])}
 
     def build(out: Path) -> None:
         from clsafe.agents import evaluate
 
-        ev = evaluate(run.model, run.make_env(), n, deterministic=True, record_every=config["record_every"],
+        ev = evaluate(run.model, run.make_env(), n, deterministic=config["deterministic"], record_every=config["record_every"],
                       seed=config["seed"], progress_bar=progress)
         _save_npz(out / "evaluation.npz", ep_ret=ev.ep_ret, ep_cost=ev.ep_cost, ep_len=ev.ep_len,
                   positions=ev.positions, position_episode=ev.position_episode, position_step=ev.position_step,

@@ -172,6 +172,7 @@ def test_cost_gae_equals_a_hand_computation_including_truncated_episodes():
     model = PPOLagrangian(
         "MlpPolicy", tiny_vec(n_envs=1, T=3), n_steps=7, batch_size=7, cost_gamma=cg, cost_lam=cl,
         gamma=0.99, gae_lambda=0.95, seed=0, policy_kwargs=TINY_NET,
+        normalize_cost_advantage=False,  # safety-starter-agents' centring; the scaled variant: test_combine_advantages_*
     )
     grab = _GrabBuffer()
     model.learn(7, callback=grab)
@@ -372,3 +373,26 @@ def test_combine_advantages_normalises_the_cost_term_only_on_request():
     np.testing.assert_allclose(buf.advantages, (ar - 2.0 * ac / ac.std()) / 3.0, rtol=1e-5)
     with pytest.raises(ValueError, match="lam"):
         buf.combine_advantages(-1.0)
+
+
+@pytest.mark.parametrize("cls", [PPOLagrangian, TRPOLagrangian])
+def test_log_std_init_sets_the_initial_exploration_and_survives_save_load(cls, tmp_path):
+    env = make_vec_env(lambda: Tradeoff(), n_envs=1, seed=0)
+    model = cls("MlpPolicy", env, n_steps=20, batch_size=20, seed=0, policy_kwargs=TINY_NET, log_std_init=-0.5)
+    np.testing.assert_allclose(model.policy.log_std.detach().numpy(), -0.5)
+    model.save(tmp_path / "m.zip")
+    loaded = cls.load(tmp_path / "m.zip", device="cpu")
+    np.testing.assert_allclose(loaded.policy.log_std.detach().numpy(), -0.5)
+    default = cls("MlpPolicy", env, n_steps=20, batch_size=20, seed=0, policy_kwargs=TINY_NET)
+    np.testing.assert_allclose(default.policy.log_std.detach().numpy(), 0.0)  # SB3's default when not set
+    with pytest.raises(ValueError, match="log_std_init"):
+        cls("MlpPolicy", env, n_steps=20, batch_size=20, policy_kwargs={**TINY_NET, "log_std_init": -1.0}, log_std_init=-0.5)
+
+
+def test_stochastic_evaluation_is_reproducible_under_a_seed():
+    env = make_vec_env(lambda: Tradeoff(), n_envs=1, seed=0)
+    model = PPOLagrangian("MlpPolicy", env, n_steps=20, batch_size=20, seed=0, policy_kwargs=TINY_NET)
+    runs = [evaluate(model, Tradeoff(), n_episodes=3, deterministic=False, seed=7) for _ in range(2)]
+    np.testing.assert_array_equal(runs[0].ep_ret, runs[1].ep_ret)
+    other = evaluate(model, Tradeoff(), n_episodes=3, deterministic=False, seed=8)
+    assert not np.array_equal(runs[0].ep_ret, other.ep_ret)  # the seed does drive the sampled actions

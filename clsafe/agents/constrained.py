@@ -38,7 +38,26 @@ from clsafe.agents.lagrange import LagrangeMultiplier, make_lagrangian
 from clsafe.agents.metrics import EpisodeTracker, step_costs
 from clsafe.agents.policies import CostActorCriticPolicy
 
-__all__ = ["ConstrainedOnPolicyMixin"]
+__all__ = ["ConstrainedOnPolicyMixin", "with_log_std_init"]
+
+
+def with_log_std_init(policy_kwargs: dict[str, Any] | None, log_std_init: float | None) -> dict[str, Any] | None:
+    """``policy_kwargs`` with the Gaussian policy's initial log std (None: keep SB3's 0.0 or what is given).
+
+    Raises:
+        ValueError: if ``policy_kwargs`` already sets another ``log_std_init``.
+    """
+    if log_std_init is None:
+        return policy_kwargs
+    if not np.isfinite(float(log_std_init)):
+        raise ValueError(f"log_std_init must be a finite number (safety-starter-agents uses -0.5), got {log_std_init!r}")
+    kwargs = dict(policy_kwargs or {})
+    if "log_std_init" in kwargs and float(kwargs["log_std_init"]) != float(log_std_init):
+        raise ValueError(
+            f"log_std_init={log_std_init!r} and policy_kwargs['log_std_init']={kwargs['log_std_init']!r} disagree; set one"
+        )
+    kwargs["log_std_init"] = float(log_std_init)
+    return kwargs
 
 
 class ConstrainedOnPolicyMixin:

@@ -102,8 +102,9 @@ def evaluate(
         n_episodes: number of test episodes (thesis: 500, §5.2).
         deterministic: use the policy's mean action (True) or sample it.
         record_every: record ``info["robot_xy"]`` every this many steps (thesis: 5, §5.2).
-        seed: seed of the first ``env.reset`` (later episodes continue its RNG); None leaves
-            the env's RNG as it is.
+        seed: seed of the first ``env.reset`` (later episodes continue its RNG) and, with
+            ``deterministic=False``, of torch's global RNG, which samples the policy's actions;
+            None leaves both RNGs as they are.
         progress_bar: show a tqdm bar over episodes.
         max_episode_steps: stop an episode after this many steps even if the env does not
             (a guard against an env without a time limit); None relies on the env.
@@ -131,6 +132,10 @@ def evaluate(
     pos: list[np.ndarray] = []
     pos_ep: list[int] = []
     pos_step: list[int] = []
+    if seed is not None and not deterministic:
+        import torch as th
+
+        th.manual_seed(int(seed))
     for ep in episodes:
         obs, _ = env.reset(seed=seed if (ep == 0 and seed is not None) else None)
         ret = cost = 0.0

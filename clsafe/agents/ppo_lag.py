@@ -13,7 +13,7 @@ from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
-from clsafe.agents.constrained import ConstrainedOnPolicyMixin
+from clsafe.agents.constrained import ConstrainedOnPolicyMixin, with_log_std_init
 from clsafe.agents.policies import CostActorCriticPolicy
 
 __all__ = ["PPOLagrangian"]
@@ -38,18 +38,52 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
             approximate KL exceeds ``1.5 * target_kl``).
         cost_limit: ``z``; 5 as in the thesis's runs (§5.1, Fig. 5.1).
         cost_gamma, cost_lam: 0.99 and 0.97, safety-starter-agents' ``cost_gamma``/``cost_lam``.
-        penalty_init, penalty_lr: 1.0 and 5e-2, safety-starter-agents' ``penalty_init``/``penalty_lr``.
+        penalty_init: 1.0, safety-starter-agents' ``penalty_init``.
+        penalty_lr: 0.2, four times safety-starter-agents' 5e-2 (measured below): with the cost
+            advantage scaled, lambda weighs two unit-std terms and had to reach about 11 on Env-1
+            within the standard budget's 240 updates; Adam moves the raw parameter by about
+            ``penalty_lr`` per update, and 5e-2 had lambda at 3.5 after 1M steps with the cost
+            still at 300-700 per episode.
         penalty_param_loss: True, as safety-starter-agents' ``ppo_lagrangian`` preset.
         lagrangian: ``"adam"`` (safety-starter-agents) or ``"pid"`` (Stooke et al. 2020);
             ``pid_kwargs`` go to :class:`~clsafe.agents.lagrange.PIDLagrangian`.
         normalize_advantage: normalise ``A_r`` over the full batch (``A_c`` is only centred),
             as safety-starter-agents' ``CPOBuffer.get``.
-        normalize_cost_advantage: also scale ``A_c`` to unit std (omnisafe's
-            ``standardized_cost_adv``); False keeps safety-starter-agents' centring only.
+        normalize_cost_advantage: True: also scale ``A_c`` to unit std (omnisafe's
+            ``standardized_cost_adv: True``); False keeps safety-starter-agents' centring only.
+            With the thesis's ``H_c = 100`` the centred ``A_c`` of a rollout in which the robot
+            crosses a hazard has a std of 11-13 against ``A_r``'s normalised 1, and about 0.3 (the
+            cost critic's TD noise) in a rollout without cost (measured on the 2.4M-step standard
+            agent); so once lambda passes about 3, the cost term -- signal or noise -- drowns the
+            reward and the return stops improving (see "Measured" below).
+        log_std_init: initial log std of the Gaussian policy; None keeps SB3's 0.0 (std 1).
+            safety-starter-agents' ``mlp_gaussian_policy`` starts at -0.5; on Env-1 (standard
+            profile, seed 0) -0.5 learned the return more slowly (AverageEpRet about 0.5 after 1M
+            steps, against about 5 with SB3's 0.0), so the default stays SB3's.
         device: ``"cpu"``: SB3 recommends the CPU for MLP policies (its ``_maybe_recommend_cpu``).
+
         The cost critic is trained after each update on ``batch_size`` minibatches with the
         policy's optimizer (its learning rate) and ``max_grad_norm``, for as many passes as
         SB3's PPO gave the reward critic (``n_epochs`` unless ``target_kl`` stopped it early).
+
+    Measured on Env-1 (``PointGoal1``, standard profile: 2.4M steps, 10k-step epochs over 4 envs,
+    target_kl 0.02, z = 5; 100 deterministic test episodes; seed 0 unless said):
+
+    ====================================  ======  ============  ============================
+    lambda rule / cost advantage          lambda  train J_C     test AverageEpRet / EpCost / safe
+    ====================================  ======  ============  ============================
+    Adam 5e-2, centred (old default)      3.7     19 (last 20)  6.80 / 15.8 / 91 %
+    Adam 0.1, centred                     7.0     12            13.6 / 92.0 / 56 %
+    PID 0.01/0.001/0.001, centred         14.7    14            2.35 / 293 / 64 %
+    PID omnisafe 0.1/0.01/0.01, centred   60      0             return -2 at 1M (stopped)
+    Adam 5e-2, scaled                     3.5     300-700       return 23, stopped at 1M
+    PID 0.01/0.001/0.001, scaled          18      0             return -1.5 at 0.8M (stopped)
+    **Adam 0.2, scaled (default)**        11.4    1.5           8.22 / 0.03 / 99 %
+    ====================================  ======  ============  ============================
+
+    The old default's unsafe test episodes were 20-30-step crossings of the central hazard
+    (not goals inside hazards, not a lidar gap), 100-370 cost each. Scaling ``A_c`` lets the return
+    be learned first (AverageEpRet above 10 by 250k steps) and lambda then pushes the cost down.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": CostActorCriticPolicy}
@@ -79,11 +113,12 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         cost_gamma: float = 0.99,
         cost_lam: float = 0.97,
         penalty_init: float = 1.0,
-        penalty_lr: float = 5e-2,
+        penalty_lr: float = 0.2,
         penalty_param_loss: bool = True,
         lagrangian: str = "adam",
         pid_kwargs: dict[str, Any] | None = None,
-        normalize_cost_advantage: bool = False,
+        normalize_cost_advantage: bool = True,
+        log_std_init: float | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -116,7 +151,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
             target_kl=target_kl,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
-            policy_kwargs=policy_kwargs,
+            policy_kwargs=with_log_std_init(policy_kwargs, log_std_init),
             verbose=verbose,
             seed=seed,
             device=device,

@@ -13,7 +13,7 @@ from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
-from clsafe.agents.constrained import ConstrainedOnPolicyMixin
+from clsafe.agents.constrained import ConstrainedOnPolicyMixin, with_log_std_init
 from clsafe.agents.policies import CostActorCriticPolicy
 
 __all__ = ["TRPOLagrangian"]
@@ -32,8 +32,15 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
         gae_lambda: 0.97, safety-starter-agents' ``lam``.
         target_kl: 0.01, safety-starter-agents and sb3-contrib.
         cost_limit, cost_gamma, cost_lam, penalty_init, penalty_lr, penalty_param_loss,
-        lagrangian, pid_kwargs, normalize_advantage, normalize_cost_advantage: as :class:`~clsafe.agents.ppo_lag.PPOLagrangian`
+        lagrangian, pid_kwargs, normalize_advantage, log_std_init: as :class:`~clsafe.agents.ppo_lag.PPOLagrangian`
         (safety-starter-agents' ``trpo_lagrangian`` preset).
+        normalize_cost_advantage: True: ``A_c`` is scaled to unit std like ``A_r`` (omnisafe's
+            ``standardized_cost_adv: True``). TRPO's step is the natural-gradient direction scaled to
+            the KL radius, so only the *relative* scale of the two terms matters, and with the
+            thesis's ``H_c = 100`` an unscaled ``A_c`` is tens of times ``A_r``'s unit std: the whole
+            step goes to the cost term and the return is not learned. Measured on Env-1 (standard
+            profile, seed 0, 200k steps): AverageEpRet of the last 5 epochs -0.41 with centring only,
+            10.65 with scaling (AverageEpCost 687 and 975: lambda is still rising at that budget).
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": CostActorCriticPolicy}
@@ -63,11 +70,12 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
         cost_gamma: float = 0.99,
         cost_lam: float = 0.97,
         penalty_init: float = 1.0,
-        penalty_lr: float = 5e-2,
+        penalty_lr: float = 0.2,
         penalty_param_loss: bool = True,
         lagrangian: str = "adam",
         pid_kwargs: dict[str, Any] | None = None,
-        normalize_cost_advantage: bool = False,
+        normalize_cost_advantage: bool = True,
+        log_std_init: float | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -100,7 +108,7 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
             sub_sampling_factor=sub_sampling_factor,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
-            policy_kwargs=policy_kwargs,
+            policy_kwargs=with_log_std_init(policy_kwargs, log_std_init),
             verbose=verbose,
             seed=seed,
             device=device,

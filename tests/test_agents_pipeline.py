@@ -1,0 +1,60 @@
+"""The agent's artifact key holds its training knobs (issue 5): a changed training default rebuilds."""
+
+from __future__ import annotations
+
+import pytest
+
+from clsafe import book, pipeline
+
+
+def _prof():
+    return book.profile("smoke")
+
+
+def test_default_knobs_resolve_from_the_class_and_keep_old_keys():
+    import inspect
+
+    from clsafe.agents import PPOLagrangian
+
+    kw = pipeline.agent_kwargs("PPOLagrangian")
+    assert set(kw) == set(pipeline.AGENT_KNOBS)
+    params = inspect.signature(PPOLagrangian.__init__).parameters
+    assert all(kw[k] == params[k].default for k in kw if k != "pid_kwargs")
+    cfg = pipeline.agent_config(_prof(), "PointGoal1", 0)
+    if kw == pipeline.KEYLESS_AGENT_KWARGS:  # the defaults the existing artifacts were built with: key unchanged
+        assert "agent_kwargs" not in cfg
+    else:  # a changed default enters the key, so no old artifact is reused
+        assert cfg["agent_kwargs"] == kw
+
+
+def test_a_different_training_knob_gives_a_different_artifact_key():
+    from clsafe.artifacts import config_hash
+
+    prof = _prof()
+    adam = pipeline.agent_config(prof, "PointGoal1", 0, agent_kwargs={"lagrangian": "adam", "penalty_lr": 0.1})
+    pid = pipeline.agent_config(prof, "PointGoal1", 0, agent_kwargs={"lagrangian": "pid"})
+    assert adam["agent_kwargs"]["penalty_lr"] == 0.1 and adam["agent_kwargs"]["pid_kwargs"] is None
+    assert config_hash(adam) != config_hash(pipeline.agent_config(prof, "PointGoal1", 0))
+    assert pid["agent_kwargs"]["pid_kwargs"]["pid_ki"] > 0  # the PID gains are resolved into the key
+    assert config_hash(adam) != config_hash(pid)
+    kd = pipeline.agent_config(prof, "PointGoal1", 0, agent_kwargs={"lagrangian": "pid", "pid_kwargs": {"pid_kd": 0.5}})
+    assert kd["agent_kwargs"]["pid_kwargs"]["pid_kd"] == 0.5 and config_hash(kd) != config_hash(pid)
+
+
+def test_trpo_knobs_leave_out_what_trpo_does_not_take():
+    assert "ent_coef" not in pipeline.agent_kwargs("TRPOLagrangian")
+    with pytest.raises(ValueError, match="ent_coef"):
+        pipeline.agent_config(_prof(), "PointGoal1", 0, algo="TRPOLagrangian", agent_kwargs={"ent_coef": 0.01})
+
+
+def test_unknown_agent_kwargs_raise_naming_the_knob():
+    with pytest.raises(ValueError, match="learning_rat"):
+        pipeline.agent_config(_prof(), "PointGoal1", 0, agent_kwargs={"learning_rat": 1e-3})
+    with pytest.raises(ValueError, match="pid_kq"):
+        pipeline.agent_config(_prof(), "PointGoal1", 0, agent_kwargs={"lagrangian": "pid", "pid_kwargs": {"pid_kq": 1}})
+
+
+def test_a_class_default_that_left_the_old_knobs_enters_the_key():
+    # TRPOLagrangian scales A_c by default (normalize_cost_advantage=True), unlike the artifacts built before
+    cfg = pipeline.agent_config(_prof(), "PointGoal1", 0, algo="TRPOLagrangian")
+    assert cfg["agent_kwargs"]["normalize_cost_advantage"] is True
