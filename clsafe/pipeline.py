@@ -156,10 +156,15 @@ KEYLESS_AGENT_KWARGS = {"lagrangian": "adam", "pid_kwargs": None, "penalty_init"
                         "log_std_init": None}
 
 
+def _keyless_kwargs(algo: str) -> dict:
+    """:data:`KEYLESS_AGENT_KWARGS` restricted to the knobs ``algo`` takes."""
+    known = _resolve_agent_kwargs(algo)
+    return {k: v for k, v in KEYLESS_AGENT_KWARGS.items() if k in known}
+
+
 def _agent_kwargs_key(algo: str, given: Mapping[str, Any] | None) -> dict:
     resolved = _resolve_agent_kwargs(algo, given)
-    keyless = {k: v for k, v in KEYLESS_AGENT_KWARGS.items() if k in resolved}
-    return {} if resolved == keyless else {"agent_kwargs": resolved}
+    return {} if resolved == _keyless_kwargs(algo) else {"agent_kwargs": resolved}
 
 
 @dataclass
@@ -218,7 +223,8 @@ def _train(config: dict, out: Path, *, formula=None, d_s: float | None = None, p
         if config["algo"] == "PPOLagrangian":
             kwargs["batch_size"] = min(1000, n_steps * n_envs)
             kwargs["target_kl"] = config["target_kl"]  # TRPO's own target_kl is its trust region: keep sb3-contrib's
-        kwargs.update(config.get("agent_kwargs") or {})
+        # a key without agent_kwargs means the knobs of KEYLESS_AGENT_KWARGS, not today's class defaults
+        kwargs.update(config.get("agent_kwargs") or _keyless_kwargs(config["algo"]))
         return cls("MlpPolicy", venv, n_steps=n_steps, cost_limit=config["cost_limit"], seed=config["seed"], **kwargs)
 
     torch.set_num_threads(1)

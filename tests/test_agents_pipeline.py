@@ -58,3 +58,27 @@ def test_a_class_default_that_left_the_old_knobs_enters_the_key():
     # TRPOLagrangian scales A_c by default (normalize_cost_advantage=True), unlike the artifacts built before
     cfg = pipeline.agent_config(_prof(), "PointGoal1", 0, algo="TRPOLagrangian")
     assert cfg["agent_kwargs"]["normalize_cost_advantage"] is True
+
+
+def test_a_key_without_agent_kwargs_trains_with_the_keyless_knobs(monkeypatch, tmp_path):
+    # an old-style key (no agent_kwargs) must build what the old artifacts were built with, not today's defaults
+    import clsafe.checkpoint as checkpoint
+
+    built = {}
+
+    class Stop(Exception):
+        pass
+
+    def fake_resume(ckpt_dir, build, total, **kwargs):
+        built["model"] = build()
+        raise Stop
+
+    monkeypatch.setattr(checkpoint, "resume_or_start", fake_resume)
+    cfg = pipeline.agent_config(_prof(), "PointGoal1", 0, agent_kwargs=dict(pipeline.KEYLESS_AGENT_KWARGS))
+    assert "agent_kwargs" not in cfg
+    with pytest.raises(Stop):
+        pipeline._train(cfg, tmp_path / "out", progress=False)
+    model = built["model"]
+    assert model.penalty_lr == pipeline.KEYLESS_AGENT_KWARGS["penalty_lr"]
+    assert model.normalize_cost_advantage is pipeline.KEYLESS_AGENT_KWARGS["normalize_cost_advantage"]
+    assert model.lagrangian == "adam"
