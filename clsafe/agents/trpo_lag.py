@@ -39,8 +39,10 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
             the KL radius, so only the *relative* scale of the two terms matters, and with the
             thesis's ``H_c = 100`` an unscaled ``A_c`` is tens of times ``A_r``'s unit std: the whole
             step goes to the cost term and the return is not learned. Measured on Env-1 (standard
-            profile, seed 0, 200k steps): AverageEpRet of the last 5 epochs -0.41 with centring only,
-            10.65 with scaling (AverageEpCost 687 and 975: lambda is still rising at that budget).
+            profile, seed 0, 200k steps; AverageEpRet / AverageEpCost of the last 5 epochs):
+            centred, penalty_lr 5e-2: -0.41 / 687; scaled, 5e-2: 10.65 / 975; scaled, 0.2 (the
+            defaults): 7.96 / 600 -- lambda (3.4) is still rising at that budget, as PPOLagrangian's
+            (9.62 / 1021 with its defaults, -0.22 / 13.9 with the old ones).
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": CostActorCriticPolicy}
