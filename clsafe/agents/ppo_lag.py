@@ -79,6 +79,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
     Adam 5e-2, scaled                     3.5     300-700       return 23, stopped at 1M
     PID 0.01/0.001/0.001, scaled          18      0             return -1.5 at 0.8M (stopped)
     **Adam 0.2, scaled (default)**        11.4    1.5           8.22 / 0.03 / 99 %
+    the same, seed 1 (its own layout)     18.3    25            25.2 / 9.4 / 86 % (above z)
     ====================================  ======  ============  ============================
 
     The old default's unsafe test episodes were 20-30-step crossings of the central hazard
