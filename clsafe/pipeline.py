@@ -213,10 +213,9 @@ def _train(config: dict, out: Path, *, formula=None, d_s: float | None = None, p
         venv = DummyVecEnv([lambda: make_env(config["env"], layout_seed=config["layout_seed"]) for _ in range(n_envs)])
         venv.seed(config["seed"])
         if pen:
-            from clsafe.penalty import AdaptivePenalty, VecNeighbourhoodPenalty
+            from clsafe.penalty.vec_wrapper import from_config
 
-            P = AdaptivePenalty(P_init=pen["P"]) if pen.get("adaptive") else pen["P"]
-            venv = VecNeighbourhoodPenalty(venv, formula, d_s, P=P)
+            venv = from_config(venv, formula, d_s, pen)  # P, adaptive, coefficient, mode (clsafe.penalty)
         cls = {"PPOLagrangian": PPOLagrangian, "TRPOLagrangian": TRPOLagrangian}[config["algo"]]
         n_steps = max(config["steps_per_epoch"] // n_envs, 1)
         kwargs: dict[str, Any] = {}
@@ -555,11 +554,15 @@ def outside_is_safe(formula, extents, margin: float = 100.0):
 
 
 def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | None = None,
-                 adaptive: bool = False) -> AgentRun:
+                 adaptive: bool = False, coefficient: Mapping[str, Any] | None = None,
+                 mode: str | None = None) -> AgentRun:
     """The agent trained with the neighbourhood penalty of the learned formula (§4.3, §5.3).
 
     Same env config, layout seed and algorithm as the first agent, half its steps. The
     penalty scores the neighbourhood against :func:`outside_is_safe` of the formula.
+    ``coefficient`` / ``mode``: see :func:`clsafe.penalty.vec_wrapper.from_config`
+    (e.g. ``coefficient={"ramp": {"P_start": d_s, "episodes": n}}`` or ``mode="shaping"``);
+    None keeps Eq. 4.10 with the constant (or adaptive) P, and the config's hash as before.
     """
     from clsafe.envs import make_layout
 
@@ -570,6 +573,10 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     d_s = float(ds.step_distance())
     P = float(prof["penalty_P"] if P is None else P)
     penalty = {"formula": finfo["hash"], "d_s": d_s, "P": P, "adaptive": bool(adaptive), "outside_extents": "safe"}
+    if coefficient is not None:
+        penalty["coefficient"] = json.loads(json.dumps(dict(coefficient)))
+    if mode is not None:
+        penalty["mode"] = str(mode)
     config = agent_config(prof, env, seed, total_timesteps=first.config["total_timesteps"] // 2, penalty=penalty)
     path = _store(prof).get_or_build("agent", config, lambda out: _train(config, out, formula=formula, d_s=d_s))
     return _load_run(path, config)
