@@ -73,7 +73,10 @@ def test_subareas_that_time_out_are_listed_and_carry_no_learned_clause(on_failur
     assert n >= 4 and sorted(f.meta["failed_areas"] + f.meta["empty_areas"]) == list(range(n))
     learned = [d for d in details if "history" in d]
     assert len(learned) == len(f.meta["failed_areas"]) >= 4
-    assert all(d["n_candidates"] == 0 and [h["status"] for h in d["history"]] == ["timeout"] for d in learned)
+    # one hop each, nothing found; a sub-area whose few points (thin='split') leave no negatives is "exhausted"
+    statuses = [[h["status"] for h in d["history"]] for d in learned]
+    assert all(d["n_candidates"] == 0 for d in learned) and all(len(s) == 1 for s in statuses)
+    assert {s[0] for s in statuses} <= {"timeout", "exhausted"} and sum(s == ["timeout"] for s in statuses) >= 4
     pts = LAYOUT.sample_uniform(2000, rng=0)
     if on_failure == "safe":
         assert [p.k for p in f.parts] == [0] * n  # the plain sub-areas (failed or empty), no CNF
@@ -191,8 +194,8 @@ def test_an_interrupt_during_parallel_learning_stops_the_workers():
     try:
         signal.setitimer(signal.ITIMER_REAL, 4.0)
         t0 = time.monotonic()
-        with pytest.raises(KeyboardInterrupt):
-            learn_support_in_subareas(_safe_points(), LAYOUT.extents, samples_per_area=25, hops=2, timeout=5,
+        with pytest.raises(KeyboardInterrupt):  # ~14 s of work uninterrupted (2000 points, 200 per area, 2 workers)
+            learn_support_in_subareas(_safe_points(2000), LAYOUT.extents, samples_per_area=200, hops=2, timeout=5,
                                       workers=2, progress=False)
         assert time.monotonic() - t0 < 30
     finally:
