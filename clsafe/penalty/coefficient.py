@@ -98,13 +98,12 @@ def resolve_rewards(config: Any, reward_goal: float | None = None,
     return (THESIS_REWARD_GOAL if goal is None else goal, THESIS_REWARD_DISTANCE if dist is None else dist)
 
 
-class ConstantPenalty:
-    """The thesis's constant coefficient P (Eq. 4.9, §5.3)."""
+class _Coefficient:
+    """What the wrappers read from a coefficient: ``value`` (P now), ``upper_bound`` (the largest P
+    it can reach, checked against ``P < R_s`` and ``P < R_d``) and ``episode_end(cost)``."""
 
     adaptive = False
-
-    def __init__(self, P: float = DEFAULT_P) -> None:
-        self._P = check_P(P)
+    _P: float
 
     @property
     def value(self) -> float:
@@ -114,6 +113,13 @@ class ConstantPenalty:
     def upper_bound(self) -> float:
         return self._P
 
+
+class ConstantPenalty(_Coefficient):
+    """The thesis's constant coefficient P (Eq. 4.9, §5.3)."""
+
+    def __init__(self, P: float = DEFAULT_P) -> None:
+        self._P = check_P(P)
+
     def episode_end(self, cost: float) -> None:
         """Constant: nothing to update."""
 
@@ -121,7 +127,7 @@ class ConstantPenalty:
         return f"ConstantPenalty(P={self._P!r})"
 
 
-class AdaptivePenalty:
+class AdaptivePenalty(_Coefficient):
     """P follows the recent episode cost against a target: a bounded PI controller (beyond the thesis).
 
     After every finished episode ``n`` with true cumulative cost ``C_n`` (the env's
@@ -202,10 +208,6 @@ class AdaptivePenalty:
         self.history: list[float] = [self._P]
 
     @property
-    def value(self) -> float:
-        return self._P
-
-    @property
     def upper_bound(self) -> float:
         return self.P_max
 
@@ -267,7 +269,7 @@ class AdaptivePenalty:
         )
 
 
-class RampPenalty:
+class RampPenalty(_Coefficient):
     """P grows linearly with the finished episodes, from ``P_start`` to ``P_end`` (beyond the thesis).
 
     ``P_n = P_start + (P_end - P_start) * min(1, n / episodes)`` after ``n`` finished
@@ -295,10 +297,6 @@ class RampPenalty:
         self.episodes_seen = 0
         self._P = self.P_start
         self.history: list[float] = [self._P]
-
-    @property
-    def value(self) -> float:
-        return self._P
 
     @property
     def upper_bound(self) -> float:
