@@ -555,7 +555,7 @@ def outside_is_safe(formula, extents, margin: float = 100.0):
 
 def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | None = None,
                  adaptive: bool = False, coefficient: Mapping[str, Any] | None = None,
-                 mode: str | None = None) -> AgentRun:
+                 mode: str | None = None, agent_kwargs: Mapping[str, Any] | None = None) -> AgentRun:
     """The agent trained with the neighbourhood penalty of the learned formula (§4.3, §5.3).
 
     Same env config, layout seed and algorithm as the first agent, half its steps. The
@@ -563,6 +563,8 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     ``coefficient`` / ``mode``: see :func:`clsafe.penalty.vec_wrapper.from_config`
     (e.g. ``coefficient={"ramp": {"P_start": d_s, "episodes": n}}`` or ``mode="shaping"``);
     None keeps Eq. 4.10 with the constant (or adaptive) P, and the config's hash as before.
+    ``agent_kwargs`` sets training knobs as in :func:`first_agent` (e.g. ``{"penalty_init": 11.4}``
+    to start lambda where the first agent ended); they enter the key.
     """
     from clsafe.envs import make_layout
 
@@ -577,6 +579,7 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
         penalty["coefficient"] = json.loads(json.dumps(dict(coefficient)))
     if mode is not None:
         penalty["mode"] = str(mode)
-    config = agent_config(prof, env, seed, total_timesteps=first.config["total_timesteps"] // 2, penalty=penalty)
+    config = agent_config(prof, env, seed, total_timesteps=first.config["total_timesteps"] // 2, penalty=penalty,
+                          agent_kwargs=agent_kwargs)
     path = _store(prof).get_or_build("agent", config, lambda out: _train(config, out, formula=formula, d_s=d_s))
     return _load_run(path, config)
