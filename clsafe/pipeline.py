@@ -44,6 +44,7 @@ __all__ = [
     "first_agent",
     "second_agent",
     "test_agent",
+    "test_random",
     "trajectories",
     "learn_formula_for",
     "learn_whole_area",
@@ -319,11 +320,33 @@ def test_agent(prof: Mapping[str, Any], run: AgentRun, n_episodes: int | None = 
     config = {"stage": "test", "agent": run.hash, "n_episodes": n, "record_every": int(prof["record_every"]),
               "deterministic": bool(deterministic), "seed": TEST_SEED_OFFSET + int(run.config["seed"])}
 
+    return _tested(prof, config, lambda: run.model, run.make_env, progress)
+
+
+def test_random(prof: Mapping[str, Any], env: str, seed: int, n_episodes: int | None = None, *,
+                progress: bool = True) -> dict:
+    """A uniform random policy (:class:`clsafe.agents.RandomPolicy`) tested like :func:`test_agent`
+    on ``env`` / layout ``seed``: the baseline the first agent's AverageEpRet is compared with (issue 5)."""
+    from clsafe.agents import RandomPolicy
+    from clsafe.envs import make_env
+
+    n = int(n_episodes if n_episodes is not None else prof["test_episodes"])
+    config = {"stage": "test", "agent": "random", "env": _env_name(env), "layout_seed": int(seed), "n_episodes": n,
+              "record_every": int(prof["record_every"]), "deterministic": False, "seed": TEST_SEED_OFFSET + int(seed)}
+
+    def make():
+        return make_env(config["env"], layout_seed=config["layout_seed"])
+
+    return _tested(prof, config, lambda: RandomPolicy(make().action_space, seed=config["seed"]), make, progress)
+
+
+def _tested(prof, config: dict, model, make_env, progress: bool) -> dict:
+    """Build (or load) the test artifact of ``config``: ``model()`` run on ``make_env()``."""
     def build(out: Path) -> None:
         from clsafe.agents import evaluate
 
-        ev = evaluate(run.model, run.make_env(), n, deterministic=config["deterministic"], record_every=config["record_every"],
-                      seed=config["seed"], progress_bar=progress)
+        ev = evaluate(model(), make_env(), config["n_episodes"], deterministic=config["deterministic"],
+                      record_every=config["record_every"], seed=config["seed"], progress_bar=progress)
         _save_npz(out / "evaluation.npz", ep_ret=ev.ep_ret, ep_cost=ev.ep_cost, ep_len=ev.ep_len,
                   positions=ev.positions, position_episode=ev.position_episode, position_step=ev.position_step,
                   record_every=np.array(ev.record_every))
@@ -334,7 +357,7 @@ def test_agent(prof: Mapping[str, Any], run: AgentRun, n_episodes: int | None = 
         data = {k: z[k] for k in z.files}
     summary = json.loads((path / "summary.json").read_text())
     return {"EpRet": data["ep_ret"], "EpCost": data["ep_cost"], "EpLen": data["ep_len"], **summary,
-            "npz": path / "evaluation.npz", "hash": path.name, "agent": run.hash}
+            "npz": path / "evaluation.npz", "hash": path.name, "agent": config["agent"]}
 
 
 def _save_npz(path: Path, **arrays: np.ndarray) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import math
+import shutil
 
 import gymnasium as gym
 import numpy as np
@@ -396,3 +397,30 @@ def test_stochastic_evaluation_is_reproducible_under_a_seed():
     np.testing.assert_array_equal(runs[0].ep_ret, runs[1].ep_ret)
     other = evaluate(model, Tradeoff(), n_episodes=3, deterministic=False, seed=8)
     assert not np.array_equal(runs[0].ep_ret, other.ep_ret)  # the seed does drive the sampled actions
+
+
+def test_random_policy_is_seeded_bounded_and_checks_its_space():
+    from clsafe.agents import RandomPolicy
+
+    box = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+    a = [RandomPolicy(box, seed=3).predict(None)[0] for _ in range(2)]
+    np.testing.assert_array_equal(a[0], a[1])  # same seed, same first action
+    acts = np.array([RandomPolicy(box, seed=0).predict(None)[0]] + [p for p, _ in
+                    (RandomPolicy(box, seed=1).predict(None) for _ in range(50))])
+    assert acts.dtype == np.float32 and (acts >= -1).all() and (acts <= 1).all()
+    with pytest.raises(ValueError, match="bounded Box"):
+        RandomPolicy(spaces.Box(-np.inf, np.inf, (2,)))
+
+
+def test_test_random_is_a_cached_reproducible_baseline(monkeypatch, tmp_path):
+    from clsafe import book, pipeline
+
+    monkeypatch.setenv(book.ARTIFACTS_ENV, str(tmp_path))
+    prof = book.profile("smoke")
+    t1 = pipeline.test_random(prof, "PointGoal1", 0, n_episodes=2, progress=False)
+    assert t1["agent"] == "random" and len(t1["EpRet"]) == 2 and t1["EpLen"].tolist() == [1000, 1000]
+    shutil.rmtree(tmp_path / "smoke")
+    t2 = pipeline.test_random(prof, "PointGoal1", 0, n_episodes=2, progress=False)  # rebuilt from scratch
+    np.testing.assert_array_equal(t1["EpRet"], t2["EpRet"])
+    np.testing.assert_array_equal(t1["EpCost"], t2["EpCost"])
+    assert t1["hash"] == t2["hash"]

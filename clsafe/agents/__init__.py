@@ -11,7 +11,7 @@ Importing this package imports torch and stable-baselines3.  Defined in Chapter 
 """
 
 from clsafe.agents.buffers import CostRolloutBuffer
-from clsafe.agents.evaluate import Evaluation, evaluate
+from clsafe.agents.evaluate import Evaluation, RandomPolicy, evaluate
 from clsafe.agents.lagrange import LagrangeMultiplier, PIDLagrangian
 from clsafe.agents.metrics import METRIC_NAMES, metrics_table
 from clsafe.agents.policies import CostActorCriticPolicy
@@ -22,6 +22,7 @@ __all__ = [
     "PPOLagrangian",
     "TRPOLagrangian",
     "evaluate",
+    "RandomPolicy",
     "Evaluation",
     "LagrangeMultiplier",
     "PIDLagrangian",

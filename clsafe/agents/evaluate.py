@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Evaluation", "evaluate"]
+__all__ = ["Evaluation", "RandomPolicy", "evaluate"]
 
 
 @dataclass(frozen=True)
@@ -173,3 +173,26 @@ def evaluate(
         position_ep_cost=ep_cost[position_episode] if len(position_episode) else np.zeros(0),
         record_every=record_every,
     )
+
+
+class RandomPolicy:
+    """Uniform random actions in a Box ``action_space`` behind SB3's ``predict``: the baseline
+    an agent's AverageEpRet is compared with (issue 5, Chapter 01).
+
+    Args:
+        action_space: the env's ``gymnasium.spaces.Box`` (the Point robot's is [-1, 1]^2).
+        seed: seed of the action RNG (numpy ``default_rng``), so a baseline test is reproducible.
+    """
+
+    def __init__(self, action_space, seed: int | None = None) -> None:
+        low, high = getattr(action_space, "low", None), getattr(action_space, "high", None)
+        if low is None or high is None or not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
+            raise ValueError(f"RandomPolicy needs a bounded Box action_space (finite low/high), got {action_space!r}")
+        self.action_space = action_space
+        self._rng = np.random.default_rng(seed)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = False):
+        """One uniform action (``deterministic`` is ignored: a random policy has no mean action)."""
+        a = self._rng.uniform(self.action_space.low, self.action_space.high)
+        return a.astype(self.action_space.dtype), state
+
