@@ -151,8 +151,8 @@ def test_a_solver_exception_in_a_worker_names_the_sub_area_and_stops_the_workers
 # ---------------------------------------------------------------------------- dead workers, interrupts
 def _slow_parallel_call(result: dict) -> None:
     try:
-        # hops that run into their 5 s limit keep the workers busy long enough to be killed
-        learn_support_in_subareas(_safe_points(), LAYOUT.extents, samples_per_area=25, hops=2, timeout=5, workers=2,
+        # ~14 s of work (2000 points, 200 per sub-area) keeps the workers busy long enough to be killed
+        learn_support_in_subareas(_safe_points(2000), LAYOUT.extents, samples_per_area=200, hops=2, timeout=5, workers=2,
                                   progress=False)
         result["value"] = "returned a formula"
     except BaseException as exc:  # noqa: BLE001 - handed to the test
