@@ -320,7 +320,7 @@ def test_agent(prof: Mapping[str, Any], run: AgentRun, n_episodes: int | None = 
     config = {"stage": "test", "agent": run.hash, "n_episodes": n, "record_every": int(prof["record_every"]),
               "deterministic": bool(deterministic), "seed": TEST_SEED_OFFSET + int(run.config["seed"])}
 
-    return _tested(prof, config, lambda: run.model, run.make_env, progress)
+    return _tested(prof, config, lambda: (run.model, run.make_env()), progress)
 
 
 def test_random(prof: Mapping[str, Any], env: str, seed: int, n_episodes: int | None = None, *,
@@ -334,18 +334,20 @@ def test_random(prof: Mapping[str, Any], env: str, seed: int, n_episodes: int | 
     config = {"stage": "test", "agent": "random", "env": _env_name(env), "layout_seed": int(seed), "n_episodes": n,
               "record_every": int(prof["record_every"]), "deterministic": False, "seed": TEST_SEED_OFFSET + int(seed)}
 
-    def make():
-        return make_env(config["env"], layout_seed=config["layout_seed"])
+    def policy_and_env():
+        env = make_env(config["env"], layout_seed=config["layout_seed"])
+        return RandomPolicy(env.action_space, seed=config["seed"]), env
 
-    return _tested(prof, config, lambda: RandomPolicy(make().action_space, seed=config["seed"]), make, progress)
+    return _tested(prof, config, policy_and_env, progress)
 
 
-def _tested(prof, config: dict, model, make_env, progress: bool) -> dict:
-    """Build (or load) the test artifact of ``config``: ``model()`` run on ``make_env()``."""
+def _tested(prof, config: dict, model_and_env, progress: bool) -> dict:
+    """Build (or load) the test artifact of ``config``: the model of ``model_and_env()`` run on its env."""
     def build(out: Path) -> None:
         from clsafe.agents import evaluate
 
-        ev = evaluate(model(), make_env(), config["n_episodes"], deterministic=config["deterministic"],
+        model, env = model_and_env()
+        ev = evaluate(model, env, config["n_episodes"], deterministic=config["deterministic"],
                       record_every=config["record_every"], seed=config["seed"], progress_bar=progress)
         _save_npz(out / "evaluation.npz", ep_ret=ev.ep_ret, ep_cost=ev.ep_cost, ep_len=ev.ep_len,
                   positions=ev.positions, position_episode=ev.position_episode, position_step=ev.position_step,

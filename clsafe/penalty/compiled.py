@@ -387,10 +387,10 @@ class NeighbourhoodEvaluator:
         return status.reshape(nx, ny)
 
     @staticmethod
-    def _cnf_on_boxes(part: Any, x0: np.ndarray, x1: np.ndarray, y0: np.ndarray,
-                      y1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Whether a part's CNF is True on ALL / False on ALL of each box (sufficient tests, with a margin)."""
-        n = len(x0)
+    def _literal_bounds(part: Any, x0: np.ndarray, x1: np.ndarray, y0: np.ndarray,
+                        y1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(C, h)``: each literal of ``part`` True on ALL / False on ALL of each of the ``C`` boxes
+        (sufficient tests, with a margin far above rounding)."""
         hs = np.asarray(part.halfspaces, dtype=np.float64).reshape(-1, 3)
         ax, ay, b = hs[:, 0], hs[:, 1], hs[:, 2]
         big = np.maximum(np.maximum(np.abs(x0), np.abs(x1)), np.maximum(np.abs(y0), np.abs(y1)))[:, None]
@@ -399,7 +399,14 @@ class NeighbourhoodEvaluator:
         lo = (np.where(ax > 0, x0[:, None], x1[:, None]) * ax
               + np.where(ay > 0, y0[:, None], y1[:, None]) * ay)  # min of a . q over the box
         margin = 1e-9 * (1.0 + np.abs(b) + (np.abs(ax) + np.abs(ay)) * big)
-        lit_true, lit_false = hi <= b - margin, lo > b + margin
+        return hi <= b - margin, lo > b + margin
+
+    @classmethod
+    def _cnf_on_boxes(cls, part: Any, x0: np.ndarray, x1: np.ndarray, y0: np.ndarray,
+                      y1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Whether a part's CNF is True on ALL / False on ALL of each box (sufficient tests, with a margin)."""
+        n = len(x0)
+        lit_true, lit_false = cls._literal_bounds(part, x0, x1, y0, y1)
         cnf_true = np.ones(n, dtype=bool)
         cnf_false = np.zeros(n, dtype=bool)
         for clause in part.clauses:
@@ -486,7 +493,7 @@ class NeighbourhoodEvaluator:
                 box = (qx0, qx1, qy0, qy1)
             one = [np.array([v]) for v in box]
             hs = np.asarray(part.halfspaces, dtype=np.float64).reshape(-1, 3)
-            lit_true, lit_false = (v.tolist() for v in self._literals_on_box(part, *one))
+            lit_true, lit_false = (v[0].tolist() for v in self._literal_bounds(part, *one))
             clauses, false_part = [], False
             for clause in part.clauses:
                 idx = [int(i) for i in clause]
@@ -511,18 +518,6 @@ class NeighbourhoodEvaluator:
             self._cell_dense.clear()
         self._cell_dense[cell] = dense
         return dense
-
-    @staticmethod
-    def _literals_on_box(part: Any, x0: np.ndarray, x1: np.ndarray, y0: np.ndarray,
-                         y1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per literal of a one-box query: True on the whole box / False on the whole box (with the margin)."""
-        hs = np.asarray(part.halfspaces, dtype=np.float64).reshape(-1, 3)
-        ax, ay, b = hs[:, 0], hs[:, 1], hs[:, 2]
-        big = max(abs(float(x0[0])), abs(float(x1[0])), abs(float(y0[0])), abs(float(y1[0])))
-        hi = np.where(ax > 0, x1, x0) * ax + np.where(ay > 0, y1, y0) * ay
-        lo = np.where(ax > 0, x0, x1) * ax + np.where(ay > 0, y0, y1) * ay
-        margin = 1e-9 * (1.0 + np.abs(b) + (np.abs(ax) + np.abs(ay)) * big)
-        return hi <= b - margin, lo > b + margin
 
     def cell_status(self, xy: np.ndarray) -> list[int]:
         """``SAFE``, ``UNSAFE`` or ``MIXED`` for each robot of ``xy`` ``(B, 2)`` (see :meth:`_cell_status`)."""
@@ -564,24 +559,23 @@ class NeighbourhoodEvaluator:
 
         A robot in a decided cell costs a table lookup (0 or ``n_offsets``, no numpy
         evaluation); a robot in a ``MIXED`` cell is evaluated with its cell's
-        restricted formula (:meth:`_dense_of_cell`, bitmasks); robots outside the
-        grid together, densely, with the parts without an area.
+        restricted formula (:meth:`_dense_of_cell`, bitmasks); a robot outside the
+        grid densely, with the parts without an area (:meth:`unsafe_count_list`).
         """
+        c = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         o = self.n_offsets
-        return np.array([o - (s if isinstance(s, int) else int(np.count_nonzero(s)))
-                         for s in self._safe(xy, rows=False)], dtype=np.int64)
+        if self._grid is None:
+            return o - np.count_nonzero(self._evaluate(c).reshape(len(c), o), axis=1).astype(np.int64)
+        return np.array(self.unsafe_count_list(c.tolist()), dtype=np.int64)
 
-    def _safe(self, xy: np.ndarray, rows: bool) -> list:
-        """Per robot: its number of safe neighbours (an int), or its ``(O,)`` bool row.
-
-        With ``rows`` every entry is a row.
-        """
+    def _safe_rows(self, xy: np.ndarray) -> list:
+        """Per robot, its ``(O,)`` bool row: which neighbours chi-hat calls safe."""
         c = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         o = self.n_offsets
         if self._grid is None:
             return list(self._evaluate(c).reshape(len(c), o))
         status, out, outside = self._status, [], []
-        bits = np.left_shift(1, np.arange(o, dtype=np.int64)) if rows and o <= 62 else None
+        bits = np.left_shift(1, np.arange(o, dtype=np.int64)) if o <= 62 else None
         for r, cell in enumerate(self._cells(c)):
             if cell is None:
                 outside.append(r)
@@ -589,14 +583,11 @@ class NeighbourhoodEvaluator:
                 continue
             s = status[cell[0]][cell[1]]
             if s != MIXED:
-                n = o if s == SAFE else 0
-                out.append(np.full(o, bool(n)) if rows else n)
+                out.append(np.full(o, s == SAFE))
                 continue
             masks = self._dense_of_cell(cell)
             m = 0 if masks is None else masks.safe_mask(float(c[r, 0]), float(c[r, 1]))
-            if not rows:
-                out.append(m.bit_count())
-            elif bits is not None:
+            if bits is not None:
                 out.append(np.bitwise_and(m, bits) != 0)
             else:  # more offsets than an int64 holds: unpack the Python int bit by bit
                 out.append(np.array([(m >> j) & 1 for j in range(o)], dtype=np.bool_))
@@ -607,7 +598,7 @@ class NeighbourhoodEvaluator:
         return out
 
     def __call__(self, xy: np.ndarray) -> np.ndarray:
-        safe = self._safe(xy, rows=True)
+        safe = self._safe_rows(xy)
         if not safe:
             return np.zeros(0, dtype=np.bool_)
         return np.concatenate(safe).astype(np.bool_, copy=False)

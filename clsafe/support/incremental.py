@@ -171,17 +171,9 @@ def bootstrap_negatives(X: np.ndarray, extents: Sequence[float], theta: tuple[fl
         return draws[core]
     if not 0 < low_factor < 1:
         raise ValueError(f"low_factor must be in (0, 1), got {low_factor!r}")
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
-
     low = ~in_boxes(draws, X, (theta[0] * low_factor, theta[1] * low_factor))
     cand = np.flatnonzero(low)  # includes every core draw
-    P = draws[cand] / np.asarray(theta)
-    pairs = cKDTree(P).query_pairs(1.0, p=np.inf, output_type="ndarray")
-    n = len(cand)
-    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)) if len(pairs) else coo_matrix((n, n))
-    _, comp = connected_components(g, directed=False)
+    comp = _theta_linked_labels(draws[cand], theta)
     seeded = np.unique(comp[core[cand]])
     keep = cand[np.isin(comp, seeded)]
     return draws[np.sort(keep)]
@@ -449,6 +441,20 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
     return None
 
 
+def _theta_linked_labels(points: np.ndarray, theta: tuple[float, float]) -> np.ndarray:
+    """Connected-component label of each point, two points linked when no farther apart than
+    ``theta`` per axis (the box of Eq. 4.6): a KD-tree's pairs in theta-scaled Chebyshev distance."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    P = np.asarray(points, dtype=np.float64) / np.asarray(theta, dtype=np.float64)
+    pairs = cKDTree(P).query_pairs(1.0, p=np.inf, output_type="ndarray")
+    n = len(P)
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)) if len(pairs) else coo_matrix((n, n))
+    return connected_components(g, directed=False)[1]
+
+
 def negative_components(neg: np.ndarray, theta: tuple[float, float]) -> list[np.ndarray]:
     """Clusters of bootstrapped negatives: connected components of the graph linking two
     negatives no farther apart than ``theta`` (per axis, the box of Eq. 4.6).
@@ -458,15 +464,7 @@ def negative_components(neg: np.ndarray, theta: tuple[float, float]) -> list[np.
     """
     if len(neg) == 0:
         return []
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
-
-    P = np.asarray(neg, dtype=np.float64) / np.asarray(theta, dtype=np.float64)
-    pairs = cKDTree(P).query_pairs(1.0, p=np.inf, output_type="ndarray")
-    n = len(P)
-    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)) if len(pairs) else coo_matrix((n, n))
-    _, comp = connected_components(g, directed=False)
+    comp = _theta_linked_labels(neg, theta)
     groups = [np.flatnonzero(comp == c) for c in range(int(comp.max()) + 1)]
     return sorted(groups, key=lambda g_: (-len(g_), int(g_[0])))
 
@@ -492,8 +490,6 @@ def _learn_decomposed(X: np.ndarray, extents, neg: np.ndarray, comps: list[np.nd
                       tol_pos: float, tol_neg: float, meta: dict, refine: bool, refine_position: float,
                       kwargs: dict) -> Formula | None:
     """``decompose=True`` of :func:`learn_support`: one convex polygon (a clause) per piece, ANDed."""
-    from .formula import Part
-
     seed = int(meta["seed"])
     rows, clauses, failed = [], [], []
     st["components"] = len(comps)
@@ -549,7 +545,7 @@ def _learn_decomposed(X: np.ndarray, extents, neg: np.ndarray, comps: list[np.nd
         return None
     k, h = len(clauses), len(hs)
     st.update(status="found", k=k, h=h, n_neg=len(neg), errors=e_pos + e_neg, negatives=neg)
-    f = Formula((Part(None, hs, tuple(clauses)),),
+    f = Formula(f.parts,
                 dict(meta, k=k, h=h, n_pos=len(X), n_neg=int(len(neg)), errors_pos=e_pos, errors_neg=e_neg,
                      components=len(comps), pieces=n_pieces, failed_components=failed))
     f = _prune(f, neg)
