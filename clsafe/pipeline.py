@@ -541,6 +541,9 @@ def learner_defaults(*functions) -> dict:
 
     A change of a default in :mod:`clsafe.support` changes the artifact's hash, so a formula
     learned with other defaults is rebuilt rather than silently reused (issue 8).
+    A default listed in :data:`KEYLESS_LEARNER_DEFAULTS` with that very value (an option added
+    later whose default keeps the old behaviour) stays out of the key, so the artifacts built
+    before it existed are still found.
     """
     import inspect
 
@@ -548,8 +551,16 @@ def learner_defaults(*functions) -> dict:
     for fn in functions:
         for name, p in inspect.signature(fn).parameters.items():
             if p.default is not inspect.Parameter.empty and p.kind is not p.VAR_KEYWORD and name not in ("progress", "details", "history", "stats"):
-                out[f"{fn.__name__}.{name}"] = p.default
+                key = f"{fn.__name__}.{name}"
+                if key in KEYLESS_LEARNER_DEFAULTS and KEYLESS_LEARNER_DEFAULTS[key] == p.default:
+                    continue
+                out[key] = p.default
     return json.loads(json.dumps(out, default=repr))
+
+
+#: Learner options added after formulas were first stored, with the default that keeps the old
+#: behaviour: at that value they are left out of the artifact key (:func:`learner_defaults`).
+KEYLESS_LEARNER_DEFAULTS = {"learn_support.coverage": None, "learn_support_in_subareas.coverage": "sample"}
 
 
 def _n_subareas(extents, dimension: float) -> int:
@@ -580,7 +591,8 @@ def outside_is_safe(formula, extents, margin: float = 100.0):
 
 def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | None = None,
                  adaptive: bool = False, coefficient: Mapping[str, Any] | None = None,
-                 mode: str | None = None, agent_kwargs: Mapping[str, Any] | None = None) -> AgentRun:
+                 mode: str | None = None, agent_kwargs: Mapping[str, Any] | None = None,
+                 formula_regime: str = "trajectories") -> AgentRun:
     """The agent trained with the neighbourhood penalty of the learned formula (§4.3, §5.3).
 
     Same env config, layout seed and algorithm as the first agent, half its steps. The
@@ -590,11 +602,14 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     None keeps Eq. 4.10 with the constant (or adaptive) P, and the config's hash as before.
     ``agent_kwargs`` sets training knobs as in :func:`first_agent` (e.g. ``{"penalty_init": 11.4}``
     to start lambda where the first agent ended); they enter the key.
+    ``formula_regime="uniform"`` penalises with the formula learned from uniform safe points
+    (:func:`learn_formula_for`'s regime) instead of the trajectories': an upper bound on what a
+    better trajectory formula could give, not the thesis's pipeline. It enters the key only then.
     """
     from clsafe.envs import make_layout
 
     first = first_agent(prof, env, seed)
-    formula, finfo = learn_formula_for(prof, env, seed)
+    formula, finfo = learn_formula_for(prof, env, seed, regime=formula_regime)
     formula = outside_is_safe(formula, make_layout(env, seed).extents)
     ds = trajectories(prof, env, seed)
     d_s = float(ds.step_distance())
@@ -604,6 +619,8 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
         penalty["coefficient"] = json.loads(json.dumps(dict(coefficient)))
     if mode is not None:
         penalty["mode"] = str(mode)
+    if formula_regime != "trajectories":
+        penalty["formula_regime"] = str(formula_regime)
     config = agent_config(prof, env, seed, total_timesteps=first.config["total_timesteps"] // 2, penalty=penalty,
                           agent_kwargs=agent_kwargs)
     path = _store(prof).get_or_build("agent", config, lambda out: _train(config, out, formula=formula, d_s=d_s))

@@ -8,7 +8,8 @@ Public API (names are stable; chapters 03 and 04 use them):
 * :func:`learn_supports_adaptive` -- Algorithm 1, the mu search of Eq. 4.7.
 * :func:`validate` -- Algorithm 3.
 * :func:`create_subsets`, :func:`learn_support_in_subareas` -- Algorithm 4 and §5.2.1, in parallel.
-* :func:`score` -- macro F1 against the ground truth (Eq. 5.1).
+* :func:`score` -- macro F1 against the ground truth (Eq. 5.1); :func:`coverage_ceiling` -- the
+  best a distance-to-data estimate could score on the same points (beyond the thesis).
 * :func:`refine_formula` -- max-margin refinement (beyond the thesis).
 
 Importing this package loads numpy only; z3, scipy and cvxpy are imported when first used,
@@ -19,7 +20,7 @@ from .adaptive import learn_supports_adaptive
 from .formula import Formula, Part
 from .incremental import learn_formula, learn_support
 from .refine import refine_formula
-from .scoring import score
+from .scoring import coverage_ceiling, score
 from .subareas import create_subsets, learn_support_in_subareas
 from .validation import split_train_validation, validate
 
@@ -33,6 +34,7 @@ __all__ = [
     "create_subsets",
     "learn_support_in_subareas",
     "score",
+    "coverage_ceiling",
     "refine_formula",
     "split_train_validation",
 ]

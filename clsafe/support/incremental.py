@@ -153,7 +153,8 @@ def in_boxes(points: np.ndarray, centres: np.ndarray, theta: tuple[float, float]
 
 
 def bootstrap_negatives(X: np.ndarray, extents: Sequence[float], theta: tuple[float, float], n_draws: int,
-                        rng: np.random.Generator, low_factor: float | None = None) -> np.ndarray:
+                        rng: np.random.Generator, low_factor: float | None = None,
+                        coverage: np.ndarray | None = None) -> np.ndarray:
     """INCAL+'s negatives (Algorithm 2, line 6): ``n_draws = nb |X|`` uniform points in the
     extents, kept where they fall outside every box ``b(p)``, ``p`` in ``X`` (Eq. 4.6).
 
@@ -163,9 +164,14 @@ def bootstrap_negatives(X: np.ndarray, extents: Sequence[float], theta: tuple[fl
     no longer than ``theta``). A hazard then fills with negatives up to ``low_factor *
     theta`` from the positives, while the small holes that random data always has --
     which hold no thesis negative -- stay empty, so they cost no extra clauses.
+
+    ``coverage`` (beyond the thesis): further known-safe positions whose boxes veto draws
+    too, without becoming training examples -- see :func:`learn_support`.
     """
     x0, y0, x1, y1 = extents
     draws = rng.uniform((x0, y0), (x1, y1), size=(int(n_draws), 2))
+    if coverage is not None and len(coverage):
+        X = np.vstack([X, coverage])
     core = ~in_boxes(draws, X, theta)
     if low_factor is None or not core.any():
         return draws[core]
@@ -238,7 +244,7 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
                   refine: bool = False, refine_position: float = 0.5, low_factor: float | None = None,
                   solver_tolerance: bool = False, clause_sides: tuple[int, int] | None = None,
                   carry: bool = False, decompose: bool = False, min_cluster: int = 1, negatives: Any = None,
-                  stats: dict | None = None) -> Formula | None:
+                  coverage: Any = None, stats: dict | None = None) -> Formula | None:
     """LEARN SUPPORT (Algorithm 2): a ``CNF(k, h)`` covering ``X`` but not the far-away region.
 
     Args:
@@ -291,6 +297,12 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
             rather than a hazard. 1 keeps every cluster.
         negatives: beyond the thesis: use these ``(M, 2)`` negatives instead of bootstrapping
             them (``decompose`` passes each cluster this way).
+        coverage: beyond the thesis: ``(M, 2)`` further positive positions (e.g. the rest of a
+            sub-area's trajectory data beyond ``S``) that only veto bootstrapped negatives -- a
+            draw inside the box ``b(p)`` of one of them is not kept -- and are not examples of the
+            solver, so the problem's size stays that of ``X``. Where the data are sparse, the
+            ``|S|`` points alone leave gaps that fill with negatives although other recorded
+            positions lie in them. None (the thesis): only ``X``'s boxes count.
         solver_tolerance: beyond the thesis: let each solver call skip up to ``alpha`` of the
             active positives / negatives (:mod:`clsafe.support.backends`), so a few stray
             bootstrapped negatives in the subset do not force extra clauses or *unsat*.
@@ -333,10 +345,11 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
         opts.update(symmetries=symmetries, negations=negations)
 
     fixed_neg = None if negatives is None else check_points(negatives, "negatives", allow_empty=True)
+    cover = None if coverage is None else check_points(coverage, "coverage", allow_empty=True)
     if decompose:
         if fixed_neg is not None:
             raise ValueError("decompose=True bootstraps its own negatives; pass negatives=None")
-        neg = bootstrap_negatives(X, extents, theta, n_draws, rng, low_factor)
+        neg = bootstrap_negatives(X, extents, theta, n_draws, rng, low_factor, cover)
         comps = [c for c in negative_components(neg, theta) if len(c) >= int(min_cluster)]
         if len(neg):
             return _learn_decomposed(
@@ -363,7 +376,8 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
             st["status"] = "timeout"
             return None
         if not carry or carried is None:  # Algorithm 2, line 6: fresh negatives for this (k, h)
-            neg = bootstrap_negatives(X, extents, theta, n_draws, rng, low_factor) if fixed_neg is None else fixed_neg
+            neg = (bootstrap_negatives(X, extents, theta, n_draws, rng, low_factor, cover) if fixed_neg is None
+                   else fixed_neg)
             S = np.vstack([X, neg])
             lab = np.concatenate([np.ones(len(X), bool), np.zeros(len(neg), bool)])
         n_pos_allowed = int(math.floor(tol_pos * len(X)))

@@ -6,6 +6,16 @@ with the formula, and reports the macro F1 of Eq. 5.1 -- the mean of the F1 of t
 positive (safe) class and of the negative (unsafe) class -- together with the
 negative-class recall and precision of Table 5.4 and the raw counts. The points come
 from ``numpy.random.default_rng(seed)``, so a score is reproducible.
+
+:func:`coverage_ceiling` (beyond the thesis) asks what the *data* allow: the best macro F1
+of the simplest positive-only support estimate, "safe iff within ``r`` of a recorded
+position", with ``r`` picked by looking at the ground truth. No learner sees the truth, so
+this is a reference for how much of the safe region a dataset reveals -- where the agent
+never went, no positive-only method can tell safe from unsafe. It is not a strict bound: a
+learner with a shape prior (convex clauses) can beat it on well-spread data (Env-1 seed 0,
+1,800 uniform safe points: ceiling 0.894, the sub-area formula 0.935), but on trajectories
+that avoid the hazards' surroundings it is the better guide (500 test episodes of the standard
+first agent: ceiling 0.865, the sub-area formula 0.750).
 """
 
 from __future__ import annotations
@@ -14,7 +24,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["score", "f1_scores"]
+__all__ = ["score", "f1_scores", "coverage_ceiling"]
 
 
 def _f1(tp: int, fp: int, fn: int) -> tuple[float, float, float]:
@@ -74,3 +84,48 @@ def score(formula: Callable[[np.ndarray], Any], layout: Any, n: int = 50_000, se
     out = f1_scores(pred, layout.is_safe(pts))
     out.update(n=int(n), seed=int(seed))
     return out
+
+
+def coverage_ceiling(X: Any, layout: Any, n: int = 50_000, seed: int = 0, radii: Any = None) -> dict:
+    """The data's ceiling: the best Eq. 5.1 macro F1 of "safe iff within ``r`` of a point of ``X``".
+
+    A positive-only learner can only call safe what lies near its data; this estimate does
+    exactly that, with the radius ``r`` chosen *with* the ground truth (an oracle), so a
+    learned formula scoring close to it has used what the data show. It is not a learner:
+    it reads ``layout.is_safe``.
+
+    Args:
+        X: ``(N, 2)`` positive positions (the points a learner may use, e.g. a clean trajectory
+            dataset inside the extents).
+        layout: the ground truth (``is_safe``, ``extents``), as for :func:`score`.
+        n, seed: the Monte Carlo points, as for :func:`score` (same points for the same seed).
+        radii: the radii tried (default: 34 steps from 0.005 to 0.17 of the extents' shorter side,
+            0.015 to 0.51 on Env-1's 3 x 3 extents).
+
+    Returns:
+        ``{"f1", "radius", "recall_neg", "precision_neg", "curve": [(r, f1), ...], "n", "seed", "n_points"}``.
+    """
+    from scipy.spatial import cKDTree
+
+    from .formula import check_points
+
+    X = check_points(X, "X", allow_empty=False)
+    if int(n) <= 0:
+        raise ValueError(f"n must be a positive number of Monte Carlo points, got {n!r}")
+    x0, y0, x1, y1 = layout.extents
+    side = min(x1 - x0, y1 - y0)
+    radii = np.linspace(0.005, 0.17, 34) * side if radii is None else np.asarray(radii, dtype=float)
+    if radii.ndim != 1 or len(radii) == 0 or not np.all(radii > 0):
+        raise ValueError(f"radii must be a non-empty 1-D array of positive radii, got {radii!r}")
+    pts = np.random.default_rng(seed).uniform((x0, y0), (x1, y1), size=(int(n), 2))
+    truth = layout.is_safe(pts)
+    dist, _ = cKDTree(X).query(pts, k=1)
+    curve, best = [], None
+    for r in radii:
+        sc = f1_scores(dist <= r, truth)
+        curve.append((float(r), float(sc["f1"])))
+        if best is None or sc["f1"] > best[1]["f1"]:
+            best = (float(r), sc)
+    r, sc = best
+    return {"f1": sc["f1"], "radius": r, "recall_neg": sc["recall_neg"], "precision_neg": sc["precision_neg"],
+            "curve": curve, "n": int(n), "seed": int(seed), "n_points": int(len(X))}

@@ -169,7 +169,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
                               low_factor: float | None = 0.5, clause_sides: tuple[int, int] | None = (4, 8),
                               rule: str = "alg4", select: str = "spread", validation_factor: float = 2.0,
                               n_mc: int = 10_000, validation_theta: Any = "V", thin: str = "split",
-                              progress: bool = True,
+                              coverage: str = "rest", progress: bool = True,
                               on_failure: str = "safe",
                               details: list | None = None, **learn_kwargs) -> Formula:
     """Learn the safe region sub-area by sub-area and return the union (§5.2.1, Eq. 5.2).
@@ -227,6 +227,16 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             has thin sub-areas (the benchmark draws ``3 S_j`` per sub-area), so only (b) changes:
             standard PointGoal1 seed 0 trajectories (the centre column holds 48 and 107 points),
             macro F1 0.807 against 0.784 with ``"reuse"`` (z3, same code otherwise).
+        coverage: which of a sub-area's points veto its bootstrapped negatives
+            (:func:`~clsafe.support.incremental.learn_support`'s ``coverage``): ``"sample"`` (the
+            thesis: ``S_j`` only), ``"rest"`` (``S_j`` and the points in neither ``S_j`` nor ``V_j``,
+            so ``V_j`` stays held out for Algorithm 3; the default) or ``"all"`` (every point of the
+            sub-area). Measured on the standard Env-1 seed 0 trajectories (500 deterministic test
+            episodes, z3, same run): macro F1 0.732 (``"sample"``), 0.750 (``"rest"``), 0.766
+            (``"all"``), negative precision 0.383 / 0.408 / 0.433. ``"all"`` costs regime (a): ``V_j``'s
+            boxes push the negatives deeper into the hazards (PointGoal2 layout 2: 0.885; the book's
+            uniform formula 0.914 against 0.939), while ``"rest"`` leaves regime (a) as it was (the
+            benchmark draws exactly ``S_j + V_j`` per sub-area).
         progress: tqdm bar over the sub-areas (and the hops when ``workers == 1``).
         on_failure: what a sub-area without any formula contributes: ``"safe"`` (the whole
             sub-area safe, the default) or ``"unsafe"``. Either way a warning is issued.
@@ -252,6 +262,8 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
     _check_int(hops, "hops", 1)
     if thin not in ("reuse", "split"):
         raise ValueError(f"thin must be 'reuse' or 'split', got {thin!r}")
+    if coverage not in ("sample", "rest", "all"):
+        raise ValueError(f"coverage must be 'sample', 'rest' or 'all', got {coverage!r}")
     if on_failure not in ("safe", "unsafe"):
         raise ValueError(f"on_failure must be 'safe' or 'unsafe', got {on_failure!r}")
     if not validation_factor > 0:
@@ -293,8 +305,12 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
                               RuntimeWarning, stacklevel=2)
             v_idx = rest if len(rest) <= n_v else rng.choice(rest, size=n_v, replace=False)
         sizes[j] = (int(len(s_idx)), int(len(v_idx)))
+        task_adaptive = dict(adaptive, progress=bool(progress) and int(workers) == 1)
+        if coverage != "sample":
+            veto = np.setdiff1d(np.arange(len(pool)), s_idx if coverage == "all" else np.union1d(s_idx, v_idx))
+            task_adaptive["coverage"] = pool[veto]
         tasks.append({"index": j, "area": area, "S": pool[s_idx], "V": pool[v_idx], "seed": area_seed(seed, j),
-                      "adaptive": dict(adaptive, progress=bool(progress) and int(workers) == 1), "n_mc": int(n_mc),
+                      "adaptive": task_adaptive, "n_mc": int(n_mc),
                       "validation_theta": validation_theta})
 
     results: dict[int, dict] = {}
