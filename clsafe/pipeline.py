@@ -49,6 +49,7 @@ __all__ = [
     "learn_formula_for",
     "learn_whole_area",
     "learner_defaults",
+    "data_ceiling",
     "outside_is_safe",
     "seed_everything",
     "TEST_SEED_OFFSET",
@@ -461,6 +462,20 @@ def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: s
     return Formula.load(path / "formula.json"), dict(info, hash=path.name)
 
 
+def data_ceiling(prof: Mapping[str, Any], env: str, seed: int) -> dict:
+    """:func:`clsafe.support.coverage_ceiling` of the clean trajectories' positions inside the extents.
+
+    What the first agent's data allow a positive-only learner (issue 4 regime (b)): the best macro F1
+    of "safe iff within r of a recorded position" with the radius picked by the ground truth, on the
+    same ``score_n`` points (seed 0) that score the learned formula. Not cached (about a second).
+    """
+    from clsafe.envs import make_layout
+    from clsafe.support import coverage_ceiling
+
+    ds = trajectories(prof, env, seed)
+    return coverage_ceiling(ds.positions[ds.inside()], make_layout(env, seed), n=int(prof["score_n"]), seed=0)
+
+
 def _jsonable_details(details: list) -> list:
     import json as _json
 
@@ -598,7 +613,7 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     Same env config, layout seed and algorithm as the first agent, half its steps. The
     penalty scores the neighbourhood against :func:`outside_is_safe` of the formula.
     ``coefficient`` / ``mode``: see :func:`clsafe.penalty.vec_wrapper.from_config`
-    (e.g. ``coefficient={"ramp": {"P_start": d_s, "episodes": n}}`` or ``mode="shaping"``);
+    (e.g. ``coefficient={"ramp": {"P_start": d_s, "episodes": n}}``, ``mode="shaping"`` or ``mode="cost"``);
     None keeps Eq. 4.10 with the constant (or adaptive) P, and the config's hash as before.
     ``agent_kwargs`` sets training knobs as in :func:`first_agent` (e.g. ``{"penalty_init": 11.4}``
     to start lambda where the first agent ended); they enter the key.

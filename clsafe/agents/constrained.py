@@ -35,7 +35,7 @@ from torch.nn import functional as F
 
 from clsafe.agents.buffers import CostRolloutBuffer
 from clsafe.agents.lagrange import LagrangeMultiplier, make_lagrangian
-from clsafe.agents.metrics import EpisodeTracker, step_costs
+from clsafe.agents.metrics import EpisodeTracker, shaping_costs, step_costs
 from clsafe.agents.policies import CostActorCriticPolicy
 
 __all__ = ["ConstrainedOnPolicyMixin", "with_log_std_init"]
@@ -210,6 +210,9 @@ class ConstrainedOnPolicyMixin:
             self.num_timesteps += env.num_envs
             # before _update_info_buffer, so Monitor's episode dicts carry the summed cost "c"
             tracker.step(rewards, costs, dones, infos)
+            # the cost critic learns the true cost plus what a wrapper adds as info["cost_shaping"]
+            # (clsafe.penalty's mode="cost"); lambda and the metrics keep the true cost tracked above
+            costs = costs + shaping_costs(infos)
 
             callback.update_locals(locals())
             if not callback.on_step():

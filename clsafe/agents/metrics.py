@@ -28,7 +28,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["EpisodeTracker", "METRIC_NAMES", "metrics_table", "step_costs"]
+__all__ = ["EpisodeTracker", "METRIC_NAMES", "metrics_table", "shaping_costs", "step_costs"]
 
 #: Column names of ``model.epoch_metrics`` in order.
 METRIC_NAMES = (
@@ -42,6 +42,12 @@ METRIC_NAMES = (
     "Lambda",
     "AverageEpPenalty",
 )
+
+
+def shaping_costs(infos: Sequence[dict]) -> np.ndarray:
+    """Each env's ``info["cost_shaping"]`` (0 where absent), as float64: an extra cost for the cost
+    critic only (:mod:`clsafe.penalty`'s ``mode="cost"``), never counted as the true cost."""
+    return np.fromiter((float(info.get("cost_shaping", 0.0)) for info in infos), dtype=np.float64, count=len(infos))
 
 
 def step_costs(infos: Sequence[dict]) -> np.ndarray:

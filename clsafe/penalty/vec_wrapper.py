@@ -94,11 +94,13 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
         coef = self.coefficient.value
         scale = coef / NEIGHBOURHOOD_SIZE  # Eq. 4.9: n * (P / 32) is the same float as P * n / 32 (32 = 2**5)
         out = np.array(rewards, copy=True)
-        shaping, gamma, previous = self.mode == "shaping", self.gamma, self._previous
+        shaping, as_cost, gamma, previous = self.mode == "shaping", self.mode == "cost", self.gamma, self._previous
         for i, (info, n) in enumerate(zip(infos, unsafe)):
             p = n * scale
             if shaping:  # gamma p(s') - p(s): the potential-based form (wrapper module docstring)
                 p, previous[i] = gamma * p - previous[i], (0.0 if dones[i] else p)
+            elif as_cost:  # a cost for the cost critic; the reward is left alone (wrapper module docstring)
+                info["cost_shaping"], p = p, 0.0
             info["penalty"] = p
             info["penalty_coef"] = coef
             info["unsafe_neighbours"] = n
@@ -121,7 +123,7 @@ def from_config(venv: VecEnv, formula: Any, d_s: float, penalty: dict) -> VecNei
       (``P_min``, ``P_max``, ``target_cost``, ``kp``, ``ki``, ``window``), implies adaptive;
       or ``{"ramp": {"P_start": ..., "episodes": ...}}``: a :class:`~clsafe.penalty.RampPenalty`
       from ``P_start`` to ``P``;
-    * ``mode`` / ``gamma`` (optional): ``"absolute"`` (Eq. 4.10, default) or ``"shaping"``.
+    * ``mode`` / ``gamma`` (optional): ``"absolute"`` (Eq. 4.10, default), ``"shaping"`` or ``"cost"``.
 
     Other keys (``formula``, ``d_s``, ``outside_extents``) only key the artifact.
     """

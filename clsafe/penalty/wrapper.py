@@ -27,6 +27,17 @@ Two modes (``mode=``):
   ``gamma`` should be the agent's discount (0.99, SB3's and safety-starter-agents'
   default).
 
+* ``"cost"`` (beyond the thesis): the reward is left alone and ``p(i)`` is reported as
+  ``info["cost_shaping"]``; a constrained agent of :mod:`clsafe.agents` adds it to the cost
+  its *cost critic* learns (so the cost advantage, scaled to unit std by default, steers away
+  from the area the formula calls unsafe), while the Lagrange multiplier and every safety
+  metric still use the true ``info["cost"]``. In Eq. 4.10 the penalty enters the reward
+  advantage, which PPO scales to unit std as a whole: a P above what a step can earn then
+  drowns the goal's signal (measured: the second agent stops reaching goals). In the cost
+  channel it competes with the true cost instead, which the first agent's trajectories --
+  and so the formula's unsafe area -- were shaped by. ``info["penalty"]`` is 0 (nothing is
+  subtracted from the reward).
+
 ``reset`` restarts the episode-cost sum that an
 :class:`~clsafe.penalty.coefficient.AdaptivePenalty` is fed with (and the previous
 penalty of the shaping mode).
@@ -53,8 +64,9 @@ from clsafe.penalty.neighbourhood import NEIGHBOURHOOD_SIZE, NeighbourhoodScorer
 
 __all__ = ["NeighbourhoodPenalty", "read_position", "read_cost", "MODES", "check_mode"]
 
-MODES = ("absolute", "shaping")
-"""``"absolute"``: Eq. 4.10 as printed (thesis); ``"shaping"``: its potential-based form (module docstring)."""
+MODES = ("absolute", "shaping", "cost")
+"""``"absolute"``: Eq. 4.10 as printed (thesis); ``"shaping"``: its potential-based form; ``"cost"``: the
+penalty as a cost for the cost critic, the reward untouched (module docstring)."""
 
 
 def check_mode(mode: Any, gamma: Any) -> tuple[str, float]:
@@ -115,7 +127,7 @@ class NeighbourhoodPenalty(gym.Wrapper):
         position_key: the info key of the robot's (x, y) position.
         compile: evaluate a :class:`clsafe.support.Formula` through its checked, stacked
             compilation (:mod:`clsafe.penalty.compiled`; same answers, ~10x faster per step).
-        mode: ``"absolute"`` (Eq. 4.10, default) or ``"shaping"`` (module docstring).
+        mode: ``"absolute"`` (Eq. 4.10, default), ``"shaping"`` or ``"cost"`` (module docstring).
         gamma: the discount of the shaping term (only with ``mode="shaping"``).
     """
 
@@ -164,6 +176,8 @@ class NeighbourhoodPenalty(gym.Wrapper):
             penalty, self._previous = self.gamma * penalty - self._previous, penalty
             if terminated or truncated:
                 self._previous = 0.0
+        if self.mode == "cost":
+            info["cost_shaping"], penalty = penalty, 0.0
         info["penalty"] = penalty
         info["penalty_coef"] = coef
         info["unsafe_neighbours"] = unsafe
