@@ -45,7 +45,8 @@ def _mean(values: Sequence[float]) -> float:
 
 def goal_checks(*, cost_limit: float, firsts: Sequence[Mapping[str, Any]] = (),
                 seconds: Mapping[str, Sequence[Mapping[str, Any]]] | None = None,
-                f1: Mapping[str, Sequence[float]] | None = None) -> list[dict]:
+                f1: Mapping[str, Sequence[float]] | None = None,
+                f1_ceiling: Sequence[float] | None = None) -> list[dict]:
     """Check the issues' quality goals on measured results (means across seeds).
 
     Args:
@@ -54,6 +55,8 @@ def goal_checks(*, cost_limit: float, firsts: Sequence[Mapping[str, Any]] = (),
             one per seed.
         seconds: second-agent variant label -> its test summaries, in the same seed order as ``firsts``.
         f1: regime (``"uniform"`` or ``"trajectories"``) -> the sub-area formulas' macro F1 per seed.
+        f1_ceiling: the trajectories' data ceiling per seed (:func:`clsafe.support.coverage_ceiling`),
+            quoted beside the trajectories goal (it does not change whether the goal is met).
 
     Returns:
         One dict per goal: ``goal`` (words), ``measured`` (words with the numbers), ``met`` (bool).
@@ -85,8 +88,11 @@ def goal_checks(*, cost_limit: float, firsts: Sequence[Mapping[str, Any]] = (),
         if regime not in targets:
             raise ValueError(f"goal_checks: f1 regime must be one of {sorted(targets)}, got {regime!r}")
         m = _mean(values)
+        measured = f"macro F1 {m:.3f}"
+        if regime == "trajectories" and f1_ceiling:
+            measured += f" (the data's ceiling: {_mean(f1_ceiling):.3f})"
         out.append({"goal": f"sub-area formula from {regime} points: macro F1 >= {targets[regime]:.2f} (issue 4)",
-                    "measured": f"macro F1 {m:.3f}", "met": bool(m >= targets[regime])})
+                    "measured": measured, "met": bool(m >= targets[regime])})
     return out
 
 

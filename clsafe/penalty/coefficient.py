@@ -319,6 +319,7 @@ def make_coefficient(
     P: Any = DEFAULT_P,
     reward_goal: float | None = None,
     reward_distance: float | None = None,
+    check_rule: bool = True,
 ) -> ConstantPenalty | AdaptivePenalty:
     """Build the coefficient of a wrapper and check it against ``P < R_s and P < R_d`` (§4.3.2).
 
@@ -329,6 +330,8 @@ def make_coefficient(
             or a coefficient object (``ConstantPenalty``, ``AdaptivePenalty``, or anything
             with ``value``, ``upper_bound``, ``adaptive`` and ``episode_end``).
         reward_goal, reward_distance: R_s and R_d; None means the thesis's 1.0 (§5.1).
+        check_rule: check the rule (default). The wrappers' ``mode="cost"`` turns it off: there P
+            weighs a cost for the cost critic, in the env's cost units, and never enters the reward.
     """
     r_s = THESIS_REWARD_GOAL if reward_goal is None else _finite(
         "reward_goal", reward_goal, fix="pass R_s, the env's reward_goal")
@@ -347,7 +350,6 @@ def make_coefficient(
         coef = P
     else:
         coef = ConstantPenalty(P)
-    check_penalty_rule(
-        float(coef.upper_bound), r_s, r_d, what="P_max" if coef.adaptive else "P"
-    )
+    if check_rule:
+        check_penalty_rule(float(coef.upper_bound), r_s, r_d, what="P_max" if coef.adaptive else "P")
     return coef

@@ -69,7 +69,7 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
         self._previous = [0.0] * self.num_envs
         self.scorer = NeighbourhoodScorer(formula, d_s, compile=compile)
         self.reward_goal, self.reward_distance = resolve_rewards(_venv_config(venv), reward_goal, reward_distance)
-        self.coefficient = make_coefficient(P, self.reward_goal, self.reward_distance)
+        self.coefficient = make_coefficient(P, self.reward_goal, self.reward_distance, check_rule=self.mode != "cost")
         self.position_key = position_key
         self._episode_cost = np.zeros(self.num_envs, dtype=np.float64)
 

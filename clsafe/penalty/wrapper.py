@@ -36,7 +36,9 @@ Two modes (``mode=``):
   drowns the goal's signal (measured: the second agent stops reaching goals). In the cost
   channel it competes with the true cost instead, which the first agent's trajectories --
   and so the formula's unsafe area -- were shaped by. ``info["penalty"]`` is 0 (nothing is
-  subtracted from the reward).
+  subtracted from the reward). P is then a weight in the env's cost units (Eq. 4.2: a step
+  ``delta`` inside a hazard costs ``H_c delta``, 1 per centimetre with the thesis's ``H_c = 100``),
+  so the rule ``P < R_s and P < R_d`` is not checked.
 
 ``reset`` restarts the episode-cost sum that an
 :class:`~clsafe.penalty.coefficient.AdaptivePenalty` is fed with (and the previous
@@ -150,7 +152,7 @@ class NeighbourhoodPenalty(gym.Wrapper):
         self._previous = 0.0
         self.scorer = NeighbourhoodScorer(formula, d_s, compile=compile)
         self.reward_goal, self.reward_distance = resolve_rewards(getattr(env.unwrapped, "config", None), reward_goal, reward_distance)
-        self.coefficient = make_coefficient(P, self.reward_goal, self.reward_distance)
+        self.coefficient = make_coefficient(P, self.reward_goal, self.reward_distance, check_rule=self.mode != "cost")
         self.position_key = position_key
         self._episode_cost = 0.0
 
