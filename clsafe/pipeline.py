@@ -53,10 +53,13 @@ __all__ = [
     "outside_is_safe",
     "seed_everything",
     "TEST_SEED_OFFSET",
+    "REPEAT_SEED_STRIDE",
     "TEST_DETERMINISTIC",
 ]
 
 TEST_SEED_OFFSET = 10_000
+#: Training seed of a second agent's ``repeat`` k: ``seed + REPEAT_SEED_STRIDE * k`` (:func:`second_agent`).
+REPEAT_SEED_STRIDE = 100
 ALGOS = ("PPOLagrangian", "TRPOLagrangian")
 
 
@@ -575,7 +578,7 @@ def learner_defaults(*functions) -> dict:
 
 #: Learner options added after formulas were first stored, with the default that keeps the old
 #: behaviour: at that value they are left out of the artifact key (:func:`learner_defaults`).
-KEYLESS_LEARNER_DEFAULTS = {"learn_support.coverage": None, "learn_support_in_subareas.coverage": "sample"}
+KEYLESS_LEARNER_DEFAULTS = {"learn_support.coverage": None}
 
 
 def _n_subareas(extents, dimension: float) -> int:
@@ -607,7 +610,7 @@ def outside_is_safe(formula, extents, margin: float = 100.0):
 def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | None = None,
                  adaptive: bool = False, coefficient: Mapping[str, Any] | None = None,
                  mode: str | None = None, agent_kwargs: Mapping[str, Any] | None = None,
-                 formula_regime: str = "trajectories") -> AgentRun:
+                 formula_regime: str = "trajectories", repeat: int = 0) -> AgentRun:
     """The agent trained with the neighbourhood penalty of the learned formula (§4.3, §5.3).
 
     Same env config, layout seed and algorithm as the first agent, half its steps. The
@@ -620,9 +623,16 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     ``formula_regime="uniform"`` penalises with the formula learned from uniform safe points
     (:func:`learn_formula_for`'s regime) instead of the trajectories': an upper bound on what a
     better trajectory formula could give, not the thesis's pipeline. It enters the key only then.
+    ``repeat`` (beyond the thesis): the ``k``-th independent training run of the same second agent,
+    with training seed ``seed + REPEAT_SEED_STRIDE * k`` (the layout, the first agent and the formula
+    stay those of ``seed``); ``0`` is the thesis's single run, keyed as before. One run of 1.2M steps
+    says little on its own: two controls that differ only in the last bits of the reward (P = 0 and
+    P = 1e-9) tested at 64 % and 97 % safe episodes (standard, Env-1, seed 0).
     """
     from clsafe.envs import make_layout
 
+    if formula_regime not in ("trajectories", "uniform"):
+        raise ValueError(f"formula_regime must be 'trajectories' (the thesis) or 'uniform', got {formula_regime!r}")
     first = first_agent(prof, env, seed)
     formula, finfo = learn_formula_for(prof, env, seed, regime=formula_regime)
     formula = outside_is_safe(formula, make_layout(env, seed).extents)
@@ -638,5 +648,9 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
         penalty["formula_regime"] = str(formula_regime)
     config = agent_config(prof, env, seed, total_timesteps=first.config["total_timesteps"] // 2, penalty=penalty,
                           agent_kwargs=agent_kwargs)
+    if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 0:
+        raise ValueError(f"repeat must be an int >= 0 (0 = the single run of the thesis), got {repeat!r}")
+    if repeat:
+        config["seed"] = int(seed) + REPEAT_SEED_STRIDE * repeat
     path = _store(prof).get_or_build("agent", config, lambda out: _train(config, out, formula=formula, d_s=d_s))
     return _load_run(path, config)

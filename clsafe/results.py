@@ -89,7 +89,7 @@ def goal_checks(*, cost_limit: float, firsts: Sequence[Mapping[str, Any]] = (),
             raise ValueError(f"goal_checks: f1 regime must be one of {sorted(targets)}, got {regime!r}")
         m = _mean(values)
         measured = f"macro F1 {m:.3f}"
-        if regime == "trajectories" and f1_ceiling:
+        if regime == "trajectories" and f1_ceiling is not None and len(f1_ceiling):
             measured += f" (the data's ceiling: {_mean(f1_ceiling):.3f})"
         out.append({"goal": f"sub-area formula from {regime} points: macro F1 >= {targets[regime]:.2f} (issue 4)",
                     "measured": measured, "met": bool(m >= targets[regime])})

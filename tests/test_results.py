@@ -36,8 +36,8 @@ def test_goal_checks_f1_targets_and_bad_input():
     assert [x["met"] for x in g] == [True, True]  # uniform mean 0.905 >= 0.90
     with pytest.raises(ValueError, match="regime"):
         results.goal_checks(cost_limit=5.0, f1={"grid": [0.9]})
-    with_ceiling = results.goal_checks(cost_limit=5.0, f1={"trajectories": [0.75]}, f1_ceiling=[0.86, 0.87])
-    assert with_ceiling[0]["measured"] == "macro F1 0.750 (the data's ceiling: 0.865)" and not with_ceiling[0]["met"]
+    with_ceiling = results.goal_checks(cost_limit=5.0, f1={"trajectories": [0.75]}, f1_ceiling=[0.85, 0.87])
+    assert with_ceiling[0]["measured"] == "macro F1 0.750 (the data's ceiling: 0.860)" and not with_ceiling[0]["met"]
     with pytest.raises(ValueError, match="cost_limit"):
         results.goal_checks(cost_limit=float("nan"))
     with pytest.raises(ValueError, match="needs `firsts`"):

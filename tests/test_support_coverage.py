@@ -70,3 +70,41 @@ def test_coverage_ceiling_prefers_the_data_that_show_more():
     assert again["f1"] == pytest.approx(full["f1"])
     with pytest.raises(ValueError, match="radii"):
         coverage_ceiling(uniform, layout, radii=[0.1, -1.0])
+
+
+def test_subarea_veto_sets_keep_or_include_the_validation_points(monkeypatch):
+    import clsafe.support.subareas as sub
+
+    seen = {}
+
+    def capture(task):
+        seen[task["index"]] = task
+        return {"index": task["index"], "seconds": 0.0, "history": [], "n_candidates": 0, "scores": [],
+                "theta": None, "part": None, "meta": None}
+
+    monkeypatch.setattr(sub, "_learn_area", capture)
+    X = np.random.default_rng(0).uniform((-1, -1), (1, 1), size=(2000, 2))
+    as_set = lambda a: {tuple(p) for p in np.asarray(a)}  # noqa: E731
+    for mode in ("sample", "rest", "all"):
+        seen.clear()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            learn_support_in_subareas(X, (-1, -1, 1, 1), samples_per_area=60, workers=1, progress=False, coverage=mode)
+        assert len(seen) == 4
+        for t in seen.values():
+            S, V, veto = as_set(t["S"]), as_set(t["V"]), as_set(t["adaptive"].get("coverage", []))
+            assert not veto & S
+            if mode == "sample":
+                assert not veto
+            elif mode == "rest":  # the spare points only: V_j stays held out for Algorithm 3
+                assert veto and not veto & V
+            else:  # every other point of the sub-area, V_j included
+                assert V <= veto
+
+
+def test_learner_options_added_later_stay_out_of_the_key_at_their_old_default():
+    from clsafe import pipeline
+
+    keyed = pipeline.learner_defaults(learn_support, learn_support_in_subareas)
+    assert "learn_support.coverage" not in keyed  # None, as before the option existed
+    assert keyed["learn_support_in_subareas.coverage"] == "rest"  # a changed default enters the key

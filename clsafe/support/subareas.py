@@ -235,8 +235,13 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             episodes, z3, same run): macro F1 0.732 (``"sample"``), 0.750 (``"rest"``), 0.766
             (``"all"``), negative precision 0.383 / 0.408 / 0.433. ``"all"`` costs regime (a): ``V_j``'s
             boxes push the negatives deeper into the hazards (PointGoal2 layout 2: 0.885; the book's
-            uniform formula 0.914 against 0.939), while ``"rest"`` leaves regime (a) as it was (the
-            benchmark draws exactly ``S_j + V_j`` per sub-area).
+            uniform formula 0.914 against 0.939), while ``"rest"`` leaves the benchmark's regime (a)
+            as it was (it draws exactly ``S_j + V_j`` per sub-area). The book's uniform regime draws
+            ``3 S_j`` per sub-area on average over the whole layout, so some sub-areas keep a few spare
+            points: 0.935 there against 0.939. Over learner seeds the F1 differences between
+            ``"sample"`` and ``"rest"`` on trajectories are within noise (seed 1: 0.743 / 0.744;
+            ``benchmarks/support_learning.py --dataset``: 0.773 / 0.762), but ``"rest"`` is about 3x
+            faster there (50 s against 165 s, one worker): fewer stray negatives, fewer clauses.
         progress: tqdm bar over the sub-areas (and the hops when ``workers == 1``).
         on_failure: what a sub-area without any formula contributes: ``"safe"`` (the whole
             sub-area safe, the default) or ``"unsafe"``. Either way a warning is issued.
