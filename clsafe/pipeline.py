@@ -413,13 +413,16 @@ def trajectories(prof: Mapping[str, Any], env: str, seed: int):
 
 # ---------------------------------------------------------------------------- formula
 def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: str = "trajectories",
-                      progress: bool = True) -> tuple[Any, dict]:
+                      settings: Mapping[str, Any] | None = None, progress: bool = True) -> tuple[Any, dict]:
     """The learned formula chi-hat for ``env``/``seed`` by the sub-area method (§5.2.1, Alg. 4), with its scores.
 
     ``regime="trajectories"`` learns from the clean trajectory dataset (the thesis's
     pipeline); ``regime="uniform"`` from uniform safe points of the true layout (the
     simplified case of Fig. 5.5). Returns ``(formula, info)`` where ``info`` holds the
     ground-truth scores (Eq. 5.1), the wall time and the sample sizes.
+    ``settings`` overrides options of :func:`~clsafe.support.learn_support_in_subareas` (``hops``
+    overrides the profile's ``support_hops``), e.g. :data:`clsafe.support.TRAJECTORY_SETTINGS`;
+    they enter the key only when given.
     """
     from clsafe.envs import make_layout
     from clsafe.support import Formula, learn_support, learn_support_in_subareas, score
@@ -438,6 +441,15 @@ def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: s
     knobs = {k: prof[k] for k in ("support_hops", "support_timeout", "subarea_dimension", "samples_per_area", "backend", "score_n")}
     config = {"stage": "formula", "env": env, "layout_seed": int(seed), "seed": int(seed), **source, **knobs,
               "learner": learner_defaults(learn_support_in_subareas, learn_support)}
+    extra = dict(settings or {})
+    import inspect
+
+    known = set(inspect.signature(learn_support_in_subareas).parameters) | set(inspect.signature(learn_support).parameters)
+    unknown = sorted(set(extra) - known - {"hops"})
+    if unknown:
+        raise ValueError(f"settings {unknown} are not options of learn_support_in_subareas / learn_support")
+    if extra:
+        config["settings"] = json.loads(json.dumps(extra))
 
     def build(out: Path) -> None:
         import time
@@ -448,11 +460,11 @@ def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: s
             pts = layout.sample_safe(knobs["samples_per_area"] * ncell * 3, rng=seed)  # S_j + V_j = 3 S_j per area
         t0 = time.perf_counter()
         details: list = []
-        f = learn_support_in_subareas(
-            pts, layout.extents, dimension=knobs["subarea_dimension"], samples_per_area=knobs["samples_per_area"],
-            seed=int(seed), workers=int(prof["support_workers"]), hops=int(knobs["support_hops"]),
-            timeout=float(knobs["support_timeout"]), backend=knobs["backend"], progress=progress, details=details,
-        )
+        kwargs = dict(dimension=knobs["subarea_dimension"], samples_per_area=knobs["samples_per_area"],
+                      seed=int(seed), workers=int(prof["support_workers"]), hops=int(knobs["support_hops"]),
+                      timeout=float(knobs["support_timeout"]), backend=knobs["backend"])
+        kwargs.update(extra)
+        f = learn_support_in_subareas(pts, layout.extents, progress=progress, details=details, **kwargs)
         wall = time.perf_counter() - t0
         f.save(out / "formula.json")
         atomic_write_text(out / "formula.smt2", f.to_smtlib())

@@ -85,14 +85,16 @@ def goal_checks(*, cost_limit: float, firsts: Sequence[Mapping[str, Any]] = (),
                     "met": bool(math.isfinite(rel) and rel >= -RETURN_TOLERANCE)})
     targets = {"uniform": F1_TARGET_UNIFORM, "trajectories": F1_TARGET_TRAJECTORIES}
     for regime, values in (f1 or {}).items():
-        if regime not in targets:
-            raise ValueError(f"goal_checks: f1 regime must be one of {sorted(targets)}, got {regime!r}")
+        base = regime.split(" (")[0]  # "trajectories (trajectory settings)" is checked as trajectories
+        if base not in targets:
+            raise ValueError(f"goal_checks: f1 regime must be one of {sorted(targets)} (optionally followed by "
+                             f"' (label)'), got {regime!r}")
         m = _mean(values)
         measured = f"macro F1 {m:.3f}"
-        if regime == "trajectories" and f1_ceiling is not None and len(f1_ceiling):
+        if base == "trajectories" and f1_ceiling is not None and len(f1_ceiling):
             measured += f" (the data's ceiling: {_mean(f1_ceiling):.3f})"
-        out.append({"goal": f"sub-area formula from {regime} points: macro F1 >= {targets[regime]:.2f} (issue 4)",
-                    "measured": measured, "met": bool(m >= targets[regime])})
+        out.append({"goal": f"sub-area formula from {regime} points: macro F1 >= {targets[base]:.2f} (issue 4)",
+                    "measured": measured, "met": bool(m >= targets[base])})
     return out
 
 

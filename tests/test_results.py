@@ -38,6 +38,8 @@ def test_goal_checks_f1_targets_and_bad_input():
         results.goal_checks(cost_limit=5.0, f1={"grid": [0.9]})
     with_ceiling = results.goal_checks(cost_limit=5.0, f1={"trajectories": [0.75]}, f1_ceiling=[0.85, 0.87])
     assert with_ceiling[0]["measured"] == "macro F1 0.750 (the data's ceiling: 0.860)" and not with_ceiling[0]["met"]
+    labelled = results.goal_checks(cost_limit=5.0, f1={"trajectories (trajectory settings)": [0.86]})
+    assert labelled[0]["met"] and "trajectories (trajectory settings) points" in labelled[0]["goal"]
     with pytest.raises(ValueError, match="cost_limit"):
         results.goal_checks(cost_limit=float("nan"))
     with pytest.raises(ValueError, match="needs `firsts`"):

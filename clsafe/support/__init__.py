@@ -21,7 +21,7 @@ from .formula import Formula, Part
 from .incremental import learn_formula, learn_support
 from .refine import refine_formula
 from .scoring import coverage_ceiling, score
-from .subareas import create_subsets, learn_support_in_subareas
+from .subareas import TRAJECTORY_SETTINGS, create_subsets, learn_support_in_subareas
 from .validation import split_train_validation, validate
 
 __all__ = [
@@ -32,6 +32,7 @@ __all__ = [
     "learn_supports_adaptive",
     "validate",
     "create_subsets",
+    "TRAJECTORY_SETTINGS",
     "learn_support_in_subareas",
     "score",
     "coverage_ceiling",

@@ -45,10 +45,25 @@ from .formula import Formula, Part, check_extents, check_points
 from .incremental import _check_timeout, check_inside
 from .validation import validate
 
-__all__ = ["create_subsets", "learn_support_in_subareas", "area_seed", "select_sample", "SUBAREA_RULES"]
+__all__ = ["create_subsets", "learn_support_in_subareas", "area_seed", "select_sample", "SUBAREA_RULES",
+           "TRAJECTORY_SETTINGS"]
 
 SUBAREA_RULES = ("thesis", "alg4")
 _CRASH_ENV = "CLSAFE_SUPPORT_CRASH_AREA"  # test hook: a worker learning this sub-area index kills itself
+
+
+#: Beyond the thesis: :func:`learn_support_in_subareas` options for trajectory data (regime (b)).
+#: The defaults were chosen on uniform points (regime (a)); on an agent's trajectories Algorithm 1's mu
+#: search with Algorithm 3's validation keeps choosing the smallest theta, because the validation score
+#: rewards calling the unvisited area unsafe, and the hysteresis negatives (``low_factor``) and the
+#: boundary placed near the positives (``refine_position=0.3``) push the same way. These settings keep the
+#: thesis's mu0 = 1.5 as the only hop, the thesis's bootstrap and the max-margin boundary. Macro F1 on
+#: PointGoal1 (z3, one worker), defaults -> these settings: the standard first agent's 500 deterministic
+#: test episodes (layout 0) 0.750 -> 0.831, its 500 sampled-action episodes 0.776 -> 0.830, the earlier
+#: first agent's 100 episodes 0.771 -> 0.855. The first of these datasets was used to find the settings,
+#: the other two were held out. They cost regime (a): see ``benchmarks/support_learning.py --hops 1 --set
+#: low_factor=null --set refine_position=0.5``.
+TRAJECTORY_SETTINGS = {"hops": 1, "low_factor": None, "refine_position": 0.5}
 
 
 def _intervals(length: float, dimension: float, rule: str) -> int:
