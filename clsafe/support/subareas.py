@@ -61,8 +61,10 @@ _CRASH_ENV = "CLSAFE_SUPPORT_CRASH_AREA"  # test hook: a worker learning this su
 #: PointGoal1 (z3, one worker), defaults -> these settings: the standard first agent's 500 deterministic
 #: test episodes (layout 0) 0.750 -> 0.831, its 500 sampled-action episodes 0.776 -> 0.830, the earlier
 #: first agent's 100 episodes 0.771 -> 0.855. The first of these datasets was used to find the settings,
-#: the other two were held out. They cost regime (a): see ``benchmarks/support_learning.py --hops 1 --set
-#: low_factor=null --set refine_position=0.5``.
+#: the other two were held out. On uniform points they are much worse, so they are not the defaults:
+#: regime (a), 3 layouts each, mean macro F1 0.820 / 0.728 / 0.709 on PointGoal1/2/3 against the defaults'
+#: 0.954 / 0.930 / 0.925 (``benchmarks/support_learning.py --hops 1 --set low_factor=null --set
+#: refine_position=0.5``; dense uniform data need the small theta that trajectories do not support).
 TRAJECTORY_SETTINGS = {"hops": 1, "low_factor": None, "refine_position": 0.5}
 
 
