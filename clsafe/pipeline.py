@@ -43,6 +43,7 @@ __all__ = [
     "KEYLESS_AGENT_KWARGS",
     "first_agent",
     "second_agent",
+    "second_agents",
     "test_agent",
     "test_random",
     "trajectories",
@@ -666,3 +667,48 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
         config["seed"] = int(seed) + REPEAT_SEED_STRIDE * repeat
     path = _store(prof).get_or_build("agent", config, lambda out: _train(config, out, formula=formula, d_s=d_s))
     return _load_run(path, config)
+
+
+def _second_agent_job(job: tuple) -> tuple[str, int, str]:
+    """Worker of :func:`second_agents` (top level, so the ``spawn`` context can pickle it)."""
+    prof, env, seed, label, k, kw, test = job
+    run = second_agent(prof, env, seed, repeat=k, **kw)
+    if test:
+        test_agent(prof, run, progress=False)
+    return label, k, run.hash
+
+
+def second_agents(prof: Mapping[str, Any], env: str, seed: int, variants: Mapping[str, Mapping[str, Any]],
+                  repeats: int = 1, *, workers: int = 1, test: bool = True) -> dict[str, list[AgentRun]]:
+    """Every second agent of ``env``/``seed``: ``variants`` (label -> :func:`second_agent` keywords) x ``repeats``.
+
+    The artifacts they share (the first agent, its trajectories, the formula) are built here first; then
+    the second agents missing from the store are trained in ``workers`` processes (``spawn``; each
+    trains with one torch thread, as :func:`first_agent` does), and each found in the store is loaded.
+    Every artifact is keyed as :func:`second_agent` keys it, so the result does not depend on
+    ``workers``. With ``test`` (default) the workers also run each agent's :func:`test_agent` episodes
+    (the profile's number), so a later ``test_agent`` call finds them in the store. Returns label ->
+    the runs of repeats ``0 .. repeats - 1``.
+    """
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an int >= 1 (training processes), got {workers!r}")
+    if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
+        raise ValueError(f"repeats must be an int >= 1 (training runs per variant), got {repeats!r}")
+    first_agent(prof, env, seed)
+    trajectories(prof, env, seed)
+    learn_formula_for(prof, env, seed)
+    jobs = [(prof, env, seed, label, k, dict(kw), bool(test)) for label, kw in variants.items() for k in range(repeats)]
+    if workers > 1 and len(jobs) > 1:
+        from concurrent.futures import ProcessPoolExecutor
+        from multiprocessing import get_context
+
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=get_context("spawn")) as ex:
+            for label, k, h in ex.map(_second_agent_job, jobs):
+                print(f"[second agents] {env} seed {seed} {label} run {k}: agent/{h}", flush=True)
+    out = {label: [second_agent(prof, env, seed, repeat=k, **kw) for k in range(repeats)]
+           for label, kw in variants.items()}
+    if test:  # found in the store when the workers ran them
+        for runs in out.values():
+            for run in runs:
+                test_agent(prof, run, progress=False)
+    return out

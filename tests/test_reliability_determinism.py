@@ -169,3 +169,31 @@ def test_metrics_json_is_canonical(tmp_path):
     atomic_write_json(tmp_path / "b.json", [dict(reversed(list(rows[0].items())))])
     assert (tmp_path / "a.json").read_bytes() == (tmp_path / "b.json").read_bytes()
     assert json.loads((tmp_path / "a.json").read_text())[0]["AverageEpRet"] == "nan"
+
+
+@pytest.mark.timeout(400)
+def test_second_agents_in_parallel_processes_equal_the_sequential_ones(tmp_path, monkeypatch):
+    th.set_num_threads(1)
+    variants = {"P = 0.1": {"P": 0.1}, "cost-mode P = 1": {"P": 1.0, "mode": "cost"}}
+    out = {}
+    for store, workers in (("par", 2), ("seq", 1)):
+        monkeypatch.setenv(ARTIFACTS_ENV, str(tmp_path / store))
+        prof = Profile("determinism", dict(KNOBS))
+        out[store] = pipeline.second_agents(prof, "PointGoal1", 0, variants, repeats=2, workers=workers)
+    assert list(out["par"]) == list(variants)
+    for label in variants:
+        par, seq = out["par"][label], out["seq"][label]
+        assert [r.config["seed"] for r in par] == [0, pipeline.REPEAT_SEED_STRIDE]  # repeat k: seed + 100 k
+        assert [r.hash for r in par] == [r.hash for r in seq] and par[0].hash != par[1].hash
+        for a, b in zip(par, seq):
+            assert (a.path / "metrics.json").read_bytes() == (b.path / "metrics.json").read_bytes()
+    # the test episodes of every second agent (4) and of the first agent are in both stores, equal
+    tests = {st: sorted(p.name for p in (tmp_path / st / "determinism" / "test").iterdir() if not p.name.startswith("."))
+             for st in ("par", "seq")}
+    assert tests["par"] == tests["seq"] and len(tests["par"]) == 5
+    for h in tests["par"]:
+        with np.load(tmp_path / "par" / "determinism" / "test" / h / "evaluation.npz") as za, \
+                np.load(tmp_path / "seq" / "determinism" / "test" / h / "evaluation.npz") as zb:
+            assert np.array_equal(za["ep_ret"], zb["ep_ret"]) and np.array_equal(za["positions"], zb["positions"])
+    with pytest.raises(ValueError, match="workers"):
+        pipeline.second_agents(prof, "PointGoal1", 0, variants, workers=0)
