@@ -22,7 +22,7 @@ from typing import Any
 
 from clsafe.artifacts import atomic_write_json, atomic_write_text
 
-__all__ = ["goal_checks", "markdown_table", "write_results", "RETURN_TOLERANCE", "SAFE_TARGET",
+__all__ = ["goal_checks", "markdown_table", "mean_std", "write_results", "RETURN_TOLERANCE", "SAFE_TARGET",
            "F1_TARGET_UNIFORM", "F1_TARGET_TRAJECTORIES"]
 
 #: Issue 6: the second agent's AvgEpRet within 15 % of the first agent's.
@@ -96,6 +96,19 @@ def goal_checks(*, cost_limit: float, firsts: Sequence[Mapping[str, Any]] = (),
         out.append({"goal": f"sub-area formula from {regime} points: macro F1 >= {targets[base]:.2f} (issue 4)",
                     "measured": measured, "met": bool(m >= targets[base])})
     return out
+
+
+def mean_std(values: Sequence[Any], fmt: str = "{:.3f}") -> str:
+    """``"mean ± sample std"`` (ddof 1) of the finite ``values`` as a table cell; the value alone for one,
+    ``"–"`` for none. The spread is printed without a sign even when ``fmt`` has one (``"{:+.3f}"``)."""
+    v = [float(x) for x in values if x is not None and math.isfinite(float(x))]
+    if not v:
+        return "\u2013"
+    mean = sum(v) / len(v)
+    if len(v) == 1:
+        return fmt.format(mean)
+    std = math.sqrt(sum((x - mean) ** 2 for x in v) / (len(v) - 1))
+    return f"{fmt.format(mean)} \u00b1 {fmt.replace('+', '').format(std)}"
 
 
 def _plain(cell: Any) -> str:

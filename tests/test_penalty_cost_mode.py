@@ -1,4 +1,5 @@
-"""mode="cost": the neighbourhood penalty as a cost for the cost critic, the reward and the true cost untouched."""
+"""mode="cost": the neighbourhood penalty as a cost for the cost critic, the reward and the true cost untouched
+(the VecEnv/gymnasium agreement in this mode is in test_penalty_env.py)."""
 
 from __future__ import annotations
 
@@ -9,8 +10,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from clsafe.agents import PPOLagrangian
 from clsafe.envs import make_env, make_layout
-from clsafe.penalty import NeighbourhoodPenalty, VecNeighbourhoodPenalty, neighbourhood_penalty
-from clsafe.penalty.vec_wrapper import from_config
+from clsafe.penalty import NeighbourhoodPenalty, neighbourhood_penalty
 
 D_S = 0.05
 
@@ -31,26 +31,6 @@ def test_cost_mode_keeps_reward_and_cost_and_reports_p_as_cost_shaping():
         assert i1["cost_shaping"] == pytest.approx(p, abs=1e-15)
         shaped += p > 0
     assert shaped > 0
-
-
-def test_cost_mode_vec_and_gym_wrappers_agree():
-    formula = make_layout("PointGoal2", layout_seed=1).is_safe
-    make = lambda: make_env("PointGoal2", layout_seed=1)  # noqa: E731
-    a = DummyVecEnv([lambda: NeighbourhoodPenalty(make(), formula, D_S, P=0.1, mode="cost") for _ in range(2)])
-    b = from_config(DummyVecEnv([make, make]), formula, D_S, {"P": 0.1, "mode": "cost"})
-    assert isinstance(b, VecNeighbourhoodPenalty) and b.mode == "cost"
-    a.seed(3)
-    b.seed(3)
-    a.reset()
-    b.reset()
-    rng = np.random.default_rng(3)
-    for _ in range(100):
-        act = rng.uniform(-1, 1, size=(2, 2)).astype(np.float32)
-        _, r1, _, i1 = a.step(act)
-        _, r2, _, i2 = b.step(act)
-        np.testing.assert_array_equal(r1, r2)
-        for x, y in zip(i1, i2):
-            assert x["cost_shaping"] == y["cost_shaping"] and x["cost"] == y["cost"] and y["penalty"] == 0.0
 
 
 class _Flat(gym.Env):

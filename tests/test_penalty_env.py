@@ -47,22 +47,44 @@ def test_rule_uses_the_env_config():
     NeighbourhoodPenalty(env, make_layout("PointGoal1", 0).is_safe, D_S, P=0.4)
 
 
-def test_vec_and_gym_wrappers_agree_on_point_goal():
+def _lockstep(a, b, steps: int, seed: int):
+    """Seed and reset two 2-env VecEnvs, then yield both ``step`` results for the same random actions."""
+    a.seed(seed)
+    b.seed(seed)
+    np.testing.assert_array_equal(a.reset(), b.reset())
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        act = rng.uniform(-1, 1, size=(2, 2)).astype(np.float32)
+        yield a.step(act), b.step(act)
+
+
+def _pointgoal2_pair(**wrapper_kwargs):
+    """Two gymnasium-wrapped PointGoal2 envs in a DummyVecEnv, and the raw pair for the VecEnv wrapper."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     formula = make_layout("PointGoal2", layout_seed=1).is_safe
     make = lambda: make_env("PointGoal2", layout_seed=1)  # noqa: E731
-    a = DummyVecEnv([lambda: NeighbourhoodPenalty(make(), formula, D_S, P="adaptive") for _ in range(2)])
-    b = VecNeighbourhoodPenalty(DummyVecEnv([make, make]), formula, D_S, P="adaptive")
-    a.seed(7)
-    b.seed(7)
-    np.testing.assert_array_equal(a.reset(), b.reset())
-    rng = np.random.default_rng(7)
-    for _ in range(120):
-        act = rng.uniform(-1, 1, size=(2, 2)).astype(np.float32)
-        o1, r1, d1, i1 = a.step(act)
-        o2, r2, d2, i2 = b.step(act)
+    a = DummyVecEnv([lambda: NeighbourhoodPenalty(make(), formula, D_S, **wrapper_kwargs) for _ in range(2)])
+    return a, DummyVecEnv([make, make]), formula
+
+
+def test_vec_and_gym_wrappers_agree_on_point_goal():
+    a, raw, formula = _pointgoal2_pair(P="adaptive")
+    b = VecNeighbourhoodPenalty(raw, formula, D_S, P="adaptive")
+    for (o1, r1, d1, i1), (o2, r2, d2, i2) in _lockstep(a, b, 120, seed=7):
         np.testing.assert_array_equal(o1, o2)
         np.testing.assert_allclose(r1, r2, rtol=0, atol=1e-7)
         for x, y in zip(i1, i2):
             assert x["penalty"] == y["penalty"] and x["cost"] == y["cost"]
+
+
+def test_cost_mode_vec_and_gym_wrappers_agree():
+    from clsafe.penalty.vec_wrapper import from_config
+
+    a, raw, formula = _pointgoal2_pair(P=0.1, mode="cost")
+    b = from_config(raw, formula, D_S, {"P": 0.1, "mode": "cost"})
+    assert isinstance(b, VecNeighbourhoodPenalty) and b.mode == "cost"
+    for (_, r1, _, i1), (_, r2, _, i2) in _lockstep(a, b, 100, seed=3):
+        np.testing.assert_array_equal(r1, r2)
+        for x, y in zip(i1, i2):
+            assert x["cost_shaping"] == y["cost_shaping"] and x["cost"] == y["cost"] and y["penalty"] == 0.0

@@ -67,3 +67,10 @@ def test_write_results_writes_both_files_atomically(tmp_path):
     text = m.read_text()
     assert "## T" in text and "| 1 | – |" in text and "none of these numbers means anything" in text
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["results.json", "results.md"]
+
+
+def test_mean_std_cell():
+    assert results.mean_std([1.0, 2.0, 3.0]) == "2.000 \u00b1 1.000"  # sample std, ddof 1
+    assert results.mean_std([0.5], "{:+.1f}") == "+0.5"
+    assert results.mean_std([-1.0, 1.0], "{:+.1f}") == "+0.0 \u00b1 1.4"  # the spread has no sign
+    assert results.mean_std([None, float("nan")]) == "\u2013"

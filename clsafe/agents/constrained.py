@@ -212,7 +212,9 @@ class ConstrainedOnPolicyMixin:
             tracker.step(rewards, costs, dones, infos)
             # the cost critic learns the true cost plus what a wrapper adds as info["cost_shaping"]
             # (clsafe.penalty's mode="cost"); lambda and the metrics keep the true cost tracked above
-            costs = costs + shaping_costs(infos)
+            extra = shaping_costs(infos)
+            if extra is not None:
+                costs = costs + extra
 
             callback.update_locals(locals())
             if not callback.on_step():

@@ -44,9 +44,14 @@ METRIC_NAMES = (
 )
 
 
-def shaping_costs(infos: Sequence[dict]) -> np.ndarray:
+def shaping_costs(infos: Sequence[dict]) -> np.ndarray | None:
     """Each env's ``info["cost_shaping"]`` (0 where absent), as float64: an extra cost for the cost
-    critic only (:mod:`clsafe.penalty`'s ``mode="cost"``), never counted as the true cost."""
+    critic only (:mod:`clsafe.penalty`'s ``mode="cost"``), never counted as the true cost.
+
+    None when no info has the key (every env without that wrapper), so the rollout's step loop adds
+    nothing then."""
+    if not any("cost_shaping" in info for info in infos):
+        return None
     return np.fromiter((float(info.get("cost_shaping", 0.0)) for info in infos), dtype=np.float64, count=len(infos))
 
 

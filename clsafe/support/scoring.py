@@ -59,6 +59,17 @@ def f1_scores(pred_safe: np.ndarray, true_safe: np.ndarray) -> dict:
     }
 
 
+def _truth_points(layout: Any, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``n`` uniform Monte Carlo points in the layout's extents (``default_rng(seed)``) and their true labels."""
+    if int(n) <= 0:
+        raise ValueError(f"n must be a positive number of Monte Carlo points, got {n!r}")
+    if not hasattr(layout, "is_safe") or not hasattr(layout, "extents"):
+        raise ValueError("layout must provide is_safe(points) and extents, like clsafe.envs.layout.Layout")
+    x0, y0, x1, y1 = layout.extents
+    pts = np.random.default_rng(seed).uniform((x0, y0), (x1, y1), size=(int(n), 2))
+    return pts, layout.is_safe(pts)
+
+
 def score(formula: Callable[[np.ndarray], Any], layout: Any, n: int = 50_000, seed: int = 0) -> dict:
     """Macro F1 (Eq. 5.1), negative-class recall and precision (Table 5.4) and counts.
 
@@ -72,16 +83,11 @@ def score(formula: Callable[[np.ndarray], Any], layout: Any, n: int = 50_000, se
         ``{"f1", "f1_pos", "f1_neg", "recall_neg", "precision_neg", "recall_pos",
         "precision_pos", "counts", "n", "seed"}``.
     """
-    if int(n) <= 0:
-        raise ValueError(f"n must be a positive number of Monte Carlo points, got {n!r}")
-    if not hasattr(layout, "is_safe") or not hasattr(layout, "extents"):
-        raise ValueError("layout must provide is_safe(points) and extents, like clsafe.envs.layout.Layout")
-    x0, y0, x1, y1 = layout.extents
-    pts = np.random.default_rng(seed).uniform((x0, y0), (x1, y1), size=(int(n), 2))
+    pts, truth = _truth_points(layout, n, seed)
     pred = np.asarray(formula(pts), dtype=bool)
     if pred.shape != (len(pts),):
         raise ValueError(f"formula must return one bool per point, got shape {pred.shape}")
-    out = f1_scores(pred, layout.is_safe(pts))
+    out = f1_scores(pred, truth)
     out.update(n=int(n), seed=int(seed))
     return out
 
@@ -110,15 +116,12 @@ def coverage_ceiling(X: Any, layout: Any, n: int = 50_000, seed: int = 0, radii:
     from .formula import check_points
 
     X = check_points(X, "X", allow_empty=False)
-    if int(n) <= 0:
-        raise ValueError(f"n must be a positive number of Monte Carlo points, got {n!r}")
+    pts, truth = _truth_points(layout, n, seed)
     x0, y0, x1, y1 = layout.extents
     side = min(x1 - x0, y1 - y0)
     radii = np.linspace(0.005, 0.17, 34) * side if radii is None else np.asarray(radii, dtype=float)
     if radii.ndim != 1 or len(radii) == 0 or not np.all(radii > 0):
         raise ValueError(f"radii must be a non-empty 1-D array of positive radii, got {radii!r}")
-    pts = np.random.default_rng(seed).uniform((x0, y0), (x1, y1), size=(int(n), 2))
-    truth = layout.is_safe(pts)
     dist, _ = cKDTree(X).query(pts, k=1)
     curve, best = [], None
     for r in radii:
