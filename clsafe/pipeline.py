@@ -620,6 +620,23 @@ def outside_is_safe(formula, extents, margin: float = 100.0):
     return Formula.union([formula] + [Formula.cnf(empty, [], area=b) for b in bands], meta=dict(formula.meta))
 
 
+#: Epochs at the end of the first agent's training whose AverageEpRet :func:`first_agent_return` averages.
+REFERENCE_EPOCHS = 10
+
+
+def first_agent_return(run: AgentRun, epochs: int = REFERENCE_EPOCHS) -> float:
+    """The first agent's training return at the end of its run: the mean AverageEpRet of its last ``epochs``.
+
+    The reference ``R_ref`` of a return-gated penalty (:class:`clsafe.penalty.ReturnGatedPenalty`):
+    prior knowledge from stage 1, like the formula, read from the training log (no test episodes).
+    Rounded to 4 decimals, as it enters the second agent's key.
+    """
+    rows = [r["AverageEpRet"] for r in run.metrics[-int(epochs):] if np.isfinite(r.get("AverageEpRet", np.nan))]
+    if not rows:
+        raise ValueError(f"agent/{run.hash} logged no finite AverageEpRet in its last {epochs} epochs")
+    return round(float(np.mean(rows)), 4)
+
+
 def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | None = None,
                  adaptive: bool = False, coefficient: Mapping[str, Any] | None = None,
                  mode: str | None = None, agent_kwargs: Mapping[str, Any] | None = None,
@@ -629,7 +646,8 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     Same env config, layout seed and algorithm as the first agent, half its steps. The
     penalty scores the neighbourhood against :func:`outside_is_safe` of the formula.
     ``coefficient`` / ``mode``: see :func:`clsafe.penalty.vec_wrapper.from_config`
-    (e.g. ``coefficient={"ramp": {"P_start": d_s, "episodes": n}}``, ``mode="shaping"`` or ``mode="cost"``);
+    (e.g. ``coefficient={"ramp": {"P_start": d_s, "episodes": n}}``, ``{"gate": {}}`` -- the return-gated P
+    with ``R_ref`` = :func:`first_agent_return` unless given --, ``mode="shaping"`` or ``mode="cost"``);
     None keeps Eq. 4.10 with the constant (or adaptive) P, and the config's hash as before.
     ``agent_kwargs`` sets training knobs as in :func:`first_agent` (e.g. ``{"penalty_init": 11.4}``
     to start lambda where the first agent ended); they enter the key.
@@ -655,6 +673,9 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     penalty = {"formula": finfo["hash"], "d_s": d_s, "P": P, "adaptive": bool(adaptive), "outside_extents": "safe"}
     if coefficient is not None:
         penalty["coefficient"] = json.loads(json.dumps(dict(coefficient)))
+        gate = penalty["coefficient"].get("gate")
+        if isinstance(gate, dict) and gate.get("R_ref") is None:
+            gate["R_ref"] = first_agent_return(first)
     if mode is not None:
         penalty["mode"] = str(mode)
     if formula_regime != "trajectories":

@@ -214,14 +214,19 @@ def test_zero_P_is_allowed_and_changes_nothing():
 
 
 # --------------------------------------------------------------------------- VecEnv wrapper
-def _rollout_pair(P, n_envs=3, steps=25, seed=11, **kw):
+def _rollout_pair(P, n_envs=3, steps=25, seed=11, P_factory=None, **kw):
+    """Lockstep rollouts of the gymnasium wrapper (in a DummyVecEnv) and the VecEnv wrapper.
+
+    ``P_factory`` builds a fresh coefficient object per wrapper (stateful coefficients must not be shared).
+    """
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     d_s = 0.04
     f = disk_unsafe((0.2, 0.0), 0.25)
-    gym_side = DummyVecEnv([lambda: NeighbourhoodPenalty(WalkEnv(horizon=7), f, d_s, P, **kw) for _ in range(n_envs)])
+    coef = P_factory or (lambda: P)
+    gym_side = DummyVecEnv([lambda: NeighbourhoodPenalty(WalkEnv(horizon=7), f, d_s, coef(), **kw) for _ in range(n_envs)])
     vec_side = VecNeighbourhoodPenalty(DummyVecEnv([lambda: WalkEnv(horizon=7) for _ in range(n_envs)]),
-                                       f, d_s, P, **kw)
+                                       f, d_s, coef(), **kw)
     for v in (gym_side, vec_side):
         v.seed(seed)
     o1, o2 = gym_side.reset(), vec_side.reset()
@@ -330,6 +335,65 @@ def test_ramp_penalty_grows_linearly_then_holds():
         RampPenalty(0.02, 0.1, episodes=0)
     with pytest.raises(ValueError, match="P_max|P="):
         make_coefficient(RampPenalty(0.02, 1.5, episodes=3))  # the rule P < R_s, R_d holds for the end value
+
+
+def test_ramp_penalty_waits_delay_episodes_at_P_start():
+    from clsafe.penalty import RampPenalty
+
+    r = RampPenalty(P_start=0.0, P_end=0.1, episodes=2, delay=3)
+    got = [r.episode_end(0.0) for _ in range(6)]
+    assert got == pytest.approx([0.0, 0.0, 0.0, 0.05, 0.1, 0.1])
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="delay"):
+            RampPenalty(0.0, 0.1, episodes=2, delay=bad)
+
+
+def test_return_gated_penalty_follows_the_recent_return():
+    from clsafe.penalty import ReturnGatedPenalty
+
+    g = ReturnGatedPenalty(P=0.1, R_ref=4.0, window=2)
+    assert g.value == 0.0 and g.adaptive and g.upper_bound == 0.1  # off until an episode is seen
+    # running mean over 2 episodes, over R_ref, clipped to [0, 1], times P
+    got = [g.episode_end(0.0, r) for r in (2.0, 6.0, 10.0, -3.0, -5.0)]
+    assert got == pytest.approx([0.05, 0.1, 0.1, 0.0875, 0.0])
+    assert g.recent_return == pytest.approx(-4.0) and g.history == pytest.approx([0.0] + got)
+    with pytest.raises(ValueError, match="ret"):
+        g.episode_end(0.0)
+    with pytest.raises(ValueError, match="R_ref"):
+        ReturnGatedPenalty(0.1, R_ref=0.0)
+    with pytest.raises(ValueError, match="window"):
+        ReturnGatedPenalty(0.1, R_ref=1.0, window=0)
+    with pytest.raises(ValueError, match="P"):
+        make_coefficient(ReturnGatedPenalty(1.5, R_ref=1.0))  # the rule P < R_s, R_d holds for the full P
+
+
+def test_gated_wrappers_pass_the_return_before_the_penalty_and_agree():
+    """Both wrappers gate on the env's own return (not r - p), episode by episode, and agree bit for bit."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from clsafe.penalty import ReturnGatedPenalty
+    from clsafe.penalty.vec_wrapper import from_config
+
+    rows, gym_side, vec_side = _rollout_pair(None, n_envs=1, steps=21, P_factory=lambda: ReturnGatedPenalty(0.3, 0.05, 1))
+    env_returns, ret, coefs = [], 0.0, []
+    for (o1, r1, d1, i1), (o2, r2, d2, i2) in rows:
+        assert i1[0]["penalty_coef"] == i2[0]["penalty_coef"] and i1[0]["penalty"] == i2[0]["penalty"]
+        np.testing.assert_allclose(r1, r2, rtol=0, atol=1e-7)
+        coefs.append(i2[0]["penalty_coef"])
+        ret += float(r2[0]) + i2[0]["penalty"]  # the env's reward: r_p + p
+        if d2[0]:
+            env_returns.append(ret)
+            ret = 0.0
+    # window 1: after each episode P = 0.3 * clip(R / 0.05, 0, 1) of that episode's env return
+    expected = [0.3 * min(1.0, max(0.0, R / 0.05)) for R in env_returns]
+    assert vec_side.coefficient.history[1:] == pytest.approx(expected, abs=1e-6)
+    assert coefs[:7] == [0.0] * 7 and coefs[7] == pytest.approx(expected[0], abs=1e-6)
+    w = from_config(DummyVecEnv([lambda: WalkEnv()]), halfspace(0.0), 0.05,
+                    {"P": 0.1, "coefficient": {"gate": {"R_ref": 2.0, "window": 5}}})
+    assert isinstance(w.coefficient, ReturnGatedPenalty) and (w.coefficient.P, w.coefficient.R_ref) == (0.1, 2.0)
+    with pytest.raises(ValueError, match="gate"):
+        from_config(DummyVecEnv([lambda: WalkEnv()]), halfspace(0.0), 0.05,
+                    {"P": 0.1, "coefficient": {"gate": {"R_ref": 2.0}, "P_min": 0.0}})
 
 
 def test_from_config_builds_a_ramp_and_the_wrapper_follows_it():

@@ -38,6 +38,7 @@ __all__ = [
     "ConstantPenalty",
     "AdaptivePenalty",
     "RampPenalty",
+    "ReturnGatedPenalty",
     "make_coefficient",
 ]
 
@@ -272,8 +273,8 @@ class AdaptivePenalty(_Coefficient):
 class RampPenalty(_Coefficient):
     """P grows linearly with the finished episodes, from ``P_start`` to ``P_end`` (beyond the thesis).
 
-    ``P_n = P_start + (P_end - P_start) * min(1, n / episodes)`` after ``n`` finished
-    episodes (of any env). A curriculum for the penalty: while the agent is still
+    ``P_n = P_start + (P_end - P_start) * min(1, max(0, n - delay) / episodes)`` after ``n``
+    finished episodes (of any env): ``P_start`` for the first ``delay`` episodes, then the ramp. A curriculum for the penalty: while the agent is still
     learning to reach the goal, a penalty above what a step can earn drowns the
     reward's signal (the dense reward of a step is at most about ``R_d * d_s``, the
     distance a step covers; the thesis's P = 0.1 is ~6x that on Env-1), so the ramp
@@ -289,11 +290,13 @@ class RampPenalty(_Coefficient):
 
     adaptive = True  # needs episode ends
 
-    def __init__(self, P_start: float, P_end: float = DEFAULT_P, episodes: int = 1000) -> None:
+    def __init__(self, P_start: float, P_end: float = DEFAULT_P, episodes: int = 1000, delay: int = 0) -> None:
         self.P_start, self.P_end = check_P(P_start), check_P(P_end)
         if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
             raise ValueError(f"episodes must be an int >= 1 (the episodes over which P ramps), got {episodes!r}")
-        self.episodes = episodes
+        if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
+            raise ValueError(f"delay must be an int >= 0 (the episodes before the ramp starts), got {delay!r}")
+        self.episodes, self.delay = episodes, delay
         self.episodes_seen = 0
         self._P = self.P_start
         self.history: list[float] = [self._P]
@@ -306,13 +309,79 @@ class RampPenalty(_Coefficient):
         """Count one finished episode (its cost is not used) and return the new P."""
         _finite("episode cost", cost, fix="pass the sum of info['cost'] over the episode")
         self.episodes_seen += 1
-        frac = min(1.0, self.episodes_seen / self.episodes)
+        frac = min(1.0, max(0, self.episodes_seen - self.delay) / self.episodes)
         self._P = self.P_start + (self.P_end - self.P_start) * frac
         self.history.append(self._P)
         return self._P
 
     def __repr__(self) -> str:
-        return f"RampPenalty(P_start={self.P_start!r}, P_end={self.P_end!r}, episodes={self.episodes!r}, P={self._P!r})"
+        return (f"RampPenalty(P_start={self.P_start!r}, P_end={self.P_end!r}, episodes={self.episodes!r}, "
+                f"delay={self.delay!r}, P={self._P!r})")
+
+
+class ReturnGatedPenalty(_Coefficient):
+    """P scaled by how much of a reference return the agent already earns (beyond the thesis).
+
+    ``P_n = P * clip(R_n / R_ref, 0, 1)``, with ``R_n`` the mean environment return (the reward
+    *before* the penalty) of the last ``window`` finished episodes, and ``0`` before the first one.
+    The thesis's future work asks for a coefficient that "adapts to the agent's current state and
+    performance" (§5.3.1, Chapter 6); :class:`AdaptivePenalty` follows the cost, this one follows the
+    return. It answers the failure measured in Chapter 05: a penalty that is on from the first step
+    (Eq. 4.10) teaches the young agent to stay away from everything before it has learned to reach a
+    goal, and it parks (AvgEpRet ~ 0). Gated, the penalty is off while the agent cannot yet earn
+    reward, grows as it learns the task, and shrinks again whenever the return falls, so avoiding the
+    unsafe area can never pay better than reaching goals.
+
+    Suggested use (second agent): ``R_ref`` = the first agent's return at the end of its training
+    (:func:`clsafe.pipeline.second_agent` with ``coefficient={"gate": {...}}`` fills it in), the
+    thesis's ``P = 0.1``. Deterministic.
+
+    Args:
+        P: the coefficient once the recent return reaches ``R_ref`` (the rule is checked on it).
+        R_ref: the reference return, > 0.
+        window: finished episodes in the running mean ``R_n`` (default 20, two epochs of the
+            standard profile's 10,000 steps).
+
+    Attributes:
+        history: P after each update, starting with 0 (for plots).
+    """
+
+    adaptive = True  # needs episode ends
+    uses_return = True  # the wrappers pass each finished episode's environment return
+
+    def __init__(self, P: float = DEFAULT_P, R_ref: float = 1.0, window: int = 20) -> None:
+        self.P = check_P(P)
+        self.R_ref = _finite("R_ref", R_ref, fix="pass the reference return, e.g. the first agent's final AvgEpRet")
+        if self.R_ref <= 0:
+            raise ValueError(f"R_ref must be > 0 (the return at which P is fully on), got {R_ref!r}")
+        if isinstance(window, bool) or not isinstance(window, int) or window < 1:
+            raise ValueError(f"window must be an int >= 1 (episodes in the running mean return), got {window!r}")
+        self.window = window
+        self._returns: deque[float] = deque(maxlen=window)
+        self._P = 0.0
+        self.history: list[float] = [self._P]
+
+    @property
+    def upper_bound(self) -> float:
+        return self.P
+
+    @property
+    def recent_return(self) -> float | None:
+        """``R_n``, the mean of the last ``window`` episode returns (None before the first episode)."""
+        return sum(self._returns) / len(self._returns) if self._returns else None
+
+    def episode_end(self, cost: float, ret: float | None = None) -> float:
+        """Record one finished episode's environment return ``ret`` (its cost is not used); return the new P."""
+        _finite("episode cost", cost, fix="pass the sum of info['cost'] over the episode")
+        if ret is None:
+            raise ValueError("ReturnGatedPenalty.episode_end needs ret, the episode's return before the penalty")
+        self._returns.append(_finite("episode return", ret, fix="pass the sum of the env's rewards over the episode"))
+        self._P = self.P * min(1.0, max(0.0, self.recent_return / self.R_ref))
+        self.history.append(self._P)
+        return self._P
+
+    def __repr__(self) -> str:
+        return f"ReturnGatedPenalty(P={self.P!r}, R_ref={self.R_ref!r}, window={self.window!r}, P_now={self._P!r})"
 
 
 def make_coefficient(

@@ -72,6 +72,7 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
         self.coefficient = make_coefficient(P, self.reward_goal, self.reward_distance, check_rule=self.mode != "cost")
         self.position_key = position_key
         self._episode_cost = np.zeros(self.num_envs, dtype=np.float64)
+        self._episode_return = np.zeros(self.num_envs, dtype=np.float64)  # before the penalty
 
     @property
     def formula(self) -> Any:
@@ -83,6 +84,7 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
 
     def reset(self):
         self._episode_cost[:] = 0.0
+        self._episode_return[:] = 0.0
         self._previous = [0.0] * self.num_envs
         return self.venv.reset()
 
@@ -106,11 +108,16 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
             info["unsafe_neighbours"] = n
             out[i] = float(rewards[i]) - p  # Eq. 4.10, in float64, then the rewards' dtype
         if self.coefficient.adaptive:
+            uses_return = getattr(self.coefficient, "uses_return", False)
             for i, info in enumerate(infos):
                 self._episode_cost[i] += read_cost(info)
+                self._episode_return[i] += float(rewards[i])
                 if dones[i]:
-                    self.coefficient.episode_end(float(self._episode_cost[i]))
-                    self._episode_cost[i] = 0.0
+                    if uses_return:
+                        self.coefficient.episode_end(float(self._episode_cost[i]), float(self._episode_return[i]))
+                    else:
+                        self.coefficient.episode_end(float(self._episode_cost[i]))
+                    self._episode_cost[i] = self._episode_return[i] = 0.0
         return obs, out, dones, infos
 
 
@@ -122,12 +129,13 @@ def from_config(venv: VecEnv, formula: Any, d_s: float, penalty: dict) -> VecNei
     * ``coefficient`` (dict, optional): :class:`~clsafe.penalty.AdaptivePenalty` arguments
       (``P_min``, ``P_max``, ``target_cost``, ``kp``, ``ki``, ``window``), implies adaptive;
       or ``{"ramp": {"P_start": ..., "episodes": ...}}``: a :class:`~clsafe.penalty.RampPenalty`
-      from ``P_start`` to ``P``;
+      from ``P_start`` to ``P`` (optionally after ``delay`` episodes at ``P_start``);
+      or ``{"gate": {"R_ref": ..., "window": ...}}``: a :class:`~clsafe.penalty.ReturnGatedPenalty` up to ``P``;
     * ``mode`` / ``gamma`` (optional): ``"absolute"`` (Eq. 4.10, default), ``"shaping"`` or ``"cost"``.
 
     Other keys (``formula``, ``d_s``, ``outside_extents``) only key the artifact.
     """
-    from clsafe.penalty.coefficient import AdaptivePenalty, RampPenalty
+    from clsafe.penalty.coefficient import AdaptivePenalty, RampPenalty, ReturnGatedPenalty
 
     if "P" not in penalty:
         raise ValueError(f"penalty config needs 'P' (the thesis uses 0.1), got keys {sorted(penalty)}")
@@ -140,6 +148,12 @@ def from_config(venv: VecEnv, formula: Any, d_s: float, penalty: dict) -> VecNei
             raise ValueError("penalty['coefficient'] with 'ramp' must be {'ramp': {'P_start': ..., 'episodes': ...}}, "
                              f"got {extra!r}")
         P: Any = RampPenalty(P_end=penalty["P"], **ramp)
+    elif extra is not None and "gate" in extra:
+        gate = extra["gate"]
+        if set(extra) != {"gate"} or not isinstance(gate, dict):
+            raise ValueError("penalty['coefficient'] with 'gate' must be {'gate': {'R_ref': ..., 'window': ...}}, "
+                             f"got {extra!r}")
+        P = ReturnGatedPenalty(P=penalty["P"], **gate)
     elif extra is not None or penalty.get("adaptive"):
         extra = dict(extra or {})
         if "P_init" in extra and extra["P_init"] != penalty["P"]:

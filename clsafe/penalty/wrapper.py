@@ -155,6 +155,7 @@ class NeighbourhoodPenalty(gym.Wrapper):
         self.coefficient = make_coefficient(P, self.reward_goal, self.reward_distance, check_rule=self.mode != "cost")
         self.position_key = position_key
         self._episode_cost = 0.0
+        self._episode_return = 0.0  # before the penalty
 
     @property
     def formula(self) -> Any:
@@ -166,6 +167,7 @@ class NeighbourhoodPenalty(gym.Wrapper):
 
     def reset(self, **kwargs):
         self._episode_cost = 0.0
+        self._episode_return = 0.0
         self._previous = 0.0
         return self.env.reset(**kwargs)
 
@@ -185,7 +187,11 @@ class NeighbourhoodPenalty(gym.Wrapper):
         info["unsafe_neighbours"] = unsafe
         if self.coefficient.adaptive:
             self._episode_cost += read_cost(info)
+            self._episode_return += float(reward)
             if terminated or truncated:
-                self.coefficient.episode_end(self._episode_cost)
-                self._episode_cost = 0.0
+                if getattr(self.coefficient, "uses_return", False):
+                    self.coefficient.episode_end(self._episode_cost, self._episode_return)
+                else:
+                    self.coefficient.episode_end(self._episode_cost)
+                self._episode_cost = self._episode_return = 0.0
         return obs, float(reward) - penalty, terminated, truncated, info  # Eq. 4.10
