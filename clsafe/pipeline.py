@@ -640,7 +640,8 @@ def first_agent_return(run: AgentRun, epochs: int = REFERENCE_EPOCHS) -> float:
 def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | None = None,
                  adaptive: bool = False, coefficient: Mapping[str, Any] | None = None,
                  mode: str | None = None, agent_kwargs: Mapping[str, Any] | None = None,
-                 formula_regime: str = "trajectories", repeat: int = 0) -> AgentRun:
+                 formula_regime: str = "trajectories", repeat: int = 0,
+                 outside_extents: str = "safe", formula_settings: Mapping[str, Any] | None = None) -> AgentRun:
     """The agent trained with the neighbourhood penalty of the learned formula (§4.3, §5.3).
 
     Same env config, layout seed and algorithm as the first agent, half its steps. The
@@ -654,6 +655,11 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     ``formula_regime="uniform"`` penalises with the formula learned from uniform safe points
     (:func:`learn_formula_for`'s regime) instead of the trajectories': an upper bound on what a
     better trajectory formula could give, not the thesis's pipeline. It enters the key only then.
+    ``formula_settings``: :func:`learn_formula_for`'s ``settings`` for the penalty's formula (e.g.
+    :data:`clsafe.support.TRAJECTORY_SETTINGS`); None keeps the default learner. It enters the key only when given.
+    ``outside_extents``: ``"safe"`` (default) scores the neighbours past the layout's extents as safe
+    (:func:`outside_is_safe`); ``"unsafe"`` keeps Eq. 5.2's union as learned, False outside every sub-area,
+    so a robot that leaves the arena (there are no walls) is penalised on every neighbour.
     ``repeat`` (beyond the thesis): the ``k``-th independent training run of the same second agent,
     with training seed ``seed + REPEAT_SEED_STRIDE * k`` (the layout, the first agent and the formula
     stay those of ``seed``); ``0`` is the thesis's single run, keyed as before. One run of 1.2M steps
@@ -665,12 +671,17 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     if formula_regime not in ("trajectories", "uniform"):
         raise ValueError(f"formula_regime must be 'trajectories' (the thesis) or 'uniform', got {formula_regime!r}")
     first = first_agent(prof, env, seed)
-    formula, finfo = learn_formula_for(prof, env, seed, regime=formula_regime)
-    formula = outside_is_safe(formula, make_layout(env, seed).extents)
+    formula, finfo = learn_formula_for(prof, env, seed, regime=formula_regime, settings=formula_settings)
+    if outside_extents not in ("safe", "unsafe"):
+        raise ValueError(f"outside_extents must be 'safe' (pipeline.outside_is_safe) or 'unsafe' (Eq. 5.2's union "
+                         f"as learned: False outside every sub-area), got {outside_extents!r}")
+    if outside_extents == "safe":
+        formula = outside_is_safe(formula, make_layout(env, seed).extents)
     ds = trajectories(prof, env, seed)
     d_s = float(ds.step_distance())
     P = float(prof["penalty_P"] if P is None else P)
-    penalty = {"formula": finfo["hash"], "d_s": d_s, "P": P, "adaptive": bool(adaptive), "outside_extents": "safe"}
+    penalty = {"formula": finfo["hash"], "d_s": d_s, "P": P, "adaptive": bool(adaptive),
+               "outside_extents": str(outside_extents)}
     if coefficient is not None:
         penalty["coefficient"] = json.loads(json.dumps(dict(coefficient)))
         gate = penalty["coefficient"].get("gate")
@@ -680,6 +691,8 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
         penalty["mode"] = str(mode)
     if formula_regime != "trajectories":
         penalty["formula_regime"] = str(formula_regime)
+    if formula_settings:
+        penalty["formula_settings"] = json.loads(json.dumps(dict(formula_settings)))
     config = agent_config(prof, env, seed, total_timesteps=first.config["total_timesteps"] // 2, penalty=penalty,
                           agent_kwargs=agent_kwargs)
     if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 0:
