@@ -93,7 +93,7 @@ def _env_name(env: str) -> str:
 #: resolved values (the class's defaults, updated by ``agent_kwargs``) are part of the agent's
 #: artifact key, so a changed training default rebuilds the agent rather than reusing an old one.
 AGENT_KNOBS = ("lagrangian", "pid_kwargs", "penalty_init", "penalty_lr", "cost_gamma", "cost_lam",
-               "normalize_cost_advantage", "ent_coef", "log_std_init")
+               "normalize_cost_advantage", "cost_adv_std_floor", "ent_coef", "log_std_init")
 
 
 def agent_kwargs(algo: str, given: Mapping[str, Any] | None = None) -> dict:
@@ -159,7 +159,7 @@ _resolve_agent_kwargs = agent_kwargs
 #: still found; any other value -- given, or a changed class default -- enters the key and rebuilds.
 KEYLESS_AGENT_KWARGS = {"lagrangian": "adam", "pid_kwargs": None, "penalty_init": 1.0, "penalty_lr": 0.05,
                         "cost_gamma": 0.99, "cost_lam": 0.97, "normalize_cost_advantage": False, "ent_coef": 0.0,
-                        "log_std_init": None}
+                        "log_std_init": None, "cost_adv_std_floor": 0.0}
 
 
 def _keyless_kwargs(algo: str) -> dict:
@@ -168,9 +168,16 @@ def _keyless_kwargs(algo: str) -> dict:
     return {k: v for k, v in KEYLESS_AGENT_KWARGS.items() if k in known}
 
 
+#: Knobs that joined :data:`AGENT_KNOBS` after agents were keyed with their resolved knobs: at these
+#: values they stay out of the key, so every earlier key (with or without ``agent_kwargs``) still holds.
+LATE_AGENT_KNOBS = {"cost_adv_std_floor": 0.0}
+
+
 def _agent_kwargs_key(algo: str, given: Mapping[str, Any] | None) -> dict:
     resolved = _resolve_agent_kwargs(algo, given)
-    return {} if resolved == _keyless_kwargs(algo) else {"agent_kwargs": resolved}
+    if resolved == _keyless_kwargs(algo):
+        return {}
+    return {"agent_kwargs": {k: v for k, v in resolved.items() if not (k in LATE_AGENT_KNOBS and v == LATE_AGENT_KNOBS[k])}}
 
 
 @dataclass

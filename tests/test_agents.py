@@ -374,6 +374,15 @@ def test_combine_advantages_normalises_the_cost_term_only_on_request():
     np.testing.assert_allclose(buf.advantages, (ar - 2.0 * ac / ac.std()) / 3.0, rtol=1e-5)
     with pytest.raises(ValueError, match="lam"):
         buf.combine_advantages(-1.0)
+    # a floor above the std divides by the floor (a cost-free rollout's TD noise is not blown up) ...
+    floor = 10.0 * ac.std()
+    buf.combine_advantages(2.0, normalize_cost=True, cost_std_floor=floor)
+    np.testing.assert_allclose(buf.advantages, (ar - 2.0 * ac / floor) / 3.0, rtol=1e-5)
+    # ... and one below it changes nothing
+    buf.combine_advantages(2.0, normalize_cost=True, cost_std_floor=0.5 * ac.std())
+    np.testing.assert_allclose(buf.advantages, (ar - 2.0 * ac / ac.std()) / 3.0, rtol=1e-5)
+    with pytest.raises(ValueError, match="cost_std_floor"):
+        buf.combine_advantages(2.0, normalize_cost=True, cost_std_floor=-1.0)
 
 
 @pytest.mark.parametrize("cls", [PPOLagrangian, TRPOLagrangian])

@@ -23,8 +23,22 @@ def test_default_knobs_resolve_from_the_class_and_keep_old_keys():
     cfg = pipeline.agent_config(_prof(), "PointGoal1", 0)
     if kw == pipeline.KEYLESS_AGENT_KWARGS:  # the defaults the existing artifacts were built with: key unchanged
         assert "agent_kwargs" not in cfg
-    else:  # a changed default enters the key, so no old artifact is reused
-        assert cfg["agent_kwargs"] == kw
+    else:  # a changed default enters the key, so no old artifact is reused; late knobs at their default stay out
+        late = pipeline.LATE_AGENT_KNOBS
+        assert cfg["agent_kwargs"] == {k: v for k, v in kw.items() if not (k in late and v == late[k])}
+
+
+def test_a_late_knob_keeps_earlier_keys_unless_it_is_set():
+    """cost_adv_std_floor joined the knobs later: at 0 every key is what it was, set it enters the key."""
+    from clsafe.artifacts import config_hash
+
+    prof = _prof()
+    base = pipeline.agent_config(prof, "PointGoal1", 0)
+    assert "cost_adv_std_floor" not in base.get("agent_kwargs", {})
+    assert config_hash(pipeline.agent_config(prof, "PointGoal1", 0, agent_kwargs={"cost_adv_std_floor": 0.0})) == \
+        config_hash(base)
+    floored = pipeline.agent_config(prof, "PointGoal1", 0, agent_kwargs={"cost_adv_std_floor": 5.0})
+    assert floored["agent_kwargs"]["cost_adv_std_floor"] == 5.0 and config_hash(floored) != config_hash(base)
 
 
 def test_a_different_training_knob_gives_a_different_artifact_key():

@@ -147,7 +147,8 @@ class CostRolloutBuffer(RolloutBuffer):
         self.cost_returns = self.cost_advantages + self.cost_values
         self.reward_advantages = self.advantages.copy()
 
-    def combine_advantages(self, lam: float, normalize_reward: bool = True, normalize_cost: bool = False) -> None:
+    def combine_advantages(self, lam: float, normalize_reward: bool = True, normalize_cost: bool = False,
+                           cost_std_floor: float = 0.0) -> None:
         """Write ``(A_r - lam * A_c) / (1 + lam)`` into ``advantages`` (Eq. 4.4, §4.1.3).
 
         Over the full batch: ``A_r`` normalised to zero mean and unit std (if
@@ -167,8 +168,10 @@ class CostRolloutBuffer(RolloutBuffer):
             a_r = (a_r - a_r.mean()) / (a_r.std() + 1e-8)
         a_c = self.cost_advantages.astype(np.float64)
         a_c = a_c - a_c.mean()
+        if not np.isfinite(cost_std_floor) or cost_std_floor < 0:
+            raise ValueError(f"cost_std_floor must be a finite number >= 0, got {cost_std_floor!r}")
         if normalize_cost and a_c.size > 1:
-            a_c = a_c / (a_c.std() + 1e-8)
+            a_c = a_c / (max(float(a_c.std()), float(cost_std_floor)) + 1e-8)
         self.advantages = ((a_r - lam * a_c) / (1.0 + lam)).astype(np.float32)
 
     def get(self, batch_size: int | None = None) -> Generator[CostRolloutBufferSamples, None, None]:  # type: ignore[override]

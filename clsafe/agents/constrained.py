@@ -87,6 +87,7 @@ class ConstrainedOnPolicyMixin:
         pid_kwargs: dict[str, Any] | None,
         normalize_advantage: bool,
         normalize_cost_advantage: bool = False,
+        cost_adv_std_floor: float = 0.0,
     ) -> None:
         self.cost_limit = float(cost_limit)
         self.cost_gamma = float(cost_gamma)
@@ -98,6 +99,10 @@ class ConstrainedOnPolicyMixin:
         self.pid_kwargs = dict(pid_kwargs or {})
         self.normalize_reward_advantage = bool(normalize_advantage)
         self.normalize_cost_advantage = bool(normalize_cost_advantage)
+        self.cost_adv_std_floor = float(cost_adv_std_floor)
+        if not np.isfinite(self.cost_adv_std_floor) or self.cost_adv_std_floor < 0:
+            raise ValueError(f"cost_adv_std_floor must be a finite number >= 0 (0 = plain unit-std scaling), "
+                             f"got {cost_adv_std_floor!r}")
         self.epoch_metrics = []
         self._tracker: EpisodeTracker | None = None
         if self.lagrangian not in ("adam", "pid"):
@@ -291,6 +296,7 @@ class ConstrainedOnPolicyMixin:
             lam,
             normalize_reward=self.normalize_reward_advantage,
             normalize_cost=getattr(self, "normalize_cost_advantage", False),
+            cost_std_floor=getattr(self, "cost_adv_std_floor", 0.0),
         )
         row = tracker.epoch_row(len(self.epoch_metrics), self.num_timesteps, episodes, lam)
         self.epoch_metrics.append(row)
