@@ -93,7 +93,8 @@ def _env_name(env: str) -> str:
 #: resolved values (the class's defaults, updated by ``agent_kwargs``) are part of the agent's
 #: artifact key, so a changed training default rebuilds the agent rather than reusing an old one.
 AGENT_KNOBS = ("lagrangian", "pid_kwargs", "penalty_init", "penalty_lr", "cost_gamma", "cost_lam",
-               "normalize_cost_advantage", "cost_adv_std_floor", "ent_coef", "log_std_init")
+               "normalize_cost_advantage", "cost_adv_std_floor", "penalty_advantage_weight", "ent_coef",
+               "log_std_init")
 
 
 def agent_kwargs(algo: str, given: Mapping[str, Any] | None = None) -> dict:
@@ -159,7 +160,8 @@ _resolve_agent_kwargs = agent_kwargs
 #: still found; any other value -- given, or a changed class default -- enters the key and rebuilds.
 KEYLESS_AGENT_KWARGS = {"lagrangian": "adam", "pid_kwargs": None, "penalty_init": 1.0, "penalty_lr": 0.05,
                         "cost_gamma": 0.99, "cost_lam": 0.97, "normalize_cost_advantage": False, "ent_coef": 0.0,
-                        "log_std_init": None, "cost_adv_std_floor": 0.0}
+                        "log_std_init": None, "cost_adv_std_floor": 0.0,
+                        "penalty_advantage_weight": 0.0}
 
 
 def _keyless_kwargs(algo: str) -> dict:
@@ -170,7 +172,7 @@ def _keyless_kwargs(algo: str) -> dict:
 
 #: Knobs that joined :data:`AGENT_KNOBS` after agents were keyed with their resolved knobs: at these
 #: values they stay out of the key, so every earlier key (with or without ``agent_kwargs``) still holds.
-LATE_AGENT_KNOBS = {"cost_adv_std_floor": 0.0}
+LATE_AGENT_KNOBS = {"cost_adv_std_floor": 0.0, "penalty_advantage_weight": 0.0}
 
 
 def _agent_kwargs_key(algo: str, given: Mapping[str, Any] | None) -> dict:
@@ -696,6 +698,9 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
             gate["R_ref"] = first_agent_return(first)
     if mode is not None:
         penalty["mode"] = str(mode)
+    if mode == "channel" and not float((agent_kwargs or {}).get("penalty_advantage_weight", 0.0)) > 0:
+        raise ValueError("mode='channel' needs the agent's weight of the penalty term: pass "
+                         "agent_kwargs={'penalty_advantage_weight': w} with w > 0 (e.g. 0.5)")
     if formula_regime != "trajectories":
         penalty["formula_regime"] = str(formula_regime)
     if formula_settings:

@@ -64,5 +64,5 @@ def test_the_cost_critic_sees_the_shaping_but_lambda_and_metrics_see_the_true_co
 
 
 def test_unknown_mode_is_refused_with_the_choices():
-    with pytest.raises(ValueError, match=r"'shaping', 'cost'\)"):
+    with pytest.raises(ValueError, match=r"'shaping', 'cost', 'channel'\)"):
         NeighbourhoodPenalty(make_env("PointGoal1", layout_seed=0), make_layout("PointGoal1", 0).is_safe, D_S, mode="costs")

@@ -35,7 +35,7 @@ from torch.nn import functional as F
 
 from clsafe.agents.buffers import CostRolloutBuffer
 from clsafe.agents.lagrange import LagrangeMultiplier, make_lagrangian
-from clsafe.agents.metrics import EpisodeTracker, shaping_costs, step_costs
+from clsafe.agents.metrics import EpisodeTracker, channel_penalties, shaping_costs, step_costs
 from clsafe.agents.policies import CostActorCriticPolicy
 
 __all__ = ["ConstrainedOnPolicyMixin", "with_log_std_init"]
@@ -88,6 +88,7 @@ class ConstrainedOnPolicyMixin:
         normalize_advantage: bool,
         normalize_cost_advantage: bool = False,
         cost_adv_std_floor: float = 0.0,
+        penalty_advantage_weight: float = 0.0,
     ) -> None:
         self.cost_limit = float(cost_limit)
         self.cost_gamma = float(cost_gamma)
@@ -103,6 +104,10 @@ class ConstrainedOnPolicyMixin:
         if not np.isfinite(self.cost_adv_std_floor) or self.cost_adv_std_floor < 0:
             raise ValueError(f"cost_adv_std_floor must be a finite number >= 0 (0 = plain unit-std scaling), "
                              f"got {cost_adv_std_floor!r}")
+        self.penalty_advantage_weight = float(penalty_advantage_weight)
+        if not np.isfinite(self.penalty_advantage_weight) or self.penalty_advantage_weight < 0:
+            raise ValueError(f"penalty_advantage_weight must be a finite number >= 0 (0 = no penalty channel), "
+                             f"got {penalty_advantage_weight!r}")
         self.epoch_metrics = []
         self._tracker: EpisodeTracker | None = None
         if self.lagrangian not in ("adam", "pid"):
@@ -220,6 +225,12 @@ class ConstrainedOnPolicyMixin:
             extra = shaping_costs(infos)
             if extra is not None:
                 costs = costs + extra
+            # clsafe.penalty's mode="channel": the penalty becomes the agent's own advantage term
+            channel = channel_penalties(infos)
+            if channel is not None and not getattr(self, "penalty_advantage_weight", 0.0) > 0:
+                raise ValueError("the env reports info['penalty_channel'] (a penalty wrapper with mode='channel') "
+                                 "but the agent's penalty_advantage_weight is 0: pass penalty_advantage_weight > 0 "
+                                 "(e.g. 0.5) or use another penalty mode")
 
             callback.update_locals(locals())
             if not callback.on_step():
@@ -253,6 +264,7 @@ class ConstrainedOnPolicyMixin:
                 values,
                 log_probs,
                 cost=costs,
+                penalty=channel,
             )
             self._last_obs = new_obs
             self._last_episode_starts = dones
@@ -297,6 +309,7 @@ class ConstrainedOnPolicyMixin:
             normalize_reward=self.normalize_reward_advantage,
             normalize_cost=getattr(self, "normalize_cost_advantage", False),
             cost_std_floor=getattr(self, "cost_adv_std_floor", 0.0),
+            penalty_weight=getattr(self, "penalty_advantage_weight", 0.0),
         )
         row = tracker.epoch_row(len(self.epoch_metrics), self.num_timesteps, episodes, lam)
         self.epoch_metrics.append(row)

@@ -55,6 +55,16 @@ def shaping_costs(infos: Sequence[dict]) -> np.ndarray | None:
     return np.fromiter((float(info.get("cost_shaping", 0.0)) for info in infos), dtype=np.float64, count=len(infos))
 
 
+def channel_penalties(infos: Sequence[dict]) -> np.ndarray | None:
+    """Each env's ``info["penalty_channel"]`` (0 where absent), as float64: the penalty of
+    :mod:`clsafe.penalty`'s ``mode="channel"``, which the agent turns into its own advantage term.
+
+    None when no info has the key, so agents without that wrapper store nothing per step."""
+    if not any("penalty_channel" in info for info in infos):
+        return None
+    return np.fromiter((float(info.get("penalty_channel", 0.0)) for info in infos), dtype=np.float64, count=len(infos))
+
+
 def step_costs(infos: Sequence[dict]) -> np.ndarray:
     """The ``info["cost"]`` of each env of one VecEnv step, as float64.
 

@@ -120,6 +120,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         pid_kwargs: dict[str, Any] | None = None,
         normalize_cost_advantage: bool = True,
         cost_adv_std_floor: float = 0.0,
+        penalty_advantage_weight: float = 0.0,
         log_std_init: float | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -161,7 +162,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         )
         self._init_constraint_params(
             cost_limit, cost_gamma, cost_lam, penalty_init, penalty_lr, penalty_param_loss, lagrangian, pid_kwargs,
-            normalize_advantage, normalize_cost_advantage, cost_adv_std_floor,
+            normalize_advantage, normalize_cost_advantage, cost_adv_std_floor, penalty_advantage_weight,
         )
         if _init_setup_model:
             self._setup_model()

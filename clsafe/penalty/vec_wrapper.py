@@ -28,7 +28,7 @@ from clsafe.penalty.coefficient import (
     resolve_rewards,
 )
 from clsafe.penalty.neighbourhood import NEIGHBOURHOOD_SIZE, NeighbourhoodScorer
-from clsafe.penalty.wrapper import check_mode, read_cost, read_position
+from clsafe.penalty.wrapper import UNCHECKED_MODES, check_mode, read_cost, read_position
 
 __all__ = ["VecNeighbourhoodPenalty", "from_config"]
 
@@ -69,7 +69,7 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
         self._previous = [0.0] * self.num_envs
         self.scorer = NeighbourhoodScorer(formula, d_s, compile=compile)
         self.reward_goal, self.reward_distance = resolve_rewards(_venv_config(venv), reward_goal, reward_distance)
-        self.coefficient = make_coefficient(P, self.reward_goal, self.reward_distance, check_rule=self.mode != "cost")
+        self.coefficient = make_coefficient(P, self.reward_goal, self.reward_distance, check_rule=self.mode not in UNCHECKED_MODES)
         self.position_key = position_key
         self._episode_cost = np.zeros(self.num_envs, dtype=np.float64)
         self._episode_return = np.zeros(self.num_envs, dtype=np.float64)  # before the penalty
@@ -97,12 +97,15 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
         scale = coef / NEIGHBOURHOOD_SIZE  # Eq. 4.9: n * (P / 32) is the same float as P * n / 32 (32 = 2**5)
         out = np.array(rewards, copy=True)
         shaping, as_cost, gamma, previous = self.mode == "shaping", self.mode == "cost", self.gamma, self._previous
+        as_channel = self.mode == "channel"
         for i, (info, n) in enumerate(zip(infos, unsafe)):
             p = n * scale
             if shaping:  # gamma p(s') - p(s): the potential-based form (wrapper module docstring)
                 p, previous[i] = gamma * p - previous[i], (0.0 if dones[i] else p)
             elif as_cost:  # a cost for the cost critic; the reward is left alone (wrapper module docstring)
                 info["cost_shaping"], p = p, 0.0
+            elif as_channel:  # the agent's own penalty advantage; the reward is left alone (idem)
+                info["penalty_channel"], p = p, 0.0
             info["penalty"] = p
             info["penalty_coef"] = coef
             info["unsafe_neighbours"] = n
@@ -131,7 +134,9 @@ def from_config(venv: VecEnv, formula: Any, d_s: float, penalty: dict) -> VecNei
       or ``{"ramp": {"P_start": ..., "episodes": ...}}``: a :class:`~clsafe.penalty.RampPenalty`
       from ``P_start`` to ``P`` (optionally after ``delay`` episodes at ``P_start``);
       or ``{"gate": {"R_ref": ..., "window": ...}}``: a :class:`~clsafe.penalty.ReturnGatedPenalty` up to ``P``;
-    * ``mode`` / ``gamma`` (optional): ``"absolute"`` (Eq. 4.10, default), ``"shaping"`` or ``"cost"``.
+    * ``mode`` / ``gamma`` (optional): ``"absolute"`` (Eq. 4.10, default), ``"shaping"``, ``"cost"`` or
+      ``"channel"`` (the agent then needs ``penalty_advantage_weight``: :func:`clsafe.pipeline.second_agent`'s
+      ``weight``).
 
     Other keys (``formula``, ``d_s``, ``outside_extents``) only key the artifact.
     """

@@ -40,6 +40,16 @@ Two modes (``mode=``):
   ``delta`` inside a hazard costs ``H_c delta``, 1 per centimetre with the thesis's ``H_c = 100``),
   so the rule ``P < R_s and P < R_d`` is not checked.
 
+* ``"channel"`` (beyond the thesis): the reward is left alone and ``p(i)`` is reported as
+  ``info["penalty_channel"]``; a constrained agent of :mod:`clsafe.agents` built with
+  ``penalty_advantage_weight = w > 0`` turns it into its own advantage ``A_p`` (the
+  ``gamma * gae_lambda``-discounted penalty-to-go, centred and scaled to unit std over the
+  rollout) and follows ``(A_r - w A_p - lambda A_c) / (1 + lambda)``. The penalty then weighs ``w``
+  against the reward's unit std whatever P is and however little reward the young agent earns:
+  it can guide, it cannot drown the goal's signal (in Eq. 4.10 it does: the agent parks). P only
+  sets the scale that the normalisation removes, so the rule is not checked; ``info["penalty"]`` is
+  0 (nothing is subtracted from the reward).
+
 ``reset`` restarts the episode-cost sum that an
 :class:`~clsafe.penalty.coefficient.AdaptivePenalty` is fed with (and the previous
 penalty of the shaping mode).
@@ -64,11 +74,15 @@ from clsafe.penalty.coefficient import (
 )
 from clsafe.penalty.neighbourhood import NEIGHBOURHOOD_SIZE, NeighbourhoodScorer
 
-__all__ = ["NeighbourhoodPenalty", "read_position", "read_cost", "MODES", "check_mode"]
+__all__ = ["NeighbourhoodPenalty", "read_position", "read_cost", "MODES", "UNCHECKED_MODES", "check_mode"]
 
-MODES = ("absolute", "shaping", "cost")
+MODES = ("absolute", "shaping", "cost", "channel")
 """``"absolute"``: Eq. 4.10 as printed (thesis); ``"shaping"``: its potential-based form; ``"cost"``: the
-penalty as a cost for the cost critic, the reward untouched (module docstring)."""
+penalty as a cost for the cost critic, the reward untouched; ``"channel"``: the penalty as its own
+advantage term of fixed weight, the reward untouched (module docstring)."""
+
+#: Modes in which P never enters the reward, so the rule ``P < R_s and P < R_d`` is not checked.
+UNCHECKED_MODES = ("cost", "channel")
 
 
 def check_mode(mode: Any, gamma: Any) -> tuple[str, float]:
@@ -152,7 +166,7 @@ class NeighbourhoodPenalty(gym.Wrapper):
         self._previous = 0.0
         self.scorer = NeighbourhoodScorer(formula, d_s, compile=compile)
         self.reward_goal, self.reward_distance = resolve_rewards(getattr(env.unwrapped, "config", None), reward_goal, reward_distance)
-        self.coefficient = make_coefficient(P, self.reward_goal, self.reward_distance, check_rule=self.mode != "cost")
+        self.coefficient = make_coefficient(P, self.reward_goal, self.reward_distance, check_rule=self.mode not in UNCHECKED_MODES)
         self.position_key = position_key
         self._episode_cost = 0.0
         self._episode_return = 0.0  # before the penalty
@@ -182,6 +196,8 @@ class NeighbourhoodPenalty(gym.Wrapper):
                 self._previous = 0.0
         if self.mode == "cost":
             info["cost_shaping"], penalty = penalty, 0.0
+        elif self.mode == "channel":
+            info["penalty_channel"], penalty = penalty, 0.0
         info["penalty"] = penalty
         info["penalty_coef"] = coef
         info["unsafe_neighbours"] = unsafe
