@@ -44,6 +44,10 @@ __all__ = [
     "first_agent",
     "second_agent",
     "second_agents",
+    "second_agent_variants",
+    "first_agent_return",
+    "CONTROL_LABEL",
+    "LATE_AGENT_KNOBS",
     "test_agent",
     "test_random",
     "trajectories",
@@ -713,6 +717,30 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
         config["seed"] = int(seed) + REPEAT_SEED_STRIDE * repeat
     path = _store(prof).get_or_build("agent", config, lambda out: _train(config, out, formula=formula, d_s=d_s))
     return _load_run(path, config)
+
+
+#: The label of the P = 0 control among :func:`second_agent_variants` (kept out of the goal checks).
+CONTROL_LABEL = "P = 0 (control)"
+
+
+def second_agent_variants(prof: Mapping[str, Any]) -> dict[str, dict]:
+    """The profile's second agents: label -> :func:`second_agent` keywords, in the book's order.
+
+    ``penalty_sweep`` (Eq. 4.10 with each P, §5.3.1), the adaptive P (``adaptive_penalty``, beyond the
+    thesis), ``mode="cost"`` with each of ``penalty_cost_sweep``, ``mode="channel"`` with each weight of
+    ``penalty_channel_weights`` (and ``penalty_P``), and the P = 0 control (``penalty_control``). Chapters
+    05 and 06 both read it, so their tables cannot disagree on what was trained.
+    """
+    variants = {f"P = {P:g}": dict(P=float(P)) for P in prof["penalty_sweep"]}
+    if prof["adaptive_penalty"]:
+        variants["adaptive P"] = dict(P=float(prof["penalty_P"]), adaptive=True)
+    variants.update({f"cost-mode P = {P:g}": dict(P=float(P), mode="cost") for P in prof["penalty_cost_sweep"]})
+    variants.update({f"channel w = {w:g}": dict(P=float(prof["penalty_P"]), mode="channel",
+                                                 agent_kwargs={"penalty_advantage_weight": float(w)})
+                     for w in prof["penalty_channel_weights"]})
+    if prof["penalty_control"]:
+        variants[CONTROL_LABEL] = dict(P=0.0)
+    return variants
 
 
 def _second_agent_job(job: tuple) -> tuple[str, int, str]:

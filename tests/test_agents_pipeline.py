@@ -96,3 +96,21 @@ def test_a_key_without_agent_kwargs_trains_with_the_keyless_knobs(monkeypatch, t
     assert model.penalty_lr == pipeline.KEYLESS_AGENT_KWARGS["penalty_lr"]
     assert model.normalize_cost_advantage is pipeline.KEYLESS_AGENT_KWARGS["normalize_cost_advantage"]
     assert model.lagrangian == "adam"
+
+
+def test_second_agent_variants_follow_the_profile_knobs():
+    prof = book.profile("standard")
+    v = pipeline.second_agent_variants(prof)
+    labels = list(v)
+    assert labels[: len(prof.penalty_sweep)] == [f"P = {P:g}" for P in prof.penalty_sweep]
+    assert labels[-1] == pipeline.CONTROL_LABEL and v[pipeline.CONTROL_LABEL] == {"P": 0.0}
+    assert v["adaptive P"] == {"P": prof.penalty_P, "adaptive": True}
+    for w in prof.penalty_channel_weights:
+        kw = v[f"channel w = {w:g}"]
+        assert kw["mode"] == "channel" and kw["agent_kwargs"] == {"penalty_advantage_weight": float(w)}
+    for P in prof.penalty_cost_sweep:
+        assert v[f"cost-mode P = {P:g}"] == {"P": float(P), "mode": "cost"}
+    # the knobs switch variants off
+    off = book.Profile("off", {**dict(prof), "adaptive_penalty": False, "penalty_control": False,
+                               "penalty_channel_weights": [], "penalty_cost_sweep": []})
+    assert list(pipeline.second_agent_variants(off)) == [f"P = {P:g}" for P in prof.penalty_sweep]
