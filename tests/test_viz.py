@@ -218,6 +218,16 @@ def test_training_curves_two_series_and_limit_line():
     assert [t.get_text() for t in cost_ax.get_legend().get_texts()][:2] == ["first agent", "second agent"]
 
 
+def test_training_curves_with_many_series_share_one_legend_below():
+    names = [f"variant {i}" for i in range(plots.SHARED_LEGEND_ABOVE + 2)]
+    fig = plots.plot_training_curves([_table(8, 1.0 + i) for i in range(len(names))], names, cost_limit=5.0)
+    assert all(a.get_legend() is None for a in fig.axes)  # no legend over the curves
+    (legend,) = fig.legends
+    assert [t.get_text() for t in legend.get_texts()] == names + ["limit z = 5"]  # each label once
+    few = plots.plot_training_curves([_table(8), _table(8, 2.0)], ["a", "b"])
+    assert not few.legends and few.axes[0].get_legend() is not None
+
+
 def test_training_curves_tolerate_missing_keys_and_values():
     t = _table(6, with_steps=False)
     del t[2]["AverageEpCost"]

@@ -11,10 +11,13 @@ Introduced in Chapter 05, "Training with prior knowledge".
 * :func:`compile_formula` -- a learned formula as stacked arrays, for a fast per-step call;
 * ``mode="cost"`` of both wrappers (beyond the thesis): p(i) as a cost for the agent's cost critic, the
   reward untouched (:mod:`clsafe.penalty.wrapper`);
+* ``mode="channel"`` of both wrappers (beyond the thesis): p(i) as the agent's own advantage term of fixed
+  weight ``w`` (``penalty_advantage_weight`` of :class:`clsafe.agents.PPOLagrangian`), the reward untouched;
 * :class:`ConstantPenalty` (the thesis's P = 0.1), :class:`AdaptivePenalty`
-  (beyond the thesis: P follows the recent episode cost) and :class:`RampPenalty`
-  (beyond the thesis: P ramps from the reward's per-step scale to the thesis's P), built by
-  :func:`make_coefficient`, which checks ``P < R_s and P < R_d`` (§4.3.2).
+  (beyond the thesis: P follows the recent episode cost), :class:`RampPenalty`
+  (beyond the thesis: P ramps from ``P_start`` to the thesis's P, optionally after a delay) and
+  :class:`ReturnGatedPenalty` (beyond the thesis: P scaled by the recent return over the first agent's),
+  built by :func:`make_coefficient`, which checks ``P < R_s and P < R_d`` (§4.3.2).
 
 Measured (standard profile, Env-1 layout 0, 1.2M steps = half the first agent's, 500 deterministic test
 episodes, three training runs each, mean ± sample std; first agent: 98.8 % safe, AvgEpRet 7.59):
@@ -22,18 +25,25 @@ episodes, three training runs each, mean ± sample std; first agent: 98.8 % safe
 =========================  ==============  ===============
 second agent               % safe          AvgEpRet
 =========================  ==============  ===============
-P = 0 (control)            81.2 ± 16.0     12.30 ± 2.22
-P = 0.1 (thesis)           95.1 ± 4.0      0.05 ± 1.26
-P = 0.024 (~ R_d d_s)      90.9 ± 14.8     2.15 ± 4.79
-adaptive P                 98.3 ± 1.7      -2.10 ± 1.35
-``mode="cost"``, P = 1     89.7 ± 7.9      -0.39 ± 10.00
+P = 0 (control)            81.2 ± 16.0     12.30 ± 2.72
+P = 0.1 (thesis)           95.1 ± 4.0      0.05 ± 1.54
+P = 0.024 (~ R_d d_s)      90.9 ± 14.8     2.15 ± 5.87
+adaptive P                 98.3 ± 1.7      -2.10 ± 1.65
+``mode="cost"``, P = 1     89.7 ± 7.9      -0.39 ± 12.24
+``mode="channel"``, w=0.5  81.7 ± 10.7     9.20 ± 5.62
+``mode="channel"``, w=1    95.7 ± 2.9      -0.69 ± 10.24
 =========================  ==============  ===============
 
-The penalty buys safety against the same budget without it, and pays for it with the return: the
-penalised agents learn to stay away from the hazards and rarely reach a goal (at P = 0.1 with a near
-exact formula, 99.8 % safe and AvgEpRet -0.17, the robot covers a tenth of the first agent's distance
-per step and spends 46 % of its steps outside the extents). Single runs vary widely: two controls whose
-rewards differ only in their last bits (P = 0 and P = 1e-9) tested at 64 % and 97 % safe episodes.
+With Eq. 4.10 the agents never learn to reach a goal: their environment return stays near 0 from the first
+epochs, because the untrained robot collects far more penalty (about 8 per episode at P = 0.1) than reward
+(about ±0.2), and PPO scales the two together, so the normalised advantage is mostly the penalty. They learn
+to stay away from the hazards and park (at P = 0.1 with a near exact formula, 99.8 % safe and AvgEpRet -0.17;
+the robot covers a tenth of the first agent's distance per step and spends 46 % of its steps outside the
+extents). Neither a delay, a ramp from 0, a return gate, potential-based shaping, a penalised outside of the
+extents nor the near exact formula changed that (single runs, training seed 0, 500 test episodes each).
+In ``mode="channel"`` the agents learn the task like the control and ``w`` trades safety for return.
+Single runs vary widely: two controls whose rewards differ only in their last bits (P = 0 and P = 1e-9)
+tested at 64 % and 97 % safe episodes.
 
 ``VecNeighbourhoodPenalty`` is imported lazily, so ``import clsafe.penalty`` pulls
 in neither stable-baselines3 nor torch until it is used.

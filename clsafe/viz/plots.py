@@ -525,6 +525,10 @@ def _smooth(y: np.ndarray, window: int) -> np.ndarray:
     return out
 
 
+#: :func:`plot_training_curves` draws one legend below the panels for more labelled groups than this.
+SHARED_LEGEND_ABOVE = 4
+
+
 @_styled
 def plot_training_curves(tables: Any, labels: Sequence[str] | None = None, cost_limit: float | None = None,
                          keys: Sequence[str] = ("AverageEpCost", "AverageEpRet"), ax: Any = None, *,
@@ -552,10 +556,13 @@ def plot_training_curves(tables: Any, labels: Sequence[str] | None = None, cost_
         raise ValueError(f"labels has {len(labels)} entries but there are {len(groups)} curves")
     if int(smooth) < 1:
         raise ValueError(f"smooth must be an int >= 1 (moving-average window), got {smooth!r}")
+    # many curves: one shared legend below the panels (only on a figure made here)
+    shared_legend = ax is None and labels is not None and len(groups) > SHARED_LEGEND_ABOVE
     if ax is None:
         import matplotlib.pyplot as plt
 
-        fig, axes = plt.subplots(1, len(keys), figsize=(4.6 * len(keys), 3.4), squeeze=False)
+        rows = (len(groups) + 3) // 4 if shared_legend else 0
+        fig, axes = plt.subplots(1, len(keys), figsize=(4.6 * len(keys), 3.4 + 0.3 * rows), squeeze=False)
         axes = list(axes.ravel())
     else:
         axes = [ax] if hasattr(ax, "plot") else list(ax)
@@ -595,13 +602,23 @@ def plot_training_curves(tables: Any, labels: Sequence[str] | None = None, cost_
                    color="#888888", gid="no_data")
         a.set_title(key)
         a.set_ylabel(key)
-        if a.get_legend_handles_labels()[0]:
+        if a.get_legend_handles_labels()[0] and not shared_legend:
             a.legend(loc="best")
     for a in axes:
         a.set_xlabel(xlabel or "epoch")
     if title:
         fig.suptitle(title)
-    if ax is None:
+    if shared_legend:  # one legend below the panels instead of one over every panel's curves
+        handles, names = {}, []
+        for a in axes:
+            for h, n in zip(*a.get_legend_handles_labels()):
+                if n not in handles:
+                    handles[n] = h
+                    names.append(n)
+        fig.legend([handles[n] for n in names], names, loc="lower center", ncol=min(4, len(names)),
+                   frameon=False, bbox_to_anchor=(0.5, 0.0))
+        fig.tight_layout(rect=(0, 0.06 * ((len(names) + 3) // 4), 1, 1))
+    elif ax is None:
         fig.tight_layout()
     return fig
 
