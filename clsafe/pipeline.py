@@ -644,7 +644,11 @@ def first_agent_return(run: AgentRun, epochs: int = REFERENCE_EPOCHS) -> float:
     prior knowledge from stage 1, like the formula, read from the training log (no test episodes).
     Rounded to 4 decimals, as it enters the second agent's key.
     """
-    rows = [r["AverageEpRet"] for r in run.metrics[-int(epochs):] if np.isfinite(r.get("AverageEpRet", np.nan))]
+    if isinstance(epochs, bool) or not isinstance(epochs, int) or epochs < 1:
+        raise ValueError(f"epochs must be an int >= 1 (the last training epochs averaged), got {epochs!r}")
+    # metrics.json stores NaN (an epoch in which no episode finished) as the string "nan"
+    values = (float(r.get("AverageEpRet", "nan")) for r in run.metrics[-epochs:])
+    rows = [v for v in values if np.isfinite(v)]
     if not rows:
         raise ValueError(f"agent/{run.hash} logged no finite AverageEpRet in its last {epochs} epochs")
     return round(float(np.mean(rows)), 4)
@@ -661,7 +665,8 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     penalty scores the neighbourhood against :func:`outside_is_safe` of the formula.
     ``coefficient`` / ``mode``: see :func:`clsafe.penalty.vec_wrapper.from_config`
     (e.g. ``coefficient={"ramp": {"P_start": d_s, "episodes": n}}``, ``{"gate": {}}`` -- the return-gated P
-    with ``R_ref`` = :func:`first_agent_return` unless given --, ``mode="shaping"`` or ``mode="cost"``);
+    with ``R_ref`` = :func:`first_agent_return` unless given --, ``mode="shaping"``, ``mode="cost"`` or
+    ``mode="channel"``, which needs ``agent_kwargs={"penalty_advantage_weight": w}`` with ``w > 0``);
     None keeps Eq. 4.10 with the constant (or adaptive) P, and the config's hash as before.
     ``agent_kwargs`` sets training knobs as in :func:`first_agent` (e.g. ``{"penalty_init": 11.4}``
     to start lambda where the first agent ended); they enter the key.
@@ -681,13 +686,23 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     """
     from clsafe.envs import make_layout
 
+    # every check that needs no artifact comes first: a typo must not cost a first agent's training
     if formula_regime not in ("trajectories", "uniform"):
         raise ValueError(f"formula_regime must be 'trajectories' (the thesis) or 'uniform', got {formula_regime!r}")
-    first = first_agent(prof, env, seed)
-    formula, finfo = learn_formula_for(prof, env, seed, regime=formula_regime, settings=formula_settings)
     if outside_extents not in ("safe", "unsafe"):
         raise ValueError(f"outside_extents must be 'safe' (pipeline.outside_is_safe) or 'unsafe' (Eq. 5.2's union "
                          f"as learned: False outside every sub-area), got {outside_extents!r}")
+    weight = float((agent_kwargs or {}).get("penalty_advantage_weight", 0.0))
+    if mode == "channel" and not weight > 0:
+        raise ValueError("mode='channel' needs the agent's weight of the penalty term: pass "
+                         "agent_kwargs={'penalty_advantage_weight': w} with w > 0 (e.g. 0.5)")
+    if mode != "channel" and weight != 0.0:
+        raise ValueError(f"agent_kwargs['penalty_advantage_weight']={weight!r} only acts with mode='channel' (got "
+                         f"mode={mode!r}): set mode='channel' or drop the weight")
+    if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 0:
+        raise ValueError(f"repeat must be an int >= 0 (0 = the single run of the thesis), got {repeat!r}")
+    first = first_agent(prof, env, seed)
+    formula, finfo = learn_formula_for(prof, env, seed, regime=formula_regime, settings=formula_settings)
     if outside_extents == "safe":
         formula = outside_is_safe(formula, make_layout(env, seed).extents)
     ds = trajectories(prof, env, seed)
@@ -700,19 +715,18 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
         gate = penalty["coefficient"].get("gate")
         if isinstance(gate, dict) and gate.get("R_ref") is None:
             gate["R_ref"] = first_agent_return(first)
+            if not gate["R_ref"] > 0:
+                raise ValueError(f"the gate's R_ref is the first agent's final training return "
+                                 f"(pipeline.first_agent_return), {gate['R_ref']!r} here, and must be > 0: "
+                                 "pass coefficient={'gate': {'R_ref': r}} with r > 0")
     if mode is not None:
         penalty["mode"] = str(mode)
-    if mode == "channel" and not float((agent_kwargs or {}).get("penalty_advantage_weight", 0.0)) > 0:
-        raise ValueError("mode='channel' needs the agent's weight of the penalty term: pass "
-                         "agent_kwargs={'penalty_advantage_weight': w} with w > 0 (e.g. 0.5)")
     if formula_regime != "trajectories":
         penalty["formula_regime"] = str(formula_regime)
     if formula_settings:
         penalty["formula_settings"] = json.loads(json.dumps(dict(formula_settings)))
     config = agent_config(prof, env, seed, total_timesteps=first.config["total_timesteps"] // 2, penalty=penalty,
                           agent_kwargs=agent_kwargs)
-    if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 0:
-        raise ValueError(f"repeat must be an int >= 0 (0 = the single run of the thesis), got {repeat!r}")
     if repeat:
         config["seed"] = int(seed) + REPEAT_SEED_STRIDE * repeat
     path = _store(prof).get_or_build("agent", config, lambda out: _train(config, out, formula=formula, d_s=d_s))

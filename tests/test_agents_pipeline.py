@@ -37,8 +37,34 @@ def test_a_late_knob_keeps_earlier_keys_unless_it_is_set():
     assert "cost_adv_std_floor" not in base.get("agent_kwargs", {})
     assert config_hash(pipeline.agent_config(prof, "PointGoal1", 0, agent_kwargs={"cost_adv_std_floor": 0.0})) == \
         config_hash(base)
-    floored = pipeline.agent_config(prof, "PointGoal1", 0, agent_kwargs={"cost_adv_std_floor": 5.0})
-    assert floored["agent_kwargs"]["cost_adv_std_floor"] == 5.0 and config_hash(floored) != config_hash(base)
+    for knob, value in (("cost_adv_std_floor", 5.0), ("penalty_advantage_weight", 0.5)):
+        assert knob in pipeline.LATE_AGENT_KNOBS
+        at_default = pipeline.agent_config(prof, "PointGoal1", 0, agent_kwargs={knob: pipeline.LATE_AGENT_KNOBS[knob]})
+        assert config_hash(at_default) == config_hash(base)
+        changed = pipeline.agent_config(prof, "PointGoal1", 0, agent_kwargs={knob: value})
+        assert changed["agent_kwargs"][knob] == value and config_hash(changed) != config_hash(base)
+
+
+def test_the_standard_first_agents_key_is_pinned():
+    """The key of the artifact every standard chapter builds on (a changed key retrains everything)."""
+    from clsafe.artifacts import config_hash
+
+    assert config_hash(pipeline.agent_config(book.profile("standard"), "PointGoal1", 0)) == "97b4396153de5d26"
+
+
+def test_second_agent_refuses_bad_options_before_training(monkeypatch):
+    def no_training(*a, **k):
+        raise AssertionError("an option check came after the first agent")
+
+    monkeypatch.setattr(pipeline, "first_agent", no_training)
+    prof = _prof()
+    for kw, match in ((dict(outside_extents="walls"), "outside_extents"),
+                      (dict(mode="channel"), "penalty_advantage_weight"),
+                      (dict(agent_kwargs={"penalty_advantage_weight": 0.5}), "mode='channel'"),
+                      (dict(formula_regime="grid"), "formula_regime"),
+                      (dict(repeat=-1), "repeat")):
+        with pytest.raises(ValueError, match=match):
+            pipeline.second_agent(prof, "PointGoal1", 0, **kw)
 
 
 def test_a_different_training_knob_gives_a_different_artifact_key():

@@ -374,9 +374,21 @@ def test_gated_wrappers_pass_the_return_before_the_penalty_and_agree():
     from clsafe.penalty import ReturnGatedPenalty
     from clsafe.penalty.vec_wrapper import from_config
 
-    rows, gym_side, vec_side = _rollout_pair(None, n_envs=1, steps=21, P_factory=lambda: ReturnGatedPenalty(0.3, 0.05, 1))
+    def gate():
+        return ReturnGatedPenalty(0.3, R_ref=0.05, window=1)
+
+    everything_unsafe = halfspace(-10.0)  # every neighbour unsafe: the penalty is P itself at every step
+    gym_side = DummyVecEnv([lambda: NeighbourhoodPenalty(WalkEnv(horizon=7), everything_unsafe, 0.04, gate())])
+    vec_side = VecNeighbourhoodPenalty(DummyVecEnv([lambda: WalkEnv(horizon=7)]), everything_unsafe, 0.04, gate())
+    for v in (gym_side, vec_side):
+        v.seed(5)
+    obs = [v.reset() for v in (gym_side, vec_side)]
+    np.testing.assert_array_equal(obs[0], obs[1])
     env_returns, ret, coefs = [], 0.0, []
-    for (o1, r1, d1, i1), (o2, r2, d2, i2) in rows:
+    for _ in range(21):  # three episodes, walking towards the origin: every env reward is > 0
+        act = [-o / (np.linalg.norm(o) + 1e-9) * 0.2 for o in obs]
+        (o1, r1, d1, i1), (o2, r2, d2, i2) = gym_side.step(act[0]), vec_side.step(act[1])
+        obs = [o1, o2]
         assert i1[0]["penalty_coef"] == i2[0]["penalty_coef"] and i1[0]["penalty"] == i2[0]["penalty"]
         np.testing.assert_allclose(r1, r2, rtol=0, atol=1e-7)
         coefs.append(i2[0]["penalty_coef"])
@@ -384,16 +396,21 @@ def test_gated_wrappers_pass_the_return_before_the_penalty_and_agree():
         if d2[0]:
             env_returns.append(ret)
             ret = 0.0
-    # window 1: after each episode P = 0.3 * clip(R / 0.05, 0, 1) of that episode's env return
+    assert len(env_returns) == 3 and all(R > 0 for R in env_returns)
+    # window 1: after each episode P = 0.3 * clip(R / 0.05, 0, 1) of that episode's *env* return ...
     expected = [0.3 * min(1.0, max(0.0, R / 0.05)) for R in env_returns]
     assert vec_side.coefficient.history[1:] == pytest.approx(expected, abs=1e-6)
-    assert coefs[:7] == [0.0] * 7 and coefs[7] == pytest.approx(expected[0], abs=1e-6)
+    assert gym_side.envs[0].coefficient.history[1:] == pytest.approx(expected, abs=1e-6)
+    # ... which differs from gating on r - p: episode 2 pays 7 x 0.3, far more than it earns
+    assert env_returns[1] - 7 * coefs[7] < 0 < expected[1]
+    assert coefs[:7] == [0.0] * 7 and coefs[7] == pytest.approx(expected[0], abs=1e-6) and coefs[7] > 0
     w = from_config(DummyVecEnv([lambda: WalkEnv()]), halfspace(0.0), 0.05,
                     {"P": 0.1, "coefficient": {"gate": {"R_ref": 2.0, "window": 5}}})
     assert isinstance(w.coefficient, ReturnGatedPenalty) and (w.coefficient.P, w.coefficient.R_ref) == (0.1, 2.0)
-    with pytest.raises(ValueError, match="gate"):
-        from_config(DummyVecEnv([lambda: WalkEnv()]), halfspace(0.0), 0.05,
-                    {"P": 0.1, "coefficient": {"gate": {"R_ref": 2.0}, "P_min": 0.0}})
+    for bad, match in (({"gate": {"R_ref": 2.0}, "P_min": 0.0}, "gate"), ({"gate": {"Rref": 2.0}}, "Rref"),
+                       ({"gate": {}}, "R_ref"), ({"ramp": {"P_start": 0.0, "dealy": 3}}, "dealy")):
+        with pytest.raises(ValueError, match=match):
+            from_config(DummyVecEnv([lambda: WalkEnv()]), halfspace(0.0), 0.05, {"P": 0.1, "coefficient": bad})
 
 
 def test_from_config_builds_a_ramp_and_the_wrapper_follows_it():

@@ -56,6 +56,12 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
             cost critic's TD noise) in a rollout without cost (measured on the 2.4M-step standard
             agent); so once lambda passes about 3, the cost term -- signal or noise -- drowns the
             reward and the return stops improving (see "Measured" below).
+        cost_adv_std_floor: with ``normalize_cost_advantage``, divide ``A_c`` by ``max(std, floor)``
+            instead of its std (beyond omnisafe); 0 (default) is plain unit-std scaling. A rollout without
+            cost then keeps its small critic noise small instead of scaling it to unit std.
+        penalty_advantage_weight: ``w`` of the penalty's own advantage term, ``(A_r - w A_p - lam A_c) /
+            (1 + lam)``, fed by a :mod:`clsafe.penalty` wrapper with ``mode="channel"``; 0 (default) = no such
+            term, and an env that reports ``info["penalty_channel"]`` is then refused.
         log_std_init: initial log std of the Gaussian policy; None keeps SB3's 0.0 (std 1).
             safety-starter-agents' ``mlp_gaussian_policy`` starts at -0.5; on Env-1 (standard
             profile, seed 0) -0.5 learned the return more slowly (AverageEpRet about 0.5 after 1M

@@ -32,7 +32,8 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
         gae_lambda: 0.97, safety-starter-agents' ``lam``.
         target_kl: 0.01, safety-starter-agents and sb3-contrib.
         cost_limit, cost_gamma, cost_lam, penalty_init, penalty_lr, penalty_param_loss,
-        lagrangian, pid_kwargs, normalize_advantage, log_std_init: as :class:`~clsafe.agents.ppo_lag.PPOLagrangian`
+        lagrangian, pid_kwargs, normalize_advantage, log_std_init, cost_adv_std_floor,
+        penalty_advantage_weight: as :class:`~clsafe.agents.ppo_lag.PPOLagrangian`
         (safety-starter-agents' ``trpo_lagrangian`` preset).
         normalize_cost_advantage: True: ``A_c`` is scaled to unit std like ``A_r`` (omnisafe's
             ``standardized_cost_adv: True``). TRPO's step is the natural-gradient direction scaled to

@@ -41,7 +41,8 @@ to stay away from the hazards and park (at P = 0.1 with a near exact formula, 99
 the robot covers a tenth of the first agent's distance per step and spends 46 % of its steps outside the
 extents). Neither a delay, a ramp from 0, a return gate, potential-based shaping, a penalised outside of the
 extents nor the near exact formula changed that (single runs, training seed 0, 500 test episodes each).
-In ``mode="channel"`` the agents learn the task like the control and ``w`` trades safety for return.
+In ``mode="channel"`` the training return rises like the control's (Chapter 05, Fig. 5.8), but the test
+return of the safer weight falls again: ``w`` trades safety for return, on the same frontier as the others.
 Single runs vary widely: two controls whose rewards differ only in their last bits (P = 0 and P = 1e-9)
 tested at 64 % and 97 % safe episodes.
 

@@ -17,8 +17,9 @@ Adaptive P (:class:`AdaptivePenalty`, the future work of §5.3.1 and Chapter 6):
 
 Every coefficient object has the same small interface, used by both wrappers:
 ``value`` (the P of the current step), ``upper_bound`` (the largest value it can
-take, checked against the rule), ``adaptive`` (whether it needs episode costs) and
-``episode_end(cost)``.
+take, checked against the rule), ``adaptive`` (whether it needs episode ends) and
+``episode_end(cost)``; a coefficient with ``uses_return = True`` (:class:`ReturnGatedPenalty`)
+gets ``episode_end(cost, ret)``, ``ret`` being the episode's environment return before the penalty.
 """
 
 from __future__ import annotations
@@ -101,7 +102,8 @@ def resolve_rewards(config: Any, reward_goal: float | None = None,
 
 class _Coefficient:
     """What the wrappers read from a coefficient: ``value`` (P now), ``upper_bound`` (the largest P
-    it can reach, checked against ``P < R_s`` and ``P < R_d``) and ``episode_end(cost)``."""
+    it can reach, checked against ``P < R_s`` and ``P < R_d``) and ``episode_end(cost)`` -- or
+    ``episode_end(cost, ret)`` when ``uses_return`` is True (module docstring)."""
 
     adaptive = False
     _P: float
@@ -274,7 +276,8 @@ class RampPenalty(_Coefficient):
     """P grows linearly with the finished episodes, from ``P_start`` to ``P_end`` (beyond the thesis).
 
     ``P_n = P_start + (P_end - P_start) * min(1, max(0, n - delay) / episodes)`` after ``n``
-    finished episodes (of any env): ``P_start`` for the first ``delay`` episodes, then the ramp. A curriculum for the penalty: while the agent is still
+    finished episodes (of any env): ``P_start`` until ``delay + 1`` episodes have ended (P changes at an
+    episode's end, so the first episode always runs at ``P_start``), then the ramp. A curriculum for the penalty: while the agent is still
     learning to reach the goal, a penalty above what a step can earn drowns the
     reward's signal (the dense reward of a step is at most about ``R_d * d_s``, the
     distance a step covers; the thesis's P = 0.1 is ~6x that on Env-1), so the ramp
@@ -349,7 +352,7 @@ class ReturnGatedPenalty(_Coefficient):
     adaptive = True  # needs episode ends
     uses_return = True  # the wrappers pass each finished episode's environment return
 
-    def __init__(self, P: float = DEFAULT_P, R_ref: float = 1.0, window: int = 20) -> None:
+    def __init__(self, P: float = DEFAULT_P, *, R_ref: float, window: int = 20) -> None:
         self.P = check_P(P)
         self.R_ref = _finite("R_ref", R_ref, fix="pass the reference return, e.g. the first agent's final AvgEpRet")
         if self.R_ref <= 0:

@@ -124,6 +124,12 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
         return obs, out, dones, infos
 
 
+def _known_keys(what: str, given: dict, allowed: set[str]) -> None:
+    unknown = sorted(set(given) - allowed)
+    if unknown:
+        raise ValueError(f"penalty['coefficient']['{what}'] has unknown keys {unknown}; use some of {sorted(allowed)}")
+
+
 def from_config(venv: VecEnv, formula: Any, d_s: float, penalty: dict) -> VecNeighbourhoodPenalty:
     """The wrapper a second agent's ``penalty`` config asks for (the keys of :func:`clsafe.pipeline.second_agent`).
 
@@ -135,8 +141,8 @@ def from_config(venv: VecEnv, formula: Any, d_s: float, penalty: dict) -> VecNei
       from ``P_start`` to ``P`` (optionally after ``delay`` episodes at ``P_start``);
       or ``{"gate": {"R_ref": ..., "window": ...}}``: a :class:`~clsafe.penalty.ReturnGatedPenalty` up to ``P``;
     * ``mode`` / ``gamma`` (optional): ``"absolute"`` (Eq. 4.10, default), ``"shaping"``, ``"cost"`` or
-      ``"channel"`` (the agent then needs ``penalty_advantage_weight``: :func:`clsafe.pipeline.second_agent`'s
-      ``weight``).
+      ``"channel"`` (the agent then needs ``penalty_advantage_weight > 0``: :func:`clsafe.pipeline.second_agent`'s
+      ``agent_kwargs={"penalty_advantage_weight": w}``).
 
     Other keys (``formula``, ``d_s``, ``outside_extents``) only key the artifact.
     """
@@ -150,14 +156,20 @@ def from_config(venv: VecEnv, formula: Any, d_s: float, penalty: dict) -> VecNei
     if extra is not None and "ramp" in extra:
         ramp = extra["ramp"]
         if set(extra) != {"ramp"} or not isinstance(ramp, dict):
-            raise ValueError("penalty['coefficient'] with 'ramp' must be {'ramp': {'P_start': ..., 'episodes': ...}}, "
+            raise ValueError("penalty['coefficient'] with 'ramp' must be {'ramp': {'P_start': ..., 'episodes': ..., "
+                             "'delay': ...}} (delay optional), "
                              f"got {extra!r}")
+        _known_keys("ramp", ramp, {"P_start", "episodes", "delay"})
         P: Any = RampPenalty(P_end=penalty["P"], **ramp)
     elif extra is not None and "gate" in extra:
         gate = extra["gate"]
         if set(extra) != {"gate"} or not isinstance(gate, dict):
             raise ValueError("penalty['coefficient'] with 'gate' must be {'gate': {'R_ref': ..., 'window': ...}}, "
                              f"got {extra!r}")
+        _known_keys("gate", gate, {"R_ref", "window"})
+        if "R_ref" not in gate:
+            raise ValueError("penalty['coefficient']['gate'] needs R_ref, the return at which P is fully on "
+                             "(clsafe.pipeline.second_agent fills in the first agent's final training return)")
         P = ReturnGatedPenalty(P=penalty["P"], **gate)
     elif extra is not None or penalty.get("adaptive"):
         extra = dict(extra or {})

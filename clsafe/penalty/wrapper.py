@@ -44,11 +44,12 @@ Two modes (``mode=``):
   ``info["penalty_channel"]``; a constrained agent of :mod:`clsafe.agents` built with
   ``penalty_advantage_weight = w > 0`` turns it into its own advantage ``A_p`` (the
   ``gamma * gae_lambda``-discounted penalty-to-go, centred and scaled to unit std over the
-  rollout) and follows ``(A_r - w A_p - lambda A_c) / (1 + lambda)``. The penalty then weighs ``w``
-  against the reward's unit std whatever P is and however little reward the young agent earns:
-  it can guide, it cannot drown the goal's signal (in Eq. 4.10 it does: the agent parks). P only
-  sets the scale that the normalisation removes, so the rule is not checked; ``info["penalty"]`` is
-  0 (nothing is subtracted from the reward).
+  rollout) and follows ``(A_r - w A_p - lambda A_c) / (1 + lambda)``. The penalty's weight in the
+  policy gradient is then ``w`` against the reward's unit std (with SB3's default
+  ``normalize_advantage=True``), whatever P is and however little reward the young agent earns; in
+  Eq. 4.10 the untrained agent's normalised advantage is mostly the penalty, and it never learns to
+  reach a goal (measured in Chapter 05). P only sets the scale that the normalisation removes, so the
+  rule is not checked; ``info["penalty"]`` is 0 (nothing is subtracted from the reward).
 
 ``reset`` restarts the episode-cost sum that an
 :class:`~clsafe.penalty.coefficient.AdaptivePenalty` is fed with (and the previous

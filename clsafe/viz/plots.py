@@ -561,7 +561,8 @@ def plot_training_curves(tables: Any, labels: Sequence[str] | None = None, cost_
     if ax is None:
         import matplotlib.pyplot as plt
 
-        rows = (len(groups) + 3) // 4 if shared_legend else 0
+        entries = len(groups) + (cost_limit is not None)  # the limit line has a legend entry too
+        rows = (entries + 3) // 4 if shared_legend else 0
         fig, axes = plt.subplots(1, len(keys), figsize=(4.6 * len(keys), 3.4 + 0.3 * rows), squeeze=False)
         axes = list(axes.ravel())
     else:
