@@ -243,6 +243,15 @@ def test_notebooks_are_committed_without_outputs():
                 assert cell.execution_count is None, f"{path.name} cell {i} has an execution count"
 
 
+def test_every_notebook_cell_has_a_unique_id():
+    """nbformat 4.5 cells need ids (a missing one is only a warning today, an error in future nbformat)."""
+    for path in sorted((ROOT / "notebooks").glob("*.ipynb")):
+        raw = json.loads(path.read_text())
+        ids = [c.get("id") for c in raw["cells"]]
+        assert all(ids), f"{path.name}: cells {[i for i, x in enumerate(ids) if not x]} have no id"
+        assert len(set(ids)) == len(ids), f"{path.name}: duplicate cell ids"
+
+
 def test_every_notebook_is_listed_in_book_toml():
     b = book.load_book(ROOT / "book.toml")
     listed = {c.file for c in b.chapters}
