@@ -33,6 +33,7 @@ adaptive P                 98.3 ± 1.7      -2.10 ± 1.65
 ``mode="channel"``, w=0.5  81.7 ± 10.7     9.20 ± 5.62
 ``mode="channel"``, w=1    95.7 ± 2.9      -0.69 ± 10.24
 w=1, outside unsafe        86.7 ± 7.1      7.11 ± 2.41
+w=2, outside unsafe        97.3 ± 0.7      5.90 ± 2.17
 =========================  ==============  ===============
 
 With Eq. 4.10 the agents never learn to reach a goal: their environment return stays near 0 from the first
@@ -45,7 +46,8 @@ extents nor the near exact formula changed that (single runs, training seed 0, 5
 In ``mode="channel"`` the training return rises like the control's (Chapter 05, Fig. 5.8), but the test
 return of the safer weight falls again: ``w`` trades safety for return, on the same frontier as the others.
 Its worst runs leave the arena, where the formula is safe; with every neighbour past the extents unsafe
-(``second_agent(outside_extents="unsafe")``) the return stays within 15 % of the first agent's.
+(``second_agent(outside_extents="unsafe")``) the return stays within 15 % of the first agent's at w = 1, and
+w = 2 gives the best trade-off measured: every run 96.6-98.0 % safe, with 78 % of the first agent's return.
 Single runs vary widely: two controls whose rewards differ only in their last bits (P = 0 and P = 1e-9)
 tested at 64 % and 97 % safe episodes.
 
