@@ -12,28 +12,15 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from clsafe.agents import PPOLagrangian
 from clsafe.agents.buffers import CostRolloutBuffer
 from clsafe.envs import make_env, make_layout
-from clsafe.penalty import NeighbourhoodPenalty, VecNeighbourhoodPenalty, neighbourhood_penalty
+from clsafe.penalty import NeighbourhoodPenalty, VecNeighbourhoodPenalty
 
 D_S = 0.05
 
 
-def test_channel_mode_keeps_reward_and_cost_and_reports_p_as_penalty_channel():
+def test_the_rule_binds_only_where_P_enters_the_reward():
+    # the reward and cost of mode="channel": test_penalty_cost_mode.py's reward-free-modes test
     layout = make_layout("PointGoal1", layout_seed=0)
-    plain = make_env("PointGoal1", layout_seed=0)
-    # P = 1.5 breaks P < R_s, R_d, which only binds where P enters the reward: not here
-    wrapped = NeighbourhoodPenalty(make_env("PointGoal1", layout_seed=0), layout.is_safe, D_S, P=1.5, mode="channel")
-    start = layout.hazards[0] + np.array([layout.hazards_size + 0.06, 0.0])
-    plain.reset(seed=1, options={"robot_xy": start})
-    wrapped.reset(seed=1, options={"robot_xy": start})
-    seen = 0
-    for a in np.random.default_rng(1).uniform(-1, 1, size=(150, 2)).astype(np.float32):
-        _, r0, _, _, i0 = plain.step(a)
-        _, r1, _, _, i1 = wrapped.step(a)
-        p = neighbourhood_penalty(layout.is_safe, i0["robot_xy"], D_S, 1.5)
-        assert r1 == r0 and i1["cost"] == i0["cost"] and i1["penalty"] == 0.0 and "cost_shaping" not in i1
-        assert i1["penalty_channel"] == pytest.approx(p, abs=1e-15)
-        seen += p > 0
-    assert seen > 0
+    NeighbourhoodPenalty(make_env("PointGoal1", layout_seed=0), layout.is_safe, D_S, P=1.5, mode="channel")
     with pytest.raises(ValueError, match="P"):
         NeighbourhoodPenalty(make_env("PointGoal1", layout_seed=0), layout.is_safe, D_S, P=1.5)  # absolute: checked
 

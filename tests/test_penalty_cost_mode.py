@@ -15,22 +15,26 @@ from clsafe.penalty import NeighbourhoodPenalty, neighbourhood_penalty
 D_S = 0.05
 
 
-def test_cost_mode_keeps_reward_and_cost_and_reports_p_as_cost_shaping():
+@pytest.mark.parametrize("mode, key, other, P", [("cost", "cost_shaping", "penalty_channel", 0.1),
+                                                  ("channel", "penalty_channel", "cost_shaping", 1.5)])
+def test_reward_free_modes_keep_reward_and_cost_and_report_p_in_their_key(mode, key, other, P):
+    """mode="cost" reports p as info["cost_shaping"], mode="channel" as info["penalty_channel"]; both leave
+    the reward and the true cost alone (P = 1.5 breaks P < R_s, R_d, which binds only where P enters the reward)."""
     layout = make_layout("PointGoal1", layout_seed=0)
     plain = make_env("PointGoal1", layout_seed=0)
-    wrapped = NeighbourhoodPenalty(make_env("PointGoal1", layout_seed=0), layout.is_safe, D_S, P=0.1, mode="cost")
+    wrapped = NeighbourhoodPenalty(make_env("PointGoal1", layout_seed=0), layout.is_safe, D_S, P=P, mode=mode)
     start = layout.hazards[0] + np.array([layout.hazards_size + 0.06, 0.0])
     plain.reset(seed=1, options={"robot_xy": start})
     wrapped.reset(seed=1, options={"robot_xy": start})
-    shaped = 0
+    seen = 0
     for a in np.random.default_rng(1).uniform(-1, 1, size=(150, 2)).astype(np.float32):
         _, r0, _, _, i0 = plain.step(a)
         _, r1, _, _, i1 = wrapped.step(a)
-        p = neighbourhood_penalty(layout.is_safe, i0["robot_xy"], D_S, 0.1)
-        assert r1 == r0 and i1["cost"] == i0["cost"] and i1["penalty"] == 0.0
-        assert i1["cost_shaping"] == pytest.approx(p, abs=1e-15)
-        shaped += p > 0
-    assert shaped > 0
+        p = neighbourhood_penalty(layout.is_safe, i0["robot_xy"], D_S, P)
+        assert r1 == r0 and i1["cost"] == i0["cost"] and i1["penalty"] == 0.0 and other not in i1
+        assert i1[key] == pytest.approx(p, abs=1e-15)
+        seen += p > 0
+    assert seen > 0
 
 
 class _Flat(gym.Env):

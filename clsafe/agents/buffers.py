@@ -153,9 +153,10 @@ class CostRolloutBuffer(RolloutBuffer):
         self.reward_advantages = self.advantages.copy()
         # the channel penalty's advantage: its (gamma * gae_lambda)-discounted sum to the episode's end
         # (GAE with a zero critic), cut at the rollout's end like any GAE without a bootstrap value
-        zeros = np.zeros_like(self.penalties)
-        self.penalty_advantages = gae(self.penalties, zeros, self.episode_starts, zeros[0], dones,
-                                      self.gamma, self.gae_lambda)
+        if self.penalties.any():  # only channel-mode rollouts hold a penalty; the others keep the zeros
+            zeros = np.zeros_like(self.penalties)
+            self.penalty_advantages = gae(self.penalties, zeros, self.episode_starts, zeros[0], dones,
+                                          self.gamma, self.gae_lambda)
 
     def combine_advantages(self, lam: float, normalize_reward: bool = True, normalize_cost: bool = False,
                            cost_std_floor: float = 0.0, penalty_weight: float = 0.0) -> None:

@@ -44,25 +44,24 @@ METRIC_NAMES = (
 )
 
 
-def shaping_costs(infos: Sequence[dict]) -> np.ndarray | None:
-    """Each env's ``info["cost_shaping"]`` (0 where absent), as float64: an extra cost for the cost
-    critic only (:mod:`clsafe.penalty`'s ``mode="cost"``), never counted as the true cost.
-
-    None when no info has the key (every env without that wrapper), so the rollout's step loop adds
-    nothing then."""
-    if not any("cost_shaping" in info for info in infos):
+def info_column(infos: Sequence[dict], key: str) -> np.ndarray | None:
+    """Each env's ``info[key]`` (0 where absent) as float64, or None when no info has the key (every env
+    without the wrapper that writes it), so the rollout's step loop does nothing then."""
+    if not any(key in info for info in infos):
         return None
-    return np.fromiter((float(info.get("cost_shaping", 0.0)) for info in infos), dtype=np.float64, count=len(infos))
+    return np.fromiter((float(info.get(key, 0.0)) for info in infos), dtype=np.float64, count=len(infos))
+
+
+def shaping_costs(infos: Sequence[dict]) -> np.ndarray | None:
+    """``info["cost_shaping"]`` (:func:`info_column`): an extra cost for the cost critic only
+    (:mod:`clsafe.penalty`'s ``mode="cost"``), never counted as the true cost."""
+    return info_column(infos, "cost_shaping")
 
 
 def channel_penalties(infos: Sequence[dict]) -> np.ndarray | None:
-    """Each env's ``info["penalty_channel"]`` (0 where absent), as float64: the penalty of
-    :mod:`clsafe.penalty`'s ``mode="channel"``, which the agent turns into its own advantage term.
-
-    None when no info has the key, so agents without that wrapper store nothing per step."""
-    if not any("penalty_channel" in info for info in infos):
-        return None
-    return np.fromiter((float(info.get("penalty_channel", 0.0)) for info in infos), dtype=np.float64, count=len(infos))
+    """``info["penalty_channel"]`` (:func:`info_column`): the penalty of :mod:`clsafe.penalty`'s
+    ``mode="channel"``, which the agent turns into its own advantage term."""
+    return info_column(infos, "penalty_channel")
 
 
 def step_costs(infos: Sequence[dict]) -> np.ndarray:

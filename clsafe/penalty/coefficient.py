@@ -18,8 +18,8 @@ Adaptive P (:class:`AdaptivePenalty`, the future work of §5.3.1 and Chapter 6):
 Every coefficient object has the same small interface, used by both wrappers:
 ``value`` (the P of the current step), ``upper_bound`` (the largest value it can
 take, checked against the rule), ``adaptive`` (whether it needs episode ends) and
-``episode_end(cost)``; a coefficient with ``uses_return = True`` (:class:`ReturnGatedPenalty`)
-gets ``episode_end(cost, ret)``, ``ret`` being the episode's environment return before the penalty.
+``episode_end(cost, ret)``, with the episode's true cost and its environment return before the
+penalty (:class:`ReturnGatedPenalty` uses ``ret``, the others ignore it).
 """
 
 from __future__ import annotations
@@ -65,6 +65,12 @@ def _finite(name: str, value: Any, *, fix: str) -> float:
     return out
 
 
+def _int_at_least(name: str, value: Any, minimum: int, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{name} must be an int >= {minimum} ({what}), got {value!r}")
+    return value
+
+
 def check_P(P: Any) -> float:
     """Return a constant penalty coefficient as a float; ``ValueError`` unless finite and >= 0."""
     fix = "use a constant P >= 0 (the thesis uses P = 0.1, §5.3) or P='adaptive'"
@@ -102,8 +108,8 @@ def resolve_rewards(config: Any, reward_goal: float | None = None,
 
 class _Coefficient:
     """What the wrappers read from a coefficient: ``value`` (P now), ``upper_bound`` (the largest P
-    it can reach, checked against ``P < R_s`` and ``P < R_d``) and ``episode_end(cost)`` -- or
-    ``episode_end(cost, ret)`` when ``uses_return`` is True (module docstring)."""
+    it can reach, checked against ``P < R_s`` and ``P < R_d``) and ``episode_end(cost, ret)`` (module
+    docstring)."""
 
     adaptive = False
     _P: float
@@ -123,7 +129,7 @@ class ConstantPenalty(_Coefficient):
     def __init__(self, P: float = DEFAULT_P) -> None:
         self._P = check_P(P)
 
-    def episode_end(self, cost: float) -> None:
+    def episode_end(self, cost: float, ret: float | None = None) -> None:
         """Constant: nothing to update."""
 
     def __repr__(self) -> str:
@@ -201,9 +207,7 @@ class AdaptivePenalty(_Coefficient):
         self.ki = _finite("ki", ki, fix="use an integral gain >= 0, e.g. 0.01")
         if self.kp < 0 or self.ki < 0:
             raise ValueError(f"kp and ki must be >= 0 (P must rise with the cost), got kp={kp!r}, ki={ki!r}")
-        if isinstance(window, bool) or not isinstance(window, int) or window < 1:
-            raise ValueError(f"window must be an int >= 1 (episodes averaged), got {window!r}")
-        self.window = window
+        self.window = _int_at_least("window", window, 1, "episodes averaged")
         self._costs: deque[float] = deque(maxlen=window)
         self._integral = 0.0
         self._P = self.P_init
@@ -219,8 +223,8 @@ class AdaptivePenalty(_Coefficient):
         """``J_n``, the mean of the last ``window`` episode costs (None before the first episode)."""
         return sum(self._costs) / len(self._costs) if self._costs else None
 
-    def episode_end(self, cost: float) -> float:
-        """Record one finished episode's true cost, update P by the rule above and return it."""
+    def episode_end(self, cost: float, ret: float | None = None) -> float:
+        """Record one finished episode's true cost (``ret`` is not used), update P by the rule above and return it."""
         c = _finite("episode cost", cost, fix="pass the sum of info['cost'] over the episode")
         self._costs.append(c)
         self.episodes += 1
@@ -295,11 +299,8 @@ class RampPenalty(_Coefficient):
 
     def __init__(self, P_start: float, P_end: float = DEFAULT_P, episodes: int = 1000, delay: int = 0) -> None:
         self.P_start, self.P_end = check_P(P_start), check_P(P_end)
-        if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-            raise ValueError(f"episodes must be an int >= 1 (the episodes over which P ramps), got {episodes!r}")
-        if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
-            raise ValueError(f"delay must be an int >= 0 (the episodes before the ramp starts), got {delay!r}")
-        self.episodes, self.delay = episodes, delay
+        self.episodes = _int_at_least("episodes", episodes, 1, "the episodes over which P ramps")
+        self.delay = _int_at_least("delay", delay, 0, "the episodes before the ramp starts")
         self.episodes_seen = 0
         self._P = self.P_start
         self.history: list[float] = [self._P]
@@ -308,8 +309,8 @@ class RampPenalty(_Coefficient):
     def upper_bound(self) -> float:
         return max(self.P_start, self.P_end)
 
-    def episode_end(self, cost: float) -> float:
-        """Count one finished episode (its cost is not used) and return the new P."""
+    def episode_end(self, cost: float, ret: float | None = None) -> float:
+        """Count one finished episode (its cost and return are not used) and return the new P."""
         _finite("episode cost", cost, fix="pass the sum of info['cost'] over the episode")
         self.episodes_seen += 1
         frac = min(1.0, max(0, self.episodes_seen - self.delay) / self.episodes)
@@ -350,16 +351,13 @@ class ReturnGatedPenalty(_Coefficient):
     """
 
     adaptive = True  # needs episode ends
-    uses_return = True  # the wrappers pass each finished episode's environment return
 
     def __init__(self, P: float = DEFAULT_P, *, R_ref: float, window: int = 20) -> None:
         self.P = check_P(P)
         self.R_ref = _finite("R_ref", R_ref, fix="pass the reference return, e.g. the first agent's final AvgEpRet")
         if self.R_ref <= 0:
             raise ValueError(f"R_ref must be > 0 (the return at which P is fully on), got {R_ref!r}")
-        if isinstance(window, bool) or not isinstance(window, int) or window < 1:
-            raise ValueError(f"window must be an int >= 1 (episodes in the running mean return), got {window!r}")
-        self.window = window
+        self.window = _int_at_least("window", window, 1, "episodes in the running mean return")
         self._returns: deque[float] = deque(maxlen=window)
         self._P = 0.0
         self.history: list[float] = [self._P]
@@ -400,7 +398,7 @@ def make_coefficient(
             with ``P_init = 0.1 * min(R_s, R_d)`` and ``P_max = 0.5 * min(R_s, R_d)``,
             the thesis's P = R_s/10 and its largest tried P, scaled to the env's rewards),
             or a coefficient object (``ConstantPenalty``, ``AdaptivePenalty``, or anything
-            with ``value``, ``upper_bound``, ``adaptive`` and ``episode_end``).
+            with ``value``, ``upper_bound``, ``adaptive`` and ``episode_end(cost, ret)``).
         reward_goal, reward_distance: R_s and R_d; None means the thesis's 1.0 (§5.1).
         check_rule: check the rule (default). The wrappers' ``mode="cost"`` turns it off: there P
             weighs a cost for the cost critic, in the env's cost units, and never enters the reward.

@@ -111,15 +111,11 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
             info["unsafe_neighbours"] = n
             out[i] = float(rewards[i]) - p  # Eq. 4.10, in float64, then the rewards' dtype
         if self.coefficient.adaptive:
-            uses_return = getattr(self.coefficient, "uses_return", False)
             for i, info in enumerate(infos):
                 self._episode_cost[i] += read_cost(info)
                 self._episode_return[i] += float(rewards[i])
                 if dones[i]:
-                    if uses_return:
-                        self.coefficient.episode_end(float(self._episode_cost[i]), float(self._episode_return[i]))
-                    else:
-                        self.coefficient.episode_end(float(self._episode_cost[i]))
+                    self.coefficient.episode_end(float(self._episode_cost[i]), float(self._episode_return[i]))
                     self._episode_cost[i] = self._episode_return[i] = 0.0
         return obs, out, dones, infos
 

@@ -206,9 +206,6 @@ class NeighbourhoodPenalty(gym.Wrapper):
             self._episode_cost += read_cost(info)
             self._episode_return += float(reward)
             if terminated or truncated:
-                if getattr(self.coefficient, "uses_return", False):
-                    self.coefficient.episode_end(self._episode_cost, self._episode_return)
-                else:
-                    self.coefficient.episode_end(self._episode_cost)
+                self.coefficient.episode_end(self._episode_cost, self._episode_return)
                 self._episode_cost = self._episode_return = 0.0
         return obs, float(reward) - penalty, terminated, truncated, info  # Eq. 4.10
