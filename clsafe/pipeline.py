@@ -97,7 +97,7 @@ def _env_name(env: str) -> str:
 #: resolved values (the class's defaults, updated by ``agent_kwargs``) are part of the agent's
 #: artifact key, so a changed training default rebuilds the agent rather than reusing an old one.
 AGENT_KNOBS = ("lagrangian", "pid_kwargs", "penalty_init", "penalty_lr", "cost_gamma", "cost_lam",
-               "normalize_cost_advantage", "cost_adv_std_floor", "penalty_advantage_weight", "ent_coef",
+               "normalize_cost_advantage", "cost_adv_std_floor", "penalty_advantage_weight", "penalty_critic", "ent_coef",
                "log_std_init")
 
 
@@ -165,7 +165,7 @@ _resolve_agent_kwargs = agent_kwargs
 KEYLESS_AGENT_KWARGS = {"lagrangian": "adam", "pid_kwargs": None, "penalty_init": 1.0, "penalty_lr": 0.05,
                         "cost_gamma": 0.99, "cost_lam": 0.97, "normalize_cost_advantage": False, "ent_coef": 0.0,
                         "log_std_init": None, "cost_adv_std_floor": 0.0,
-                        "penalty_advantage_weight": 0.0}
+                        "penalty_advantage_weight": 0.0, "penalty_critic": False}
 
 
 def _keyless_kwargs(algo: str) -> dict:
@@ -176,7 +176,7 @@ def _keyless_kwargs(algo: str) -> dict:
 
 #: Knobs that joined :data:`AGENT_KNOBS` after agents were keyed with their resolved knobs: at these
 #: values they stay out of the key, so every earlier key (with or without ``agent_kwargs``) still holds.
-LATE_AGENT_KNOBS = {"cost_adv_std_floor": 0.0, "penalty_advantage_weight": 0.0}
+LATE_AGENT_KNOBS = {"cost_adv_std_floor": 0.0, "penalty_advantage_weight": 0.0, "penalty_critic": False}
 
 
 def _agent_kwargs_key(algo: str, given: Mapping[str, Any] | None) -> dict:
@@ -699,6 +699,9 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     if mode != "channel" and weight != 0.0:
         raise ValueError(f"agent_kwargs['penalty_advantage_weight']={weight!r} only acts with mode='channel' (got "
                          f"mode={mode!r}): set mode='channel' or drop the weight")
+    if (agent_kwargs or {}).get("penalty_critic") and not weight > 0:
+        raise ValueError("agent_kwargs['penalty_critic']=True is the baseline of the channel's advantage term: use it "
+                         "with mode='channel' and agent_kwargs['penalty_advantage_weight'] > 0, or drop it")
     if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 0:
         raise ValueError(f"repeat must be an int >= 0 (0 = the single run of the thesis), got {repeat!r}")
     first = first_agent(prof, env, seed)

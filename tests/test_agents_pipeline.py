@@ -37,7 +37,7 @@ def test_a_late_knob_keeps_earlier_keys_unless_it_is_set():
     assert "cost_adv_std_floor" not in base.get("agent_kwargs", {})
     assert config_hash(pipeline.agent_config(prof, "PointGoal1", 0, agent_kwargs={"cost_adv_std_floor": 0.0})) == \
         config_hash(base)
-    for knob, value in (("cost_adv_std_floor", 5.0), ("penalty_advantage_weight", 0.5)):
+    for knob, value in (("cost_adv_std_floor", 5.0), ("penalty_advantage_weight", 0.5), ("penalty_critic", True)):
         assert knob in pipeline.LATE_AGENT_KNOBS
         at_default = pipeline.agent_config(prof, "PointGoal1", 0, agent_kwargs={knob: pipeline.LATE_AGENT_KNOBS[knob]})
         assert config_hash(at_default) == config_hash(base)
@@ -61,6 +61,8 @@ def test_second_agent_refuses_bad_options_before_training(monkeypatch):
     for kw, match in ((dict(outside_extents="walls"), "outside_extents"),
                       (dict(mode="channel"), "penalty_advantage_weight"),
                       (dict(agent_kwargs={"penalty_advantage_weight": 0.5}), "mode='channel'"),
+                      (dict(mode="channel", agent_kwargs={"penalty_critic": True}), "penalty_advantage_weight"),
+                      (dict(agent_kwargs={"penalty_critic": True}), "penalty_critic"),
                       (dict(formula_regime="grid"), "formula_regime"),
                       (dict(repeat=-1), "repeat")):
         with pytest.raises(ValueError, match=match):

@@ -115,3 +115,73 @@ def test_an_agent_learns_from_the_channel_and_refuses_it_without_a_weight():
         plain.learn(10)
     with pytest.raises(ValueError, match="penalty_advantage_weight"):
         PPOLagrangian("MlpPolicy", DummyVecEnv([_Channel]), penalty_advantage_weight=-1.0)
+
+
+def test_with_a_penalty_critic_the_advantage_is_gae_against_its_values():
+    import torch as th
+
+    buf = _buffer(n_steps=3, n_envs=1)
+    pens, vals = [1.0, 0.0, 2.0], [0.5, 1.0, 0.25]
+    for t in range(3):
+        buf.add(np.zeros((1, 1)), np.zeros((1, 1)), np.zeros(1), np.array([t == 0]), th.zeros(1), th.zeros(1),
+                cost=np.zeros(1), penalty=np.array([pens[t]]))
+    buf.penalty_values[:, 0] = vals
+    buf.compute_returns_and_advantage(th.zeros(1), np.array([False]), th.zeros(1), last_penalty_values=th.tensor([3.0]))
+    g, k = 0.9, 0.9 * 0.5  # gamma, gamma * gae_lambda
+    d2 = 2.0 + g * 3.0 - 0.25  # the rollout's last step bootstraps with V_P of the next state
+    d1 = 0.0 + g * 0.25 - 1.0
+    d0 = 1.0 + g * 1.0 - 0.5
+    want = np.array([d0 + k * d1 + k * k * d2, d1 + k * d2, d2])
+    np.testing.assert_allclose(buf.penalty_advantages[:, 0], want, rtol=1e-6)
+    np.testing.assert_allclose(buf.penalty_returns[:, 0], want + np.array(vals), rtol=1e-6)
+
+
+class _ClockChannel(_Channel):
+    """_Channel whose observation is the time t / 5 and whose episodes end (terminate) at t = 5, so the
+    penalty still to come is a function of the state."""
+
+    def step(self, action):
+        obs, r, term, trunc, info = super().step(action)
+        return np.array([self.t / 5], np.float32), r, trunc, False, info
+
+
+def test_an_agent_with_a_penalty_critic_learns_it_and_saves_it(tmp_path):
+    import torch as th
+
+    venv = DummyVecEnv([_ClockChannel, _ClockChannel])
+    model = PPOLagrangian("MlpPolicy", venv, n_steps=50, batch_size=50, seed=0, penalty_advantage_weight=1.0,
+                          penalty_critic=True, policy_kwargs={"net_arch": [16]}, target_kl=None)
+    assert model.policy.penalty_value_net is not None
+    # the critic's parameters are in the optimizer, so train() moves them
+    in_opt = {id(p) for g in model.policy.optimizer.param_groups for p in g["params"]}
+    assert all(id(p) in in_opt for p in model.policy.penalty_value_net.parameters())
+    obs = np.zeros((1, 1), np.float32)
+    before = float(model.policy.get_distribution(model.policy.obs_to_tensor(obs)[0]).distribution.mean)
+    model.learn(3000)
+    after = float(model.policy.get_distribution(model.policy.obs_to_tensor(obs)[0]).distribution.mean)
+    assert after < before - 0.05
+    # V_P learns the penalty still to come: with a weight so small that the policy stays random (half its actions
+    # are penalised), the penalty return at time t is about (5 - t) / 2 plus coin-flip noise (about 40 % of
+    # its variance is explained by t), and the trained critic explains a good part of it
+    still = PPOLagrangian("MlpPolicy", venv, n_steps=50, batch_size=50, seed=0, penalty_advantage_weight=1e-9,
+                          penalty_critic=True, policy_kwargs={"net_arch": [16]}, target_kl=None)
+    still.learn(6000)
+    buf = still.rollout_buffer
+    assert buf.penalty_returns.shape == buf.penalty_values.shape == (100, 1)  # both flattened by get()
+    with th.no_grad():
+        fitted = still.policy.predict_penalty_values(th.as_tensor(buf.observations)).numpy()
+    assert buf.penalty_returns.var() > 0.3
+    assert np.mean((buf.penalty_returns - fitted) ** 2) < 0.8 * buf.penalty_returns.var()
+    model.save(tmp_path / "m.zip")
+    loaded = PPOLagrangian.load(tmp_path / "m.zip", env=venv)
+    x = th.linspace(0, 1, 6).reshape(-1, 1)
+    with th.no_grad():
+        th.testing.assert_close(loaded.policy.predict_penalty_values(x), model.policy.predict_penalty_values(x))
+    # without the knob: no such head, and asking it is a clear error
+    plain = PPOLagrangian("MlpPolicy", venv, n_steps=50, batch_size=50, seed=0, penalty_advantage_weight=1.0)
+    assert plain.policy.penalty_value_net is None
+    assert not any(name.startswith("penalty_value_net") for name in plain.policy.state_dict())
+    with pytest.raises(ValueError, match="penalty_critic"):
+        plain.policy.predict_penalty_values(x)
+    with pytest.raises(ValueError, match="penalty_advantage_weight > 0"):
+        PPOLagrangian("MlpPolicy", venv, penalty_critic=True)

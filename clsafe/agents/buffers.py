@@ -107,6 +107,8 @@ class CostRolloutBuffer(RolloutBuffer):
         shape = (self.buffer_size, self.n_envs)
         self.penalties = np.zeros(shape, dtype=np.float32)  # mode="channel" penalties (zeros otherwise)
         self.penalty_advantages = np.zeros(shape, dtype=np.float32)
+        self.penalty_values = np.zeros(shape, dtype=np.float32)  # V_P with a penalty critic (zeros otherwise)
+        self.penalty_returns = np.zeros(shape, dtype=np.float32)
         self.costs = np.zeros(shape, dtype=np.float32)
         self.cost_values = np.zeros(shape, dtype=np.float32)
         self.cost_returns = np.zeros(shape, dtype=np.float32)
@@ -137,9 +139,16 @@ class CostRolloutBuffer(RolloutBuffer):
             self.cost_values[pos] = cost_value.clone().cpu().numpy().flatten()
 
     def compute_returns_and_advantage(  # type: ignore[override]
-        self, last_values: th.Tensor, dones: np.ndarray, last_cost_values: th.Tensor | None = None
+        self, last_values: th.Tensor, dones: np.ndarray, last_cost_values: th.Tensor | None = None,
+        last_penalty_values: th.Tensor | None = None,
     ) -> None:
-        """Reward GAE as SB3, then cost GAE(``cost_gamma``, ``cost_lam``) and TD(lambda) cost returns."""
+        """Reward GAE as SB3, then cost GAE(``cost_gamma``, ``cost_lam``) and TD(lambda) cost returns.
+
+        The channel penalty's advantage is GAE(``gamma``, ``gae_lambda``) of ``penalties`` against
+        ``penalty_values`` (a penalty critic's ``V_P``, bootstrapped with ``last_penalty_values``), with
+        ``penalty_returns = A_p + V_P`` its critic's target; without ``last_penalty_values`` the critic is
+        zero and ``A_p`` is the (gamma * gae_lambda)-discounted penalty to the episode's end.
+        """
         super().compute_returns_and_advantage(last_values, dones)
         last_c = (
             np.zeros(self.n_envs, dtype=np.float32)
@@ -151,9 +160,14 @@ class CostRolloutBuffer(RolloutBuffer):
         )
         self.cost_returns = self.cost_advantages + self.cost_values
         self.reward_advantages = self.advantages.copy()
-        # the channel penalty's advantage: its (gamma * gae_lambda)-discounted sum to the episode's end
-        # (GAE with a zero critic), cut at the rollout's end like any GAE without a bootstrap value
-        if self.penalties.any():  # only channel-mode rollouts hold a penalty; the others keep the zeros
+        if last_penalty_values is not None:  # a penalty critic: GAE against V_P, bootstrapped as the reward's
+            last_p = last_penalty_values.clone().cpu().numpy().flatten()
+            self.penalty_advantages = gae(self.penalties, self.penalty_values, self.episode_starts, last_p, dones,
+                                          self.gamma, self.gae_lambda)
+            self.penalty_returns = self.penalty_advantages + self.penalty_values
+        elif self.penalties.any():  # only channel-mode rollouts hold a penalty; the others keep the zeros
+            # no critic: the (gamma * gae_lambda)-discounted penalty to the episode's end (GAE with a zero
+            # critic), cut at the rollout's end like any GAE without a bootstrap value
             zeros = np.zeros_like(self.penalties)
             self.penalty_advantages = gae(self.penalties, zeros, self.episode_starts, zeros[0], dones,
                                           self.gamma, self.gae_lambda)
@@ -212,6 +226,8 @@ class CostRolloutBuffer(RolloutBuffer):
                 "returns",
                 "cost_values",
                 "cost_returns",
+                "penalty_values",
+                "penalty_returns",
             ):
                 self.__dict__[name] = self.swap_and_flatten(self.__dict__[name])
             self.generator_ready = True
@@ -221,6 +237,16 @@ class CostRolloutBuffer(RolloutBuffer):
         while start < self.buffer_size * self.n_envs:
             yield self._get_samples(indices[start : start + batch_size])
             start += batch_size
+
+    def penalty_batches(self, batch_size: int) -> Generator[tuple[th.Tensor, th.Tensor], None, None]:
+        """Shuffled ``(observations, penalty_returns)`` minibatches for the penalty critic (after :meth:`get`)."""
+        if not self.generator_ready:
+            raise RuntimeError("penalty_batches needs the flattened buffer: iterate get() first")
+        n = self.buffer_size * self.n_envs
+        indices = np.random.permutation(n)
+        for start in range(0, n, batch_size):
+            idx = indices[start : start + batch_size]
+            yield self.to_torch(self.observations[idx]), self.to_torch(self.penalty_returns[idx].flatten())
 
     def _get_samples(self, batch_inds: np.ndarray, env=None) -> CostRolloutBufferSamples:  # type: ignore[override]
         data = (

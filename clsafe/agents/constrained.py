@@ -89,6 +89,7 @@ class ConstrainedOnPolicyMixin:
         normalize_cost_advantage: bool = False,
         cost_adv_std_floor: float = 0.0,
         penalty_advantage_weight: float = 0.0,
+        penalty_critic: bool = False,
     ) -> None:
         self.cost_limit = float(cost_limit)
         self.cost_gamma = float(cost_gamma)
@@ -108,6 +109,13 @@ class ConstrainedOnPolicyMixin:
         if not np.isfinite(self.penalty_advantage_weight) or self.penalty_advantage_weight < 0:
             raise ValueError(f"penalty_advantage_weight must be a finite number >= 0 (0 = no penalty channel), "
                              f"got {penalty_advantage_weight!r}")
+        if not isinstance(penalty_critic, bool):
+            raise ValueError(f"penalty_critic must be True or False, got {penalty_critic!r}")
+        if penalty_critic and not self.penalty_advantage_weight > 0:
+            raise ValueError("penalty_critic=True is the baseline of the penalty's advantage term, which needs "
+                             "penalty_advantage_weight > 0 (and a penalty wrapper with mode='channel'): set the "
+                             "weight or drop penalty_critic")
+        self.penalty_critic = penalty_critic
         self.epoch_metrics = []
         self._tracker: EpisodeTracker | None = None
         if self.lagrangian not in ("adam", "pid"):
@@ -131,6 +139,8 @@ class ConstrainedOnPolicyMixin:
             "cost_gamma": self.cost_gamma,
             "cost_lam": self.cost_lam,
         }
+        if getattr(self, "penalty_critic", False):
+            self.policy_kwargs = {**self.policy_kwargs, "penalty_critic": True}
         super()._setup_model()  # type: ignore[misc]
         if not isinstance(self.policy, CostActorCriticPolicy):
             raise ValueError(
@@ -255,6 +265,9 @@ class ConstrainedOnPolicyMixin:
                         terminal_cost_value = self.policy.predict_cost_values(terminal_obs)[0].item()
                     rewards[idx] += self.gamma * terminal_value
                     costs[idx] += self.cost_gamma * terminal_cost_value
+                    if channel is not None and self._has_penalty_critic():
+                        with th.no_grad():
+                            channel[idx] += self.gamma * self.policy.predict_penalty_values(terminal_obs)[0].item()
 
             rollout_buffer.add(
                 self._last_obs,
@@ -276,21 +289,34 @@ class ConstrainedOnPolicyMixin:
             # V_C of every stored state in one batched pass: the policy is fixed during the
             # rollout, so this equals a per-step evaluation and keeps the step loop as SB3's
             rollout_buffer.cost_values[:] = self._batched_cost_values(rollout_buffer.observations)
-        rollout_buffer.compute_returns_and_advantage(last_values=values, dones=dones, last_cost_values=cost_values)
+            last_penalty_values = None
+            if self._has_penalty_critic():
+                last_penalty_values = self.policy.predict_penalty_values(last_tensor)
+                rollout_buffer.penalty_values[:] = self._batched_values(
+                    rollout_buffer.observations, self.policy.predict_penalty_values)
+        rollout_buffer.compute_returns_and_advantage(last_values=values, dones=dones, last_cost_values=cost_values,
+                                                     last_penalty_values=last_penalty_values)
         self._end_epoch(rollout_buffer)
 
         callback.update_locals(locals())
         callback.on_rollout_end()
         return True
 
+    def _has_penalty_critic(self) -> bool:
+        return getattr(self.policy, "penalty_value_net", None) is not None
+
     def _batched_cost_values(self, observations: np.ndarray, chunk: int = 65_536) -> np.ndarray:
         """``V_C`` of ``(n_steps, n_envs, *obs_shape)`` observations, shape ``(n_steps, n_envs)``."""
+        return self._batched_values(observations, self.policy.predict_cost_values, chunk)
+
+    def _batched_values(self, observations: np.ndarray, predict, chunk: int = 65_536) -> np.ndarray:
+        """``predict`` (a critic) of ``(n_steps, n_envs, *obs_shape)`` observations, shape ``(n_steps, n_envs)``."""
         n_steps, n_envs = observations.shape[:2]
         flat = observations.reshape(n_steps * n_envs, *observations.shape[2:])
         out = np.empty(n_steps * n_envs, dtype=np.float32)
         for start in range(0, len(flat), chunk):
             obs = obs_as_tensor(flat[start : start + chunk], self.device)
-            out[start : start + chunk] = self.policy.predict_cost_values(obs).cpu().numpy().reshape(-1)
+            out[start : start + chunk] = predict(obs).cpu().numpy().reshape(-1)
         return out.reshape(n_steps, n_envs)
 
     def _end_epoch(self, rollout_buffer: CostRolloutBuffer) -> None:
@@ -345,8 +371,29 @@ class ConstrainedOnPolicyMixin:
                 self.policy.optimizer.step()
                 losses.append(loss.item())
         self.logger.record("train/cost_value_loss", float(np.mean(losses)) if losses else float("nan"))
+        if self._has_penalty_critic():
+            self._train_penalty_critic(passes, max_norm)
         self.logger.record("train/cost_critic_passes", passes)
         self.logger.record(
             "train/cost_explained_variance",
             float(explained_variance(self.rollout_buffer.cost_values.flatten(), self.rollout_buffer.cost_returns.flatten())),
+        )
+
+    def _train_penalty_critic(self, passes: int, max_norm: float) -> None:
+        """Regress ``V_P`` on the penalty returns, as the cost critic (same passes, minibatches, clipping)."""
+        buffer = self.rollout_buffer
+        losses = []
+        for _ in range(passes):
+            for obs, target in buffer.penalty_batches(self.batch_size):
+                loss = F.mse_loss(target, self.policy.predict_penalty_values(obs).flatten())
+                self.policy.optimizer.zero_grad()
+                loss.backward()
+                if max_norm > 0:
+                    th.nn.utils.clip_grad_norm_(self.policy.penalty_value_net.parameters(), max_norm)
+                self.policy.optimizer.step()
+                losses.append(loss.item())
+        self.logger.record("train/penalty_value_loss", float(np.mean(losses)) if losses else float("nan"))
+        self.logger.record(
+            "train/penalty_explained_variance",
+            float(explained_variance(buffer.penalty_values.flatten(), buffer.penalty_returns.flatten())),
         )

@@ -62,6 +62,11 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         penalty_advantage_weight: ``w`` of the penalty's own advantage term, ``(A_r - w A_p - lam A_c) /
             (1 + lam)``, fed by a :mod:`clsafe.penalty` wrapper with ``mode="channel"``; 0 (default) = no such
             term, and an env that reports ``info["penalty_channel"]`` is then refused.
+        penalty_critic: False (default): ``A_p`` is the (gamma * gae_lambda)-discounted penalty to the
+            episode's end, centred over the rollout. True (beyond the thesis; needs a weight > 0): the policy
+            gets a penalty critic ``V_P`` (:class:`~clsafe.agents.policies.CostActorCriticPolicy`), trained as the
+            cost critic, and ``A_p`` is the penalty's GAE(gamma, gae_lambda) against it -- the variance
+            reduction a baseline gives the reward and cost terms.
         log_std_init: initial log std of the Gaussian policy; None keeps SB3's 0.0 (std 1).
             safety-starter-agents' ``mlp_gaussian_policy`` starts at -0.5; on Env-1 (standard
             profile, seed 0) -0.5 learned the return more slowly (AverageEpRet about 0.5 after 1M
@@ -127,6 +132,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         normalize_cost_advantage: bool = True,
         cost_adv_std_floor: float = 0.0,
         penalty_advantage_weight: float = 0.0,
+        penalty_critic: bool = False,
         log_std_init: float | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -169,6 +175,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         self._init_constraint_params(
             cost_limit, cost_gamma, cost_lam, penalty_init, penalty_lr, penalty_param_loss, lagrangian, pid_kwargs,
             normalize_advantage, normalize_cost_advantage, cost_adv_std_floor, penalty_advantage_weight,
+            penalty_critic,
         )
         if _init_setup_model:
             self._setup_model()

@@ -33,7 +33,7 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
         target_kl: 0.01, safety-starter-agents and sb3-contrib.
         cost_limit, cost_gamma, cost_lam, penalty_init, penalty_lr, penalty_param_loss,
         lagrangian, pid_kwargs, normalize_advantage, log_std_init, cost_adv_std_floor,
-        penalty_advantage_weight: as :class:`~clsafe.agents.ppo_lag.PPOLagrangian`
+        penalty_advantage_weight, penalty_critic: as :class:`~clsafe.agents.ppo_lag.PPOLagrangian`
         (safety-starter-agents' ``trpo_lagrangian`` preset).
         normalize_cost_advantage: True: ``A_c`` is scaled to unit std like ``A_r`` (omnisafe's
             ``standardized_cost_adv: True``). TRPO's step is the natural-gradient direction scaled to
@@ -80,6 +80,7 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
         normalize_cost_advantage: bool = True,
         cost_adv_std_floor: float = 0.0,
         penalty_advantage_weight: float = 0.0,
+        penalty_critic: bool = False,
         log_std_init: float | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -122,6 +123,7 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
         self._init_constraint_params(
             cost_limit, cost_gamma, cost_lam, penalty_init, penalty_lr, penalty_param_loss, lagrangian, pid_kwargs,
             normalize_advantage, normalize_cost_advantage, cost_adv_std_floor, penalty_advantage_weight,
+            penalty_critic,
         )
         if _init_setup_model:
             self._setup_model()
