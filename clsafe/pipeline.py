@@ -746,7 +746,8 @@ def second_agent_variants(prof: Mapping[str, Any]) -> dict[str, dict]:
     ``penalty_sweep`` (Eq. 4.10 with each P, §5.3.1), the adaptive P (``adaptive_penalty``, beyond the
     thesis), ``mode="cost"`` with each of ``penalty_cost_sweep``, ``mode="channel"`` with each weight of
     ``penalty_channel_weights`` (and ``penalty_P``), the same with ``outside_extents="unsafe"`` for each weight of
-    ``penalty_channel_outside_unsafe``, and the P = 0 control (``penalty_control``). Chapters
+    ``penalty_channel_outside_unsafe``, the same again with the penalty critic (``penalty_critic=True``) for each
+    weight of ``penalty_channel_critic``, and the P = 0 control (``penalty_control``). Chapters
     05 and 06 both read it, so their tables cannot disagree on what was trained.
     """
     variants = {f"P = {P:g}": dict(P=float(P)) for P in prof["penalty_sweep"]}
@@ -759,6 +760,10 @@ def second_agent_variants(prof: Mapping[str, Any]) -> dict[str, dict]:
     variants.update({f"channel w = {w:g}, outside unsafe": dict(
         P=float(prof["penalty_P"]), mode="channel", outside_extents="unsafe",
         agent_kwargs={"penalty_advantage_weight": float(w)}) for w in prof["penalty_channel_outside_unsafe"]})
+    variants.update({f"channel w = {w:g}, outside unsafe, critic": dict(
+        P=float(prof["penalty_P"]), mode="channel", outside_extents="unsafe",
+        agent_kwargs={"penalty_advantage_weight": float(w), "penalty_critic": True})
+        for w in prof["penalty_channel_critic"]})
     if prof["penalty_control"]:
         variants[CONTROL_LABEL] = dict(P=0.0)
     return variants

@@ -139,10 +139,14 @@ def test_second_agent_variants_follow_the_profile_knobs():
     for w in prof.penalty_channel_outside_unsafe:
         kw = v[f"channel w = {w:g}, outside unsafe"]
         assert kw["outside_extents"] == "unsafe" and kw["agent_kwargs"] == {"penalty_advantage_weight": float(w)}
+    for w in prof.penalty_channel_critic:
+        kw = v[f"channel w = {w:g}, outside unsafe, critic"]
+        assert kw["outside_extents"] == "unsafe" and kw["mode"] == "channel"
+        assert kw["agent_kwargs"] == {"penalty_advantage_weight": float(w), "penalty_critic": True}
     for P in prof.penalty_cost_sweep:
         assert v[f"cost-mode P = {P:g}"] == {"P": float(P), "mode": "cost"}
     # the knobs switch variants off
     off = book.Profile("off", {**dict(prof), "adaptive_penalty": False, "penalty_control": False,
                                "penalty_channel_weights": [], "penalty_channel_outside_unsafe": [],
-                               "penalty_cost_sweep": []})
+                               "penalty_channel_critic": [], "penalty_cost_sweep": []})
     assert list(pipeline.second_agent_variants(off)) == [f"P = {P:g}" for P in prof.penalty_sweep]
