@@ -66,7 +66,12 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
             episode's end, centred over the rollout. True (beyond the thesis; needs a weight > 0): the policy
             gets a penalty critic ``V_P`` (:class:`~clsafe.agents.policies.CostActorCriticPolicy`), trained as the
             cost critic, and ``A_p`` is the penalty's GAE(gamma, gae_lambda) against it -- the variance
-            reduction a baseline gives the reward and cost terms.
+            reduction a baseline gives the reward and cost terms. Measured (standard profile, Env-1, 1.2M
+            steps, outside the extents unsafe, 500 test episodes, training seeds 0 and 100): w = 2 gave 67.8 /
+            85.2 % safe episodes with AvgEpRet 14.55 / 13.95, like the P = 0 control (81.2 ± 16.0 %, 12.30);
+            w = 6 gave 85.6 / 97.8 % with 2.49 / 0.42. Without the critic, w = 2 gives 97.3 ± 0.7 % and 5.90
+            (three runs), so the critic weakens the term at a given w and does not leave the frontier on
+            which w trades safety for return; the default stays False.
         log_std_init: initial log std of the Gaussian policy; None keeps SB3's 0.0 (std 1).
             safety-starter-agents' ``mlp_gaussian_policy`` starts at -0.5; on Env-1 (standard
             profile, seed 0) -0.5 learned the return more slowly (AverageEpRet about 0.5 after 1M

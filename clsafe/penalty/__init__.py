@@ -34,7 +34,11 @@ adaptive P                 98.3 ± 1.7      -2.10 ± 1.65
 ``mode="channel"``, w=1    95.7 ± 2.9      -0.69 ± 10.24
 w=1, outside unsafe        86.7 ± 7.1      7.11 ± 2.41
 w=2, outside unsafe        97.3 ± 0.7      5.90 ± 2.17
+w=2, outside, V_P critic   67.8, 85.2      14.55, 13.95
+w=6, outside, V_P critic   85.6, 97.8      2.49, 0.42
 =========================  ==============  ===============
+
+(the critic rows: two runs each, training seeds 0 and 100, ``penalty_critic=True``; not in the book.)
 
 With Eq. 4.10 the agents never learn to reach a goal: their environment return stays near 0 from the first
 epochs, because the untrained robot collects far more penalty (about 8 per episode at P = 0.1) than reward
