@@ -70,7 +70,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
             steps, outside the extents unsafe, 500 test episodes, training seeds 0 and 100): w = 2 gave 67.8 /
             85.2 % safe episodes with AvgEpRet 14.55 / 13.95, like the P = 0 control (81.2 ± 16.0 %, 12.30);
             w = 6 gave 85.6 / 97.8 % with 2.49 / 0.42. Without the critic, w = 2 gives 97.3 ± 0.7 % and 5.90
-            (three runs), so the critic weakens the term at a given w and does not leave the frontier on
+            (three runs; 93.1 ± 11.0 % and 4.46 over five), so the critic weakens the term at a given w and does not leave the frontier on
             which w trades safety for return; the default stays False.
         log_std_init: initial log std of the Gaussian policy; None keeps SB3's 0.0 (std 1).
             safety-starter-agents' ``mlp_gaussian_policy`` starts at -0.5; on Env-1 (standard

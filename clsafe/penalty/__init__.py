@@ -51,7 +51,9 @@ In ``mode="channel"`` the training return rises like the control's (Chapter 05, 
 return of the safer weight falls again: ``w`` trades safety for return, on the same frontier as the others.
 Its worst runs leave the arena, where the formula is safe; with every neighbour past the extents unsafe
 (``second_agent(outside_extents="unsafe")``) the return stays within 15 % of the first agent's at w = 1, and
-w = 2 gives the best trade-off measured: every run 96.6-98.0 % safe, with 78 % of the first agent's return.
+w = 2 gave the best trade-off over the book's three runs (96.6-98.0 % safe, 78 % of the first agent's return),
+but two more runs (training seeds 300, 400) gave 100.0 % / -1.50 and 73.6 % / 6.08: over five runs 93.1 ± 11.0 %
+safe and AvgEpRet 4.46 ± 3.67.
 Single runs vary widely: two controls whose rewards differ only in their last bits (P = 0 and P = 1e-9)
 tested at 64 % and 97 % safe episodes.
 
