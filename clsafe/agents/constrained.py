@@ -357,43 +357,37 @@ class ConstrainedOnPolicyMixin:
         n_updates = self._n_updates
         super().train()  # type: ignore[misc]
         self.policy.set_training_mode(True)
-        losses = []
         max_norm = self._cost_critic_max_grad_norm()
         passes = self._cost_critic_passes(self._n_updates - n_updates)
-        for _ in range(passes):
-            for data in self.rollout_buffer.get(self.batch_size):
-                pred = self.policy.predict_cost_values(data.observations).flatten()
-                loss = F.mse_loss(data.cost_returns, pred)
-                self.policy.optimizer.zero_grad()
-                loss.backward()
-                if max_norm > 0:
-                    th.nn.utils.clip_grad_norm_(self.policy.cost_value_net.parameters(), max_norm)
-                self.policy.optimizer.step()
-                losses.append(loss.item())
+        buffer = self.rollout_buffer
+        losses = self._regress_critic(
+            self.policy.cost_value_net, self.policy.predict_cost_values,
+            lambda: ((data.observations, data.cost_returns) for data in buffer.get(self.batch_size)), passes, max_norm)
         self.logger.record("train/cost_value_loss", float(np.mean(losses)) if losses else float("nan"))
         if self._has_penalty_critic():
-            self._train_penalty_critic(passes, max_norm)
+            # V_P as the cost critic: same passes, minibatch size and clipping, on the penalty returns
+            losses = self._regress_critic(self.policy.penalty_value_net, self.policy.predict_penalty_values,
+                                          lambda: buffer.penalty_batches(self.batch_size), passes, max_norm)
+            self.logger.record("train/penalty_value_loss", float(np.mean(losses)) if losses else float("nan"))
+            self.logger.record("train/penalty_explained_variance",
+                               float(explained_variance(buffer.penalty_values.flatten(), buffer.penalty_returns.flatten())))
         self.logger.record("train/cost_critic_passes", passes)
         self.logger.record(
             "train/cost_explained_variance",
-            float(explained_variance(self.rollout_buffer.cost_values.flatten(), self.rollout_buffer.cost_returns.flatten())),
+            float(explained_variance(buffer.cost_values.flatten(), buffer.cost_returns.flatten())),
         )
 
-    def _train_penalty_critic(self, passes: int, max_norm: float) -> None:
-        """Regress ``V_P`` on the penalty returns, as the cost critic (same passes, minibatches, clipping)."""
-        buffer = self.rollout_buffer
+    def _regress_critic(self, net, predict, batches, passes: int, max_norm: float) -> list[float]:
+        """``passes`` of MSE regression of ``predict`` (the critic ``net``) on ``batches()``'s ``(obs, target)``
+        minibatches with the policy's optimizer, ``net``'s gradient clipped to ``max_norm`` (0: no clipping)."""
         losses = []
         for _ in range(passes):
-            for obs, target in buffer.penalty_batches(self.batch_size):
-                loss = F.mse_loss(target, self.policy.predict_penalty_values(obs).flatten())
+            for obs, target in batches():
+                loss = F.mse_loss(target, predict(obs).flatten())
                 self.policy.optimizer.zero_grad()
                 loss.backward()
                 if max_norm > 0:
-                    th.nn.utils.clip_grad_norm_(self.policy.penalty_value_net.parameters(), max_norm)
+                    th.nn.utils.clip_grad_norm_(net.parameters(), max_norm)
                 self.policy.optimizer.step()
                 losses.append(loss.item())
-        self.logger.record("train/penalty_value_loss", float(np.mean(losses)) if losses else float("nan"))
-        self.logger.record(
-            "train/penalty_explained_variance",
-            float(explained_variance(buffer.penalty_values.flatten(), buffer.penalty_returns.flatten())),
-        )
+        return losses
