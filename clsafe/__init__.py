@@ -12,7 +12,13 @@ Stages (data flows one way):
 * :mod:`clsafe.support` -- INCAL+-style support learning (§4.2.2-4.2.3, §5.2).
 * :mod:`clsafe.penalty` -- the neighbourhood penalty (§4.3).
 * :mod:`clsafe.book` -- profiles, the notebook runner and the artifact store.
+* :mod:`clsafe.numerics` -- pinned numerical kernels, set here at import (before torch and
+  numpy pick theirs), so that results do not depend on the CPU.
 """
+
+from clsafe import numerics as _numerics
+
+_numerics.pin()
 
 __version__ = "0.1.0"
 

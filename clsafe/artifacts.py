@@ -11,9 +11,11 @@ written last and the directory is then renamed into place. ``os.rename`` of a
 directory is atomic on POSIX, so an interrupted build leaves only a ``.tmp-*``
 directory, which is never loaded and is swept on the next build of that key.
 
-Staleness: ``meta.json`` records the config, its hash, the clsafe version and the
-versions of the key packages. An artifact made by another version is rebuilt with
-a one-line message, never reused silently.
+Staleness: ``meta.json`` records the config, its hash, the clsafe version, the
+versions of the key packages and the numerics in force (:func:`clsafe.numerics.facts`).
+An artifact made by another version, or with pinned numerics where this process runs
+native ones (or the other way round), is rebuilt with a one-line message, never reused
+silently.
 """
 
 from __future__ import annotations
@@ -167,6 +169,12 @@ class ArtifactStore:
         diff = {k: (meta.get("versions", {}).get(k), v) for k, v in now.items() if meta.get("versions", {}).get(k) != v}
         if diff:
             return "made by other versions: " + ", ".join(f"{k} {a} -> {b}" for k, (a, b) in sorted(diff.items()))
+        from clsafe import numerics
+
+        made_pinned = bool((meta.get("numerics") or {}).get("pinned", False))
+        if made_pinned != numerics.is_pinned():
+            return "made with {} numerics, this process runs {} ones (clsafe.numerics)".format(
+                *("pinned" if p else "unpinned" for p in (made_pinned, not made_pinned)))
         return None
 
     def get_or_build(self, kind: str, config: Any, build: Callable[[Path], Any], *, rebuild: bool = False) -> Path:
@@ -185,6 +193,8 @@ class ArtifactStore:
         for stale in final.parent.glob(f".tmp-{final.name}-*"):
             shutil.rmtree(stale, ignore_errors=True)
         tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".tmp-{final.name}-"))
+        from clsafe import numerics
+
         t0 = time.perf_counter()
         try:
             build(tmp)
@@ -193,6 +203,7 @@ class ArtifactStore:
                 "config": json.loads(canonical_json(config)),
                 "config_hash": config_hash(config),
                 "versions": package_versions(),
+                "numerics": numerics.facts(),
                 "build_seconds": round(time.perf_counter() - t0, 3),
             }
             atomic_write_json(tmp / META, meta)

@@ -480,7 +480,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_run.add_argument("--build-dir", default=None, help="output folder (default build/<profile>)")
     sub.add_parser("validate", help="check book.toml and exit")
     sub.add_parser("list", help="list chapters and profiles")
+    p_doc = sub.add_parser("doctor", help="print what decides reproducibility here and check the golden digests")
+    p_doc.add_argument("--json", action="store_true", help="the report as JSON")
+    p_doc.add_argument("--no-check", action="store_true", help="skip the golden digests (a few seconds of training)")
     args = parser.parse_args(argv)
+    if args.cmd == "doctor":
+        from clsafe import doctor
+
+        return doctor.main(as_json=args.json, check=not args.no_check)
     try:
         book = load_book()
         if args.cmd == "validate":

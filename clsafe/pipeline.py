@@ -33,6 +33,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from clsafe import numerics
 from clsafe.artifacts import atomic_write_json, atomic_write_text, config_hash
 
 __all__ = [
@@ -246,6 +247,7 @@ def _train(config: dict, out: Path, *, formula=None, d_s: float | None = None, p
         return cls("MlpPolicy", venv, n_steps=n_steps, cost_limit=config["cost_limit"], seed=config["seed"], **kwargs)
 
     torch.set_num_threads(1)
+    numerics.check_torch()
     # checkpoints live beside the build's temp dir (which a failed build deletes), keyed like the artifact,
     # so a killed run resumes from its last complete checkpoint (issue 8, clsafe.checkpoint)
     ckpt_dir = out.parent / f".ckpt-{config_hash(config)}"
@@ -364,6 +366,7 @@ def _tested(prof, config: dict, model_and_env, progress: bool) -> dict:
     def build(out: Path) -> None:
         from clsafe.agents import evaluate
 
+        numerics.check_torch()
         model, env = model_and_env()
         ev = evaluate(model, env, config["n_episodes"], deterministic=config["deterministic"],
                       record_every=config["record_every"], seed=config["seed"], progress_bar=progress)
