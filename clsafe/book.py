@@ -94,7 +94,7 @@ class Profile(Mapping[str, Any]):
         try:
             return self._knobs[key]
         except KeyError:
-            raise KeyError(f"profile {self._name!r} has no knob {key!r}; add it to every [clsafe.profiles.*] table in book.toml") from None
+            raise KeyError(f"profile {self._name!r} has no knob {key!r}; add it to [clsafe.defaults] in book.toml") from None
 
     def __getattr__(self, key: str) -> Any:
         if key.startswith("_"):
@@ -174,8 +174,63 @@ def _require(table: Mapping[str, Any], key: str, where: str, kind: type | tuple[
     return value
 
 
+#: Knobs every ``[clsafe.profiles.<name>]`` table must set itself (they describe the profile, so no default fits).
+PROFILE_OWN_KNOBS = ("description",)
+
+
+def _merge_profile(name: str, defaults: Mapping[str, Any], overrides: Any) -> Profile:
+    """``[clsafe.defaults]`` updated by ``[clsafe.profiles.<name>]`` (a shallow merge: a list or table replaces the default).
+
+    A profile may only override knobs the defaults define (a typo would otherwise add a knob no code reads and
+    leave the default in force), and must set its own :data:`PROFILE_OWN_KNOBS`.
+    """
+    where = f"[clsafe.profiles.{name}]"
+    if not isinstance(overrides, dict):
+        raise BookError(f"book.toml: {where} must be a table of the knobs this profile overrides")
+    unknown = sorted(k for k in overrides if k not in defaults and k not in PROFILE_OWN_KNOBS)
+    if unknown:
+        raise BookError(f"book.toml: profile {name!r} sets unknown knob(s) {unknown}; define them in [clsafe.defaults] "
+                        f"(every knob has a default there) or fix the name in {where}")
+    missing = [k for k in PROFILE_OWN_KNOBS if k not in overrides]
+    if missing:
+        raise BookError(f"book.toml: profile {name!r} lacks knob(s) {missing}; set them in {where}")
+    own_in_defaults = [k for k in PROFILE_OWN_KNOBS if k in defaults]
+    if own_in_defaults:
+        raise BookError(f"book.toml: [clsafe.defaults] sets {own_in_defaults}, which each profile sets itself; "
+                        "move them into the [clsafe.profiles.*] tables")
+    for key, value in overrides.items():
+        if key in defaults and not _same_kind(defaults[key], value):
+            raise BookError(f"book.toml: profile {name!r} sets {key} = {value!r}, a {type(value).__name__}, but "
+                            f"[clsafe.defaults] has a {type(defaults[key]).__name__} ({defaults[key]!r}); use the same kind")
+    return Profile(name, {**defaults, **overrides})
+
+
+def _check_second_agents(prof: Profile) -> None:
+    """A profile's ``second_agents`` list, checked as :func:`clsafe.pipeline.second_agent_variants` reads it."""
+    from clsafe import pipeline  # the pipeline imports no torch at module level, so validation stays light
+
+    try:
+        pipeline.second_agent_variants(prof)
+    except (TypeError, ValueError) as e:
+        raise BookError(f"book.toml: profile {prof.name!r}: {e}") from None
+
+
+def _same_kind(default: Any, value: Any) -> bool:
+    """Whether an override has the default's TOML kind (an int may stand for a float, never a bool for a number)."""
+    if isinstance(default, bool) or isinstance(value, bool):
+        return isinstance(default, bool) and isinstance(value, bool)
+    if isinstance(default, (int, float)):
+        return isinstance(value, (int, float))
+    return isinstance(value, type(default))
+
+
 def load_book(path: str | os.PathLike | None = None) -> Book:
-    """Read and validate book.toml (a missing chapter, a profile lacking a knob others define, bad types)."""
+    """Read and validate book.toml: the chapters, and each profile as ``[clsafe.defaults]`` plus its overrides.
+
+    Raises :class:`BookError` naming the key for a missing chapter, a profile that overrides a knob the
+    defaults lack (or changes its kind), a profile without its own description, and an invalid
+    ``second_agents`` entry (checked by :func:`clsafe.pipeline.second_agent_variants`).
+    """
     path = Path(path) if path is not None else find_root() / "book.toml"
     if path.is_dir():
         path = path / "book.toml"
@@ -207,21 +262,16 @@ def load_book(path: str | os.PathLike | None = None) -> Book:
         if any(c.file == file for c in chapters):
             raise BookError(f"book.toml: chapter {file!r} is listed twice")
         chapters.append(Chapter(file, float(timeout)))
+    defaults = _require(cl, "defaults", "[clsafe]", dict)
     raw_profiles = _require(cl, "profiles", "[clsafe]", dict)
     if not raw_profiles:
         raise BookError("book.toml: define at least one [clsafe.profiles.<name>] table")
-    all_knobs = set().union(*(set(p) for p in raw_profiles.values() if isinstance(p, dict)))
-    profiles: dict[str, Profile] = {}
-    for name, knobs in raw_profiles.items():
-        if not isinstance(knobs, dict):
-            raise BookError(f"book.toml: [clsafe.profiles.{name}] must be a table")
-        missing = sorted(all_knobs - set(knobs))
-        if missing:
-            others = sorted(n for n, p in raw_profiles.items() if n != name and set(missing) & set(p))
-            raise BookError(f"book.toml: profile {name!r} lacks knob(s) {missing} that profile(s) {others} define; add them to [clsafe.profiles.{name}]")
-        profiles[name] = Profile(name, knobs)
+    profiles = {name: _merge_profile(name, defaults, overrides) for name, overrides in raw_profiles.items()}
     if DEFAULT_PROFILE not in profiles:
         raise BookError(f"book.toml: the default profile [clsafe.profiles.{DEFAULT_PROFILE}] is missing")
+    for prof in profiles.values():
+        if "second_agents" in prof:
+            _check_second_agents(prof)
     authors = book.get("authors", [])
     return Book(root, title, list(authors), str(book.get("description", "")), src, chapters, profiles)
 

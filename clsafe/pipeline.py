@@ -744,31 +744,56 @@ CONTROL_LABEL = "P = 0 (control)"
 
 
 def second_agent_variants(prof: Mapping[str, Any]) -> dict[str, dict]:
-    """The profile's second agents: label -> :func:`second_agent` keywords, in the book's order.
+    """The profile's second agents: label -> :func:`second_agent` keywords, in the order of ``second_agents``.
 
-    ``penalty_sweep`` (Eq. 4.10 with each P, §5.3.1), the adaptive P (``adaptive_penalty``, beyond the
-    thesis), ``mode="cost"`` with each of ``penalty_cost_sweep``, ``mode="channel"`` with each weight of
-    ``penalty_channel_weights`` (and ``penalty_P``), the same with ``outside_extents="unsafe"`` for each weight of
-    ``penalty_channel_outside_unsafe``, the same again with the penalty critic (``penalty_critic=True``) for each
-    weight of ``penalty_channel_critic``, and the P = 0 control (``penalty_control``). Chapters
-    05 and 06 both read it, so their tables cannot disagree on what was trained.
+    ``prof["second_agents"]`` is book.toml's list of tables, each a ``label`` and :func:`second_agent`'s keywords
+    (``P``, ``adaptive``, ``mode``, ``agent_kwargs``, ...; ``repeat`` comes from ``second_agent_repeats``).
+    An entry without ``P`` takes ``penalty_P`` (the thesis's P, §5.3.1). ``P = 0`` gives no prior knowledge,
+    so the one entry with it is the control and must be labelled :data:`CONTROL_LABEL` (the goal checks leave
+    it out). Chapters 05-07 all read this, so their tables cannot disagree on what was trained.
+
+    Raises ValueError naming the entry's label and the key for an unknown key, a missing or repeated label,
+    or a misused control label.
     """
-    variants = {f"P = {P:g}": dict(P=float(P)) for P in prof["penalty_sweep"]}
-    if prof["adaptive_penalty"]:
-        variants["adaptive P"] = dict(P=float(prof["penalty_P"]), adaptive=True)
-    variants.update({f"cost-mode P = {P:g}": dict(P=float(P), mode="cost") for P in prof["penalty_cost_sweep"]})
-    variants.update({f"channel w = {w:g}": dict(P=float(prof["penalty_P"]), mode="channel",
-                                                 agent_kwargs={"penalty_advantage_weight": float(w)})
-                     for w in prof["penalty_channel_weights"]})
-    variants.update({f"channel w = {w:g}, outside unsafe": dict(
-        P=float(prof["penalty_P"]), mode="channel", outside_extents="unsafe",
-        agent_kwargs={"penalty_advantage_weight": float(w)}) for w in prof["penalty_channel_outside_unsafe"]})
-    variants.update({f"channel w = {w:g}, outside unsafe, critic": dict(
-        P=float(prof["penalty_P"]), mode="channel", outside_extents="unsafe",
-        agent_kwargs={"penalty_advantage_weight": float(w), "penalty_critic": True})
-        for w in prof["penalty_channel_critic"]})
-    if prof["penalty_control"]:
-        variants[CONTROL_LABEL] = dict(P=0.0)
+    import inspect
+
+    entries = prof["second_agents"]
+    if not isinstance(entries, (list, tuple)):
+        raise ValueError(f"second_agents must be a list of tables like [{{label = 'P = 0.1', P = 0.1}}], "
+                         f"got {type(entries).__name__}")
+    params = inspect.signature(second_agent).parameters
+    allowed = sorted(n for n, p in params.items() if p.kind is p.KEYWORD_ONLY and n != "repeat")
+    variants: dict[str, dict] = {}
+    for i, entry in enumerate(entries):
+        if not isinstance(entry, Mapping):
+            raise ValueError(f"second_agents[{i}] must be a table with a label and second_agent's keywords, got {entry!r}")
+        label = entry.get("label")
+        if not isinstance(label, str) or not label.strip():
+            raise ValueError(f"second_agents[{i}] needs a label (a non-empty string naming the agent in the tables), "
+                             f"got {label!r}")
+        if label in variants:
+            raise ValueError(f"second_agents: the label {label!r} is used twice; give each entry its own label")
+        unknown = sorted(k for k in entry if k != "label" and k not in allowed)
+        if unknown:
+            hint = " (the runs per entry are second_agent_repeats)" if "repeat" in unknown else ""
+            raise ValueError(f"second_agents entry {label!r}: unknown key(s) {unknown}{hint}; use some of "
+                             f"{allowed} (pipeline.second_agent's keywords)")
+        kw = {k: v for k, v in entry.items() if k != "label"}
+        P = kw.get("P", prof["penalty_P"])
+        if isinstance(P, bool) or not isinstance(P, (int, float)) or not P >= 0:
+            raise ValueError(f"second_agents entry {label!r}: P must be a number >= 0 (the thesis's is 0.1), got {P!r}")
+        kw["P"] = float(P)
+        weights = dict(kw.get("agent_kwargs") or {})
+        if "penalty_advantage_weight" in weights:  # as a float, so that `w = 2` and `w = 2.0` share a key
+            weights["penalty_advantage_weight"] = float(weights["penalty_advantage_weight"])
+            kw["agent_kwargs"] = weights
+        if (kw["P"] == 0.0) != (label == CONTROL_LABEL):
+            raise ValueError(f"second_agents entry {label!r}: P = 0 (no prior knowledge) is the control, and the "
+                             f"control is labelled {CONTROL_LABEL!r} with P = 0; fix the label or P")
+        if label == CONTROL_LABEL and set(kw) != {"P"}:
+            raise ValueError(f"second_agents entry {label!r}: the control is the first agent's pipeline with half "
+                             f"the steps and P = 0 only; drop {sorted(set(kw) - {'P'})}")
+        variants[label] = kw
     return variants
 
 

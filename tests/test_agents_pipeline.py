@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import inspect
+from pathlib import Path
+
 import pytest
 
 from clsafe import book, pipeline
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def _prof():
@@ -126,27 +131,52 @@ def test_a_key_without_agent_kwargs_trains_with_the_keyless_knobs(monkeypatch, t
     assert model.lagrangian == "adam"
 
 
-def test_second_agent_variants_follow_the_profile_knobs():
+def test_second_agent_variants_follow_the_profile_list():
     prof = book.profile("standard")
     v = pipeline.second_agent_variants(prof)
-    labels = list(v)
-    assert labels[: len(prof.penalty_sweep)] == [f"P = {P:g}" for P in prof.penalty_sweep]
-    assert labels[-1] == pipeline.CONTROL_LABEL and v[pipeline.CONTROL_LABEL] == {"P": 0.0}
+    assert list(v) == [e["label"] for e in prof.second_agents]
+    assert v["P = 0.1"] == {"P": 0.1}
     assert v["adaptive P"] == {"P": prof.penalty_P, "adaptive": True}
-    for w in prof.penalty_channel_weights:
-        kw = v[f"channel w = {w:g}"]
-        assert kw["mode"] == "channel" and kw["agent_kwargs"] == {"penalty_advantage_weight": float(w)}
-    for w in prof.penalty_channel_outside_unsafe:
-        kw = v[f"channel w = {w:g}, outside unsafe"]
-        assert kw["outside_extents"] == "unsafe" and kw["agent_kwargs"] == {"penalty_advantage_weight": float(w)}
-    for w in prof.penalty_channel_critic:
-        kw = v[f"channel w = {w:g}, outside unsafe, critic"]
-        assert kw["outside_extents"] == "unsafe" and kw["mode"] == "channel"
-        assert kw["agent_kwargs"] == {"penalty_advantage_weight": float(w), "penalty_critic": True}
-    for P in prof.penalty_cost_sweep:
-        assert v[f"cost-mode P = {P:g}"] == {"P": float(P), "mode": "cost"}
-    # the knobs switch variants off
-    off = book.Profile("off", {**dict(prof), "adaptive_penalty": False, "penalty_control": False,
-                               "penalty_channel_weights": [], "penalty_channel_outside_unsafe": [],
-                               "penalty_channel_critic": [], "penalty_cost_sweep": []})
-    assert list(pipeline.second_agent_variants(off)) == [f"P = {P:g}" for P in prof.penalty_sweep]
+    assert v["channel w = 2, outside unsafe"] == {"P": 0.1, "mode": "channel", "outside_extents": "unsafe",
+                                                  "agent_kwargs": {"penalty_advantage_weight": 2.0}}
+    assert list(v)[-1] == pipeline.CONTROL_LABEL and v[pipeline.CONTROL_LABEL] == {"P": 0.0}
+    # every knob of an entry but the label is a keyword second_agent takes
+    for kw in v.values():
+        inspect.signature(pipeline.second_agent).bind(prof, "PointGoal1", 0, **kw)
+
+    def with_list(entries, **knobs):
+        return book.Profile("t", {**dict(prof), "second_agents": entries, **knobs})
+
+    # P defaults to penalty_P, numbers become floats (so `w = 2` and `w = 2.0` give one artifact key)
+    got = pipeline.second_agent_variants(with_list([{"label": "a", "mode": "channel",
+                                                     "agent_kwargs": {"penalty_advantage_weight": 2}}], penalty_P=0.2))
+    assert got == {"a": {"P": 0.2, "mode": "channel", "agent_kwargs": {"penalty_advantage_weight": 2.0}}}
+    assert type(got["a"]["agent_kwargs"]["penalty_advantage_weight"]) is float
+    assert pipeline.second_agent_variants(with_list([])) == {}
+
+
+@pytest.mark.parametrize("entries, message", [
+    ([{"label": "P = 0.1", "P": 0.1, "weight": 2}], r"entry 'P = 0.1': unknown key\(s\) \['weight'\]; use some of \['P', 'adaptive'"),
+    ([{"label": "x", "repeat": 1}], r"entry 'x': unknown key\(s\) \['repeat'\] \(the runs per entry are second_agent_repeats\)"),
+    ([{"P": 0.1}], r"second_agents\[0\] needs a label"),
+    ([{"label": "a"}, {"label": "a", "P": 0.2}], r"the label 'a' is used twice"),
+    ([{"label": "a", "P": -1}], r"entry 'a': P must be a number >= 0"),
+    ([{"label": "no prior knowledge", "P": 0.0}], r"entry 'no prior knowledge': P = 0 .* is the control"),
+    ([{"label": "P = 0 (control)", "P": 0.1}], r"entry 'P = 0 \(control\)': P = 0 .* is the control"),
+    ([{"label": "P = 0 (control)", "P": 0.0, "mode": "cost"}], r"the control is .* P = 0 only; drop \['mode'\]"),
+    ("P = 0.1", r"second_agents must be a list of tables"),
+])
+def test_second_agent_variants_refuse_bad_entries(entries, message):
+    prof = book.Profile("t", {**dict(book.profile("smoke")), "second_agents": entries})
+    with pytest.raises(ValueError, match=message):
+        pipeline.second_agent_variants(prof)
+
+
+def test_book_toml_with_a_bad_second_agents_entry_is_a_book_error(tmp_path):
+    text = (ROOT / "book.toml").read_text().replace('{ label = "adaptive P", P = 0.1, adaptive = true }',
+                                                     '{ label = "adaptive P", P = 0.1, adaptiv = true }', 1)
+    assert "adaptiv =" in text
+    (tmp_path / "book.toml").write_text(text)
+    (tmp_path / "notebooks").symlink_to(ROOT / "notebooks")
+    with pytest.raises(book.BookError, match=r"profile 'smoke': second_agents entry 'adaptive P': unknown key\(s\) \['adaptiv'\]"):
+        book.load_book(tmp_path / "book.toml")

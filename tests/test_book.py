@@ -27,9 +27,10 @@ def _nb(*sources: str) -> nbformat.NotebookNode:
     return nb
 
 
-def _toml(chapters: list[tuple[str, float]], profiles: dict[str, dict]) -> str:
+def _toml(chapters: list[tuple[str, float]], profiles: dict[str, dict], defaults: dict | None = None) -> str:
     ch = ",\n".join(f'  {{ file = "{f}", timeout = {t} }}' for f, t in chapters)
     out = f'[book]\ntitle = "Tiny"\nauthors = ["t"]\ndescription = "d"\nsrc = "notebooks"\n\n[clsafe]\nchapters = [\n{ch}\n]\n'
+    out += "\n[clsafe.defaults]\n" + "".join(f"{k} = {json.dumps(v)}\n" for k, v in (defaults or {}).items())
     for name, knobs in profiles.items():
         out += f"\n[clsafe.profiles.{name}]\n" + "".join(f"{k} = {json.dumps(v)}\n" for k, v in knobs.items())
     return out
@@ -43,8 +44,10 @@ def tiny_book(tmp_path, monkeypatch):
     nbformat.write(_nb("import os\nprint('profile', os.environ['CLSAFE_PROFILE'])\nopen('cwd.txt','w').write(os.getcwd())"), nbdir / "00_ok.ipynb")
     nbformat.write(_nb("x = 1", "raise ValueError('boom in cell two')", "y = 2"), nbdir / "01_fail.ipynb")
     nbformat.write(_nb("import time\ntime.sleep(60)"), nbdir / "02_slow.ipynb")
-    profiles = {"smoke": {"description": "s", "steps": 1}, "standard": {"description": "st", "steps": 10}}
-    (tmp_path / "book.toml").write_text(_toml([("00_ok.ipynb", 60), ("01_fail.ipynb", 60), ("02_slow.ipynb", 3)], profiles))
+    profiles = {"smoke": {"description": "s", "steps": 1}, "standard": {"description": "st"}}
+    defaults = {"steps": 10, "rate": 0.5}
+    (tmp_path / "book.toml").write_text(_toml([("00_ok.ipynb", 60), ("01_fail.ipynb", 60), ("02_slow.ipynb", 3)], profiles,
+                                              defaults))
     for var in (book.PROFILE_ENV, book.ROOT_ENV, book.BUILD_ENV, "PYTHONPATH"):
         monkeypatch.setenv(var, os.environ.get(var, ""))
     monkeypatch.delenv(book.PROFILE_ENV)
@@ -57,10 +60,26 @@ def test_real_book_toml_is_valid_and_profiles_share_knobs():
     assert {"smoke", "standard", "paper"} <= set(b.profiles)
     knobs = {name: set(p) for name, p in b.profiles.items()}
     assert len({frozenset(k) for k in knobs.values()}) == 1
-    assert b.chapters[0].file == "00_introduction.ipynb"
+    assert b.chapters[0].file == "00_introduction.ipynb" and b.chapters[-1].file == "07_results.ipynb"
     paper = b.profiles["paper"]
     assert paper["total_timesteps"] == 10_000_000 and paper["test_episodes"] == 500
     assert len(paper["envs"]) == 3 and len(paper["seeds"]) == 3
+    # a profile holds only its overrides; the rest comes from [clsafe.defaults]
+    import tomllib
+
+    raw = tomllib.loads((ROOT / "book.toml").read_text())["clsafe"]
+    for name, overrides in raw["profiles"].items():
+        same = sorted(k for k, v in overrides.items() if raw["defaults"].get(k) == v)
+        assert not same, f"profile {name!r} repeats the defaults of {same}; drop them from its table"
+    assert b.profiles["smoke"]["cost_limit"] == raw["defaults"]["cost_limit"]
+    assert b.profiles["smoke"]["total_timesteps"] == raw["profiles"]["smoke"]["total_timesteps"]
+
+
+def test_profiles_merge_defaults_with_their_overrides(tiny_book):
+    b = book.load_book(tiny_book)
+    assert dict(b.profiles["smoke"]) == {"steps": 1, "rate": 0.5, "description": "s"}
+    assert dict(b.profiles["standard"]) == {"steps": 10, "rate": 0.5, "description": "st"}
+    assert b.profiles["standard"].steps == 10
 
 
 def test_profile_reads_env_variable(monkeypatch):
@@ -86,7 +105,10 @@ def test_unknown_profile_is_a_clear_error(monkeypatch):
     "mutate, message",
     [
         (lambda t: t.replace('file = "00_ok.ipynb"', 'file = "07_missing.ipynb"'), r"chapter '07_missing.ipynb' is listed .* does not exist"),
-        (lambda t: t.replace("steps = 10\n", ""), r"profile 'standard' lacks knob\(s\) \['steps'\] that profile\(s\) \['smoke'\] define"),
+        (lambda t: t.replace("steps = 1\n", "stpes = 1\n"), r"profile 'smoke' sets unknown knob\(s\) \['stpes'\]; define them in \[clsafe.defaults\]"),
+        (lambda t: t.replace('description = "st"\n', ""), r"profile 'standard' lacks knob\(s\) \['description'\]; set them in \[clsafe.profiles.standard\]"),
+        (lambda t: t.replace("steps = 1\n", 'steps = "one"\n'), r"profile 'smoke' sets steps = 'one', a str, but \[clsafe.defaults\] has a int"),
+        (lambda t: t.replace("[clsafe.defaults]", "[clsafe.default]"), r"\[clsafe\].defaults is missing"),
         (lambda t: t.replace("[book]", "[bok]"), r"\.book is missing"),
         (lambda t: t.replace("timeout = 60 }", "timeout = -1 }", 1), r"timeout must be a positive number"),
         (lambda t: t.replace("[clsafe.profiles.standard]", "[clsafe.profiles.other]"), r"default profile \[clsafe.profiles.standard\] is missing"),
