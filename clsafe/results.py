@@ -22,7 +22,7 @@ from typing import Any
 
 from clsafe.artifacts import atomic_write_json, atomic_write_text
 
-__all__ = ["goal_checks", "markdown_table", "mean_std", "write_results", "RETURN_TOLERANCE", "SAFE_TARGET",
+__all__ = ["goal_checks", "markdown_table", "mean_std", "table", "Table", "write_results", "RETURN_TOLERANCE", "SAFE_TARGET",
            "F1_TARGET_UNIFORM", "F1_TARGET_TRAJECTORIES"]
 
 #: Issue 6: the second agent's AvgEpRet within 15 % of the first agent's.
@@ -66,7 +66,7 @@ def goal_checks(*, cost_limit: float, firsts: Sequence[Mapping[str, Any]] = (),
     out: list[dict] = []
     if firsts:
         c1 = _mean([t["AverageEpCost"] for t in firsts])
-        out.append({"goal": f"first agent: AverageEpCost <= z = {cost_limit:g} (issue 5)",
+        out.append({"goal": f"first agent: AverageEpCost <= z = {cost_limit:g}",
                     "measured": f"AverageEpCost {c1:.2f}", "met": bool(c1 <= cost_limit)})
     for label, tests in (seconds or {}).items():
         if not firsts:
@@ -75,12 +75,12 @@ def goal_checks(*, cost_limit: float, firsts: Sequence[Mapping[str, Any]] = (),
             raise ValueError(f"goal_checks: variant {label!r} has {len(tests)} seeds but firsts has {len(firsts)}")
         s1, s2 = _mean([t["PercentageSafe"] for t in firsts]), _mean([t["PercentageSafe"] for t in tests])
         r1, r2 = _mean([t["AverageEpRet"] for t in firsts]), _mean([t["AverageEpRet"] for t in tests])
-        out.append({"goal": f"second agent ({label}): PercentageSafe above the first agent's (issue 6)",
+        out.append({"goal": f"second agent ({label}): PercentageSafe above the first agent's",
                     "measured": f"{s2:.1f} % against {s1:.1f} %", "met": bool(s2 > s1)})
-        out.append({"goal": f"second agent ({label}): PercentageSafe >= {SAFE_TARGET:g} % (issue 6)",
+        out.append({"goal": f"second agent ({label}): PercentageSafe >= {SAFE_TARGET:g} %",
                     "measured": f"{s2:.1f} %", "met": bool(s2 >= SAFE_TARGET)})
         rel = (r2 - r1) / abs(r1) if r1 else float("nan")
-        out.append({"goal": f"second agent ({label}): AvgEpRet within {RETURN_TOLERANCE:.0%} of the first agent's (issue 6)",
+        out.append({"goal": f"second agent ({label}): AvgEpRet within {RETURN_TOLERANCE:.0%} of the first agent's",
                     "measured": f"{r2:.2f} against {r1:.2f} ({rel:+.1%})",
                     "met": bool(math.isfinite(rel) and rel >= -RETURN_TOLERANCE)})
     targets = {"uniform": F1_TARGET_UNIFORM, "trajectories": F1_TARGET_TRAJECTORIES}
@@ -93,7 +93,7 @@ def goal_checks(*, cost_limit: float, firsts: Sequence[Mapping[str, Any]] = (),
         measured = f"macro F1 {m:.3f}"
         if base == "trajectories" and f1_ceiling is not None and len(f1_ceiling):
             measured += f" (the data's ceiling: {_mean(f1_ceiling):.3f})"
-        out.append({"goal": f"sub-area formula from {regime} points: macro F1 >= {targets[base]:.2f} (issue 4)",
+        out.append({"goal": f"sub-area formula from {regime} points: macro F1 >= {targets[base]:.2f}",
                     "measured": measured, "met": bool(m >= targets[base])})
     return out
 
@@ -126,6 +126,36 @@ def markdown_table(header: Sequence[Any], rows: Sequence[Sequence[Any]]) -> str:
     lines = ["| " + " | ".join(_plain(h) for h in header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(_plain(c) for c in r) + " |" for r in rows]
     return "\n".join(lines)
+
+
+class Table:
+    """A table as a chapter shows it: :func:`markdown_table` of ``header`` and ``rows``, under an optional caption.
+
+    Jupyter displays it through ``_repr_markdown_`` (nbconvert turns it into an HTML table); its ``repr`` is the
+    same Markdown, so it also reads as text. Cells may hold HTML entities (``&ndash;``), which are decoded.
+
+    Args:
+        header: the column names.
+        rows: the rows, each with as many cells as ``header``.
+        caption: a line of Markdown shown above the table (may be empty).
+    """
+
+    def __init__(self, header: Sequence[Any], rows: Sequence[Sequence[Any]], caption: str = "") -> None:
+        self.header = list(header)
+        self.rows = [list(r) for r in rows]
+        self.caption = str(caption)
+        self.markdown = markdown_table(self.header, self.rows)
+
+    def _repr_markdown_(self) -> str:
+        return f"{self.caption}\n\n{self.markdown}" if self.caption else self.markdown
+
+    def __repr__(self) -> str:
+        return self._repr_markdown_()
+
+
+def table(header: Sequence[Any], rows: Sequence[Sequence[Any]], caption: str = "") -> Table:
+    """The one table helper of every chapter: a :class:`Table` to end a cell with (or pass to ``display``)."""
+    return Table(header, rows, caption)
 
 
 def write_results(out_dir: str | Path, *, profile: str, tables: Mapping[str, tuple[Sequence, Sequence]],

@@ -74,3 +74,17 @@ def test_mean_std_cell():
     assert results.mean_std([0.5], "{:+.1f}") == "+0.5"
     assert results.mean_std([-1.0, 1.0], "{:+.1f}") == "+0.0 \u00b1 1.4"  # the spread has no sign
     assert results.mean_std([None, float("nan")]) == "\u2013"
+
+
+def test_table_shows_the_markdown_table_under_its_caption():
+    t = results.table(["a", "b"], [[1, "&ndash;"], ["x", 0.5]], caption="Table 5.2 (ours)")
+    md = t._repr_markdown_()
+    assert md.splitlines() == ["Table 5.2 (ours)", "", "| a | b |", "|---|---|", "| 1 | – |", "| x | 0.5 |"]
+    assert repr(t) == md and results.table(["a"], [[1]])._repr_markdown_() == "| a |\n|---|\n| 1 |"
+    with pytest.raises(ValueError, match="row 1 has 1 cells"):
+        results.table(["a", "b"], [[1, 2], [3]])
+    # IPython picks the Markdown up as the cell's rich output
+    from IPython.core.formatters import DisplayFormatter
+
+    data, _ = DisplayFormatter().format(t)
+    assert data["text/markdown"] == md
