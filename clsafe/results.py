@@ -1,6 +1,6 @@
 """The book's results record: the measured tables and the quality goals, as JSON and Markdown.
 
-Chapter 06 ("Results") calls :func:`write_results` at its end, so every run of the book leaves
+Chapter 07 ("Results") calls :func:`write_results` at its end, so every run of the book leaves
 ``build/<profile>/results.json`` and ``results.md`` next to the HTML. The README quotes ``results.md``
 of a standard run rather than numbers typed by hand.
 

@@ -41,10 +41,10 @@ def test_chapter_runs_in_smoke_profile(chapter):
 
 @pytest.mark.book
 def test_results_chapter_leaves_a_results_record():
-    """Chapter 06 writes results.json / results.md with the goal checks (clsafe.results)."""
+    """Chapter 07 writes results.json / results.md with the goal checks (clsafe.results)."""
     import json
 
-    results = book.run_book("smoke", ["06_results.ipynb"], BUILD, book=BOOK)
+    results = book.run_book("smoke", ["07_results.ipynb"], BUILD, book=BOOK)
     assert results and results[0].ok
     rec = json.loads((BUILD / "results.json").read_text())
     assert rec["profile"] == "smoke"
