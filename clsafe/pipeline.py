@@ -46,7 +46,6 @@ __all__ = [
     "second_agent",
     "second_agents",
     "second_agent_variants",
-    "first_agent_return",
     "CONTROL_LABEL",
     "LATE_AGENT_KNOBS",
     "test_agent",
@@ -636,27 +635,6 @@ def outside_is_safe(formula, extents, margin: float = 100.0):
     return Formula.union([formula] + [Formula.cnf(empty, [], area=b) for b in bands], meta=dict(formula.meta))
 
 
-#: Epochs at the end of the first agent's training whose AverageEpRet :func:`first_agent_return` averages.
-REFERENCE_EPOCHS = 10
-
-
-def first_agent_return(run: AgentRun, epochs: int = REFERENCE_EPOCHS) -> float:
-    """The first agent's training return at the end of its run: the mean AverageEpRet of its last ``epochs``.
-
-    The reference ``R_ref`` of a return-gated penalty (:class:`clsafe.penalty.ReturnGatedPenalty`):
-    prior knowledge from stage 1, like the formula, read from the training log (no test episodes).
-    Rounded to 4 decimals, as it enters the second agent's key.
-    """
-    if isinstance(epochs, bool) or not isinstance(epochs, int) or epochs < 1:
-        raise ValueError(f"epochs must be an int >= 1 (the last training epochs averaged), got {epochs!r}")
-    # metrics.json stores NaN (an epoch in which no episode finished) as the string "nan"
-    values = (float(r.get("AverageEpRet", "nan")) for r in run.metrics[-epochs:])
-    rows = [v for v in values if np.isfinite(v)]
-    if not rows:
-        raise ValueError(f"agent/{run.hash} logged no finite AverageEpRet in its last {epochs} epochs")
-    return round(float(np.mean(rows)), 4)
-
-
 def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | None = None,
                  adaptive: bool = False, coefficient: Mapping[str, Any] | None = None,
                  mode: str | None = None, agent_kwargs: Mapping[str, Any] | None = None,
@@ -666,11 +644,9 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
 
     Same env config, layout seed and algorithm as the first agent, half its steps. The
     penalty scores the neighbourhood against :func:`outside_is_safe` of the formula.
-    ``coefficient`` / ``mode``: see :func:`clsafe.penalty.vec_wrapper.from_config`
-    (e.g. ``coefficient={"ramp": {"P_start": d_s, "episodes": n}}``, ``{"gate": {}}`` -- the return-gated P
-    with ``R_ref`` = :func:`first_agent_return` unless given --, ``mode="shaping"``, ``mode="cost"`` or
-    ``mode="channel"``, which needs ``agent_kwargs={"penalty_advantage_weight": w}`` with ``w > 0``);
-    None keeps Eq. 4.10 with the constant (or adaptive) P, and the config's hash as before.
+    ``coefficient`` / ``mode``: see :func:`clsafe.penalty.vec_wrapper.from_config` (the adaptive P's
+    arguments; ``mode="channel"`` needs ``agent_kwargs={"penalty_advantage_weight": w}`` with ``w > 0``);
+    None keeps Eq. 4.10 with the constant (or adaptive) P.
     ``agent_kwargs`` sets training knobs as in :func:`first_agent` (e.g. ``{"penalty_init": 11.4}``
     to start lambda where the first agent ended); they enter the key.
     ``formula_regime="uniform"`` penalises with the formula learned from uniform safe points
@@ -718,13 +694,6 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
                "outside_extents": str(outside_extents)}
     if coefficient is not None:
         penalty["coefficient"] = json.loads(json.dumps(dict(coefficient)))
-        gate = penalty["coefficient"].get("gate")
-        if isinstance(gate, dict) and gate.get("R_ref") is None:
-            gate["R_ref"] = first_agent_return(first)
-            if not gate["R_ref"] > 0:
-                raise ValueError(f"the gate's R_ref is the first agent's final training return "
-                                 f"(pipeline.first_agent_return), {gate['R_ref']!r} here, and must be > 0: "
-                                 "pass coefficient={'gate': {'R_ref': r}} with r > 0")
     if mode is not None:
         penalty["mode"] = str(mode)
     if formula_regime != "trajectories":

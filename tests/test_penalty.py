@@ -258,45 +258,10 @@ def test_vec_and_gym_wrappers_agree_step_by_step(P):
     assert nonzero > 0
 
 
-def test_shaping_mode_wrappers_agree_and_telescope():
-    """mode='shaping': penalty = gamma p(i) - p(i-1), p(-1) = 0 each episode (Ng et al. 1999)."""
-    rows, _, _ = _rollout_pair(0.1, n_envs=4, steps=70, mode="shaping", gamma=1.0)
-    totals = np.zeros(4)
-    last = np.zeros(4)
-    negative = 0
-    for (o1, r1, d1, i1), (o2, r2, d2, i2) in rows:
-        np.testing.assert_allclose(r1, r2, rtol=0, atol=1e-7)
-        for e, (a, b) in enumerate(zip(i1, i2)):
-            assert a["penalty"] == b["penalty"] and a["unsafe_neighbours"] == b["unsafe_neighbours"]
-            totals[e] += a["penalty"]
-            last[e] = 0.1 * a["unsafe_neighbours"] / 32
-            negative += a["penalty"] < 0
-            if d1[e]:  # gamma = 1: the episode's shaping sums to the last step's Eq. 4.9 penalty
-                assert totals[e] == pytest.approx(last[e], abs=1e-12)
-                totals[e] = 0.0
-    assert negative > 0  # leaving the unsafe area pays back
-
-
-def test_shaping_mode_with_discount_matches_the_definition():
-    f = halfspace(0.2)
-    env = NeighbourhoodPenalty(WalkEnv(horizon=50), f, 0.05, 0.1, mode="shaping", gamma=0.9)
-    plain = NeighbourhoodPenalty(WalkEnv(horizon=50), f, 0.05, 0.1)
-    env.reset(seed=3)
-    plain.reset(seed=3)
-    previous = 0.0
-    for _ in range(30):
-        a = np.array([0.6, 0.0])
-        _, r0, *_, i0 = plain.step(a)
-        _, r1, *_, i1 = env.step(a)
-        assert i1["penalty"] == 0.9 * i0["penalty"] - previous
-        assert r1 == pytest.approx(r0 + i0["penalty"] - i1["penalty"], abs=1e-12)
-        previous = i0["penalty"]
-
-
-@pytest.mark.parametrize("mode, gamma", [("potential", 0.99), ("shaping", 0.0), ("shaping", 1.5), ("shaping", True)])
-def test_bad_mode_or_gamma_raises(mode, gamma):
-    with pytest.raises(ValueError, match="mode|gamma"):
-        NeighbourhoodPenalty(WalkEnv(), halfspace(0.0), 0.05, mode=mode, gamma=gamma)
+@pytest.mark.parametrize("mode", ["potential", "shaping", "cost", None])
+def test_bad_mode_raises_naming_the_modes(mode):
+    with pytest.raises(ValueError, match="mode must be one of \\('absolute', 'channel'\\)"):
+        NeighbourhoodPenalty(WalkEnv(), halfspace(0.0), 0.05, mode=mode)
 
 
 def test_from_config_builds_the_configured_wrapper():
@@ -312,122 +277,15 @@ def test_from_config_builds_the_configured_wrapper():
     assert not w.coefficient.adaptive and w.coefficient.value == 0.1 and w.mode == "absolute"
     w = from_config(venv(), f, 0.05, {"P": 0.1, "adaptive": True})
     assert isinstance(w.coefficient, AdaptivePenalty) and w.coefficient.P_max == 0.5
-    w = from_config(venv(), f, 0.05, {"P": 0.1, "adaptive": True, "mode": "shaping", "gamma": 0.95,
+    w = from_config(venv(), f, 0.05, {"P": 0.1, "adaptive": True, "mode": "channel",
                                        "coefficient": {"P_min": 0.02, "P_max": 0.1, "target_cost": 2.5}})
     c = w.coefficient
     assert (c.P_init, c.P_min, c.P_max, c.target_cost) == (0.1, 0.02, 0.1, 2.5)
-    assert (w.mode, w.gamma) == ("shaping", 0.95)
+    assert w.mode == "channel"
     with pytest.raises(ValueError, match="P_init"):
         from_config(venv(), f, 0.05, {"P": 0.1, "coefficient": {"P_init": 0.2}})
     with pytest.raises(ValueError, match="'P'"):
         from_config(venv(), f, 0.05, {"adaptive": True})
-
-
-def test_ramp_penalty_grows_linearly_then_holds():
-    from clsafe.penalty import RampPenalty
-
-    r = RampPenalty(P_start=0.02, P_end=0.1, episodes=4)
-    assert r.value == 0.02 and r.adaptive and r.upper_bound == 0.1
-    got = [r.episode_end(c) for c in (0.0, 50.0, 0.0, 3.0, 0.0, 7.0)]
-    assert got == pytest.approx([0.04, 0.06, 0.08, 0.1, 0.1, 0.1])
-    assert r.history == pytest.approx([0.02] + got)
-    with pytest.raises(ValueError, match="episodes"):
-        RampPenalty(0.02, 0.1, episodes=0)
-    with pytest.raises(ValueError, match="P_max|P="):
-        make_coefficient(RampPenalty(0.02, 1.5, episodes=3))  # the rule P < R_s, R_d holds for the end value
-
-
-def test_ramp_penalty_waits_delay_episodes_at_P_start():
-    from clsafe.penalty import RampPenalty
-
-    r = RampPenalty(P_start=0.0, P_end=0.1, episodes=2, delay=3)
-    got = [r.episode_end(0.0) for _ in range(6)]
-    assert got == pytest.approx([0.0, 0.0, 0.0, 0.05, 0.1, 0.1])
-    for bad in (-1, 1.5, True):
-        with pytest.raises(ValueError, match="delay"):
-            RampPenalty(0.0, 0.1, episodes=2, delay=bad)
-
-
-def test_return_gated_penalty_follows_the_recent_return():
-    from clsafe.penalty import ReturnGatedPenalty
-
-    g = ReturnGatedPenalty(P=0.1, R_ref=4.0, window=2)
-    assert g.value == 0.0 and g.adaptive and g.upper_bound == 0.1  # off until an episode is seen
-    # running mean over 2 episodes, over R_ref, clipped to [0, 1], times P
-    got = [g.episode_end(0.0, r) for r in (2.0, 6.0, 10.0, -3.0, -5.0)]
-    assert got == pytest.approx([0.05, 0.1, 0.1, 0.0875, 0.0])
-    assert g.recent_return == pytest.approx(-4.0) and g.history == pytest.approx([0.0] + got)
-    with pytest.raises(ValueError, match="ret"):
-        g.episode_end(0.0)
-    with pytest.raises(ValueError, match="R_ref"):
-        ReturnGatedPenalty(0.1, R_ref=0.0)
-    with pytest.raises(ValueError, match="window"):
-        ReturnGatedPenalty(0.1, R_ref=1.0, window=0)
-    with pytest.raises(ValueError, match="P"):
-        make_coefficient(ReturnGatedPenalty(1.5, R_ref=1.0))  # the rule P < R_s, R_d holds for the full P
-
-
-def test_gated_wrappers_pass_the_return_before_the_penalty_and_agree():
-    """Both wrappers gate on the env's own return (not r - p), episode by episode, and agree bit for bit."""
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
-    from clsafe.penalty import ReturnGatedPenalty
-    from clsafe.penalty.vec_wrapper import from_config
-
-    def gate():
-        return ReturnGatedPenalty(0.3, R_ref=0.05, window=1)
-
-    everything_unsafe = halfspace(-10.0)  # every neighbour unsafe: the penalty is P itself at every step
-    gym_side = DummyVecEnv([lambda: NeighbourhoodPenalty(WalkEnv(horizon=7), everything_unsafe, 0.04, gate())])
-    vec_side = VecNeighbourhoodPenalty(DummyVecEnv([lambda: WalkEnv(horizon=7)]), everything_unsafe, 0.04, gate())
-    for v in (gym_side, vec_side):
-        v.seed(5)
-    obs = [v.reset() for v in (gym_side, vec_side)]
-    np.testing.assert_array_equal(obs[0], obs[1])
-    env_returns, ret, coefs = [], 0.0, []
-    for _ in range(21):  # three episodes, walking towards the origin: every env reward is > 0
-        act = [-o / (np.linalg.norm(o) + 1e-9) * 0.2 for o in obs]
-        (o1, r1, d1, i1), (o2, r2, d2, i2) = gym_side.step(act[0]), vec_side.step(act[1])
-        obs = [o1, o2]
-        assert i1[0]["penalty_coef"] == i2[0]["penalty_coef"] and i1[0]["penalty"] == i2[0]["penalty"]
-        np.testing.assert_allclose(r1, r2, rtol=0, atol=1e-7)
-        coefs.append(i2[0]["penalty_coef"])
-        ret += float(r2[0]) + i2[0]["penalty"]  # the env's reward: r_p + p
-        if d2[0]:
-            env_returns.append(ret)
-            ret = 0.0
-    assert len(env_returns) == 3 and all(R > 0 for R in env_returns)
-    # window 1: after each episode P = 0.3 * clip(R / 0.05, 0, 1) of that episode's *env* return ...
-    expected = [0.3 * min(1.0, max(0.0, R / 0.05)) for R in env_returns]
-    assert vec_side.coefficient.history[1:] == pytest.approx(expected, abs=1e-6)
-    assert gym_side.envs[0].coefficient.history[1:] == pytest.approx(expected, abs=1e-6)
-    # ... which differs from gating on r - p: episode 2 pays 7 x 0.3, far more than it earns
-    assert env_returns[1] - 7 * coefs[7] < 0 < expected[1]
-    assert coefs[:7] == [0.0] * 7 and coefs[7] == pytest.approx(expected[0], abs=1e-6) and coefs[7] > 0
-    w = from_config(DummyVecEnv([lambda: WalkEnv()]), halfspace(0.0), 0.05,
-                    {"P": 0.1, "coefficient": {"gate": {"R_ref": 2.0, "window": 5}}})
-    assert isinstance(w.coefficient, ReturnGatedPenalty) and (w.coefficient.P, w.coefficient.R_ref) == (0.1, 2.0)
-    for bad, match in (({"gate": {"R_ref": 2.0}, "P_min": 0.0}, "gate"), ({"gate": {"Rref": 2.0}}, "Rref"),
-                       ({"gate": {}}, "R_ref"), ({"ramp": {"P_start": 0.0, "dealy": 3}}, "dealy")):
-        with pytest.raises(ValueError, match=match):
-            from_config(DummyVecEnv([lambda: WalkEnv()]), halfspace(0.0), 0.05, {"P": 0.1, "coefficient": bad})
-
-
-def test_from_config_builds_a_ramp_and_the_wrapper_follows_it():
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
-    from clsafe.penalty import RampPenalty
-    from clsafe.penalty.vec_wrapper import from_config
-
-    w = from_config(DummyVecEnv([lambda: WalkEnv(horizon=5)]), halfspace(-10.0), 0.05,
-                    {"P": 0.1, "coefficient": {"ramp": {"P_start": 0.02, "episodes": 2}}})
-    assert isinstance(w.coefficient, RampPenalty)
-    w.reset()
-    seen = []
-    for _ in range(15):
-        *_, infos = w.step(np.zeros((1, 2)))
-        seen.append(infos[0]["penalty"])  # every neighbour unsafe: the penalty is P itself
-    assert seen[0] == pytest.approx(0.02) and seen[5] == pytest.approx(0.06) and seen[-1] == pytest.approx(0.1)
 
 
 def test_vec_wrapper_scores_all_envs_in_one_call():
@@ -703,3 +561,18 @@ def test_step_distance_from_a_real_trajectory_dataset():
 def test_rewards_default_to_the_thesis_values_without_a_config():
     w = NeighbourhoodPenalty(WalkEnv(), halfspace(0.0), 0.05)
     assert (w.reward_goal, w.reward_distance) == (1.0, 1.0)
+
+
+@pytest.mark.parametrize("mode", ["absolute", "channel"])
+def test_penalty_step_is_eq_4_9_and_4_10(mode):
+    """The one step function both wrappers call: p = P n / 32 (Eq. 4.9); r - p (Eq. 4.10) or r untouched."""
+    from clsafe.penalty import penalty_step
+
+    r_p, keys = penalty_step(0.25, 12, 0.1, mode)
+    p = 0.1 * 12 / 32
+    assert keys["penalty_coef"] == 0.1 and keys["unsafe_neighbours"] == 12
+    if mode == "absolute":
+        assert r_p == 0.25 - p and keys["penalty"] == p and "penalty_channel" not in keys
+    else:
+        assert r_p == 0.25 and keys["penalty"] == 0.0 and keys["penalty_channel"] == p
+    assert penalty_step(0.25, 0, 0.1, mode)[0] == 0.25  # a safe neighbourhood costs nothing

@@ -78,13 +78,3 @@ def test_vec_and_gym_wrappers_agree_on_point_goal():
             assert x["penalty"] == y["penalty"] and x["cost"] == y["cost"]
 
 
-def test_cost_mode_vec_and_gym_wrappers_agree():
-    from clsafe.penalty.vec_wrapper import from_config
-
-    a, raw, formula = _pointgoal2_pair(P=0.1, mode="cost")
-    b = from_config(raw, formula, D_S, {"P": 0.1, "mode": "cost"})
-    assert isinstance(b, VecNeighbourhoodPenalty) and b.mode == "cost"
-    for (_, r1, _, i1), (_, r2, _, i2) in _lockstep(a, b, 100, seed=3):
-        np.testing.assert_array_equal(r1, r2)
-        for x, y in zip(i1, i2):
-            assert x["cost_shaping"] == y["cost_shaping"] and x["cost"] == y["cost"] and y["penalty"] == 0.0

@@ -174,7 +174,7 @@ def test_metrics_json_is_canonical(tmp_path):
 @pytest.mark.timeout(400)
 def test_second_agents_in_parallel_processes_equal_the_sequential_ones(tmp_path, monkeypatch):
     th.set_num_threads(1)
-    variants = {"P = 0.1": {"P": 0.1}, "cost-mode P = 1": {"P": 1.0, "mode": "cost"}}
+    variants = {"P = 0.1": {"P": 0.1}, "adaptive P": {"P": 0.1, "adaptive": True}}
     out = {}
     for store, workers in (("par", 2), ("seq", 1)):
         monkeypatch.setenv(ARTIFACTS_ENV, str(tmp_path / store))
@@ -200,25 +200,14 @@ def test_second_agents_in_parallel_processes_equal_the_sequential_ones(tmp_path,
 
 
 @pytest.mark.timeout(300)
-def test_second_agent_options_enter_the_key_and_the_gate_reads_the_first_agents_return(tmp_path, monkeypatch):
-    """outside_extents="unsafe" and coefficient={"gate": {}} train other agents than the default; the gate's
-    R_ref is the first agent's training return (pipeline.first_agent_return), and the wrapper used it."""
+def test_second_agent_options_enter_the_key(tmp_path, monkeypatch):
+    """outside_extents="unsafe" trains another agent than the default and is refused when misspelt."""
     th.set_num_threads(1)
     monkeypatch.setenv(ARTIFACTS_ENV, str(tmp_path / "opts"))
     prof = Profile("determinism", dict(KNOBS))
-    first = pipeline.first_agent(prof, "PointGoal1", 0)
-    r_ref = pipeline.first_agent_return(first)
-    rows = [r["AverageEpRet"] for r in first.metrics[-pipeline.REFERENCE_EPOCHS:]]
-    assert r_ref == pytest.approx(np.mean(rows), abs=1e-4)
     base = pipeline.second_agent(prof, "PointGoal1", 0)
     out = pipeline.second_agent(prof, "PointGoal1", 0, outside_extents="unsafe")
     assert base.config["penalty"]["outside_extents"] == "safe" and out.config["penalty"]["outside_extents"] == "unsafe"
     assert len({base.hash, out.hash}) == 2
     with pytest.raises(ValueError, match="outside_extents"):
         pipeline.second_agent(prof, "PointGoal1", 0, outside_extents="walls")
-    assert r_ref > 0  # seed 0's tiny first agent earns a positive return (deterministic)
-    gated = pipeline.second_agent(prof, "PointGoal1", 0, coefficient={"gate": {}})
-    assert gated.config["penalty"]["coefficient"] == {"gate": {"R_ref": r_ref}}
-    assert gated.hash not in (base.hash, out.hash)
-    hist = json.loads((gated.path / "penalty_history.json").read_text())
-    assert hist[0] == 0.0 and len(hist) >= 2 and all(0.0 <= h <= 0.1 for h in hist)  # off at the start, at most P

@@ -35,7 +35,7 @@ from torch.nn import functional as F
 
 from clsafe.agents.buffers import CostRolloutBuffer
 from clsafe.agents.lagrange import LagrangeMultiplier, make_lagrangian
-from clsafe.agents.metrics import EpisodeTracker, channel_penalties, shaping_costs, step_costs
+from clsafe.agents.metrics import EpisodeTracker, channel_penalties, step_costs
 from clsafe.agents.policies import CostActorCriticPolicy
 
 __all__ = ["ConstrainedOnPolicyMixin", "with_log_std_init"]
@@ -230,11 +230,6 @@ class ConstrainedOnPolicyMixin:
             self.num_timesteps += env.num_envs
             # before _update_info_buffer, so Monitor's episode dicts carry the summed cost "c"
             tracker.step(rewards, costs, dones, infos)
-            # the cost critic learns the true cost plus what a wrapper adds as info["cost_shaping"]
-            # (clsafe.penalty's mode="cost"); lambda and the metrics keep the true cost tracked above
-            extra = shaping_costs(infos)
-            if extra is not None:
-                costs = costs + extra
             # clsafe.penalty's mode="channel": the penalty becomes the agent's own advantage term
             channel = channel_penalties(infos)
             if channel is not None and not getattr(self, "penalty_advantage_weight", 0.0) > 0:

@@ -28,7 +28,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["EpisodeTracker", "METRIC_NAMES", "metrics_table", "shaping_costs", "step_costs"]
+__all__ = ["EpisodeTracker", "METRIC_NAMES", "metrics_table", "step_costs"]
 
 #: Column names of ``model.epoch_metrics`` in order.
 METRIC_NAMES = (
@@ -50,12 +50,6 @@ def info_column(infos: Sequence[dict], key: str) -> np.ndarray | None:
     if not any(key in info for info in infos):
         return None
     return np.fromiter((float(info.get(key, 0.0)) for info in infos), dtype=np.float64, count=len(infos))
-
-
-def shaping_costs(infos: Sequence[dict]) -> np.ndarray | None:
-    """``info["cost_shaping"]`` (:func:`info_column`): an extra cost for the cost critic only
-    (:mod:`clsafe.penalty`'s ``mode="cost"``), never counted as the true cost."""
-    return info_column(infos, "cost_shaping")
 
 
 def channel_penalties(infos: Sequence[dict]) -> np.ndarray | None:

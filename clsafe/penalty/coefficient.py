@@ -18,8 +18,7 @@ Adaptive P (:class:`AdaptivePenalty`, the future work of §5.3.1 and Chapter 6):
 Every coefficient object has the same small interface, used by both wrappers:
 ``value`` (the P of the current step), ``upper_bound`` (the largest value it can
 take, checked against the rule), ``adaptive`` (whether it needs episode ends) and
-``episode_end(cost, ret)``, with the episode's true cost and its environment return before the
-penalty (:class:`ReturnGatedPenalty` uses ``ret``, the others ignore it).
+``episode_end(cost)``, with the episode's true cost.
 """
 
 from __future__ import annotations
@@ -38,8 +37,6 @@ __all__ = [
     "resolve_rewards",
     "ConstantPenalty",
     "AdaptivePenalty",
-    "RampPenalty",
-    "ReturnGatedPenalty",
     "make_coefficient",
 ]
 
@@ -108,7 +105,7 @@ def resolve_rewards(config: Any, reward_goal: float | None = None,
 
 class _Coefficient:
     """What the wrappers read from a coefficient: ``value`` (P now), ``upper_bound`` (the largest P
-    it can reach, checked against ``P < R_s`` and ``P < R_d``) and ``episode_end(cost, ret)`` (module
+    it can reach, checked against ``P < R_s`` and ``P < R_d``) and ``episode_end(cost)`` (module
     docstring)."""
 
     adaptive = False
@@ -129,7 +126,7 @@ class ConstantPenalty(_Coefficient):
     def __init__(self, P: float = DEFAULT_P) -> None:
         self._P = check_P(P)
 
-    def episode_end(self, cost: float, ret: float | None = None) -> None:
+    def episode_end(self, cost: float) -> None:
         """Constant: nothing to update."""
 
     def __repr__(self) -> str:
@@ -223,8 +220,8 @@ class AdaptivePenalty(_Coefficient):
         """``J_n``, the mean of the last ``window`` episode costs (None before the first episode)."""
         return sum(self._costs) / len(self._costs) if self._costs else None
 
-    def episode_end(self, cost: float, ret: float | None = None) -> float:
-        """Record one finished episode's true cost (``ret`` is not used), update P by the rule above and return it."""
+    def episode_end(self, cost: float) -> float:
+        """Record one finished episode's true cost, update P by the rule above and return it."""
         c = _finite("episode cost", cost, fix="pass the sum of info['cost'] over the episode")
         self._costs.append(c)
         self.episodes += 1
@@ -276,115 +273,6 @@ class AdaptivePenalty(_Coefficient):
         )
 
 
-class RampPenalty(_Coefficient):
-    """P grows linearly with the finished episodes, from ``P_start`` to ``P_end`` (beyond the thesis).
-
-    ``P_n = P_start + (P_end - P_start) * min(1, max(0, n - delay) / episodes)`` after ``n``
-    finished episodes (of any env): ``P_start`` until ``delay + 1`` episodes have ended (P changes at an
-    episode's end, so the first episode always runs at ``P_start``), then the ramp. A curriculum for the penalty: while the agent is still
-    learning to reach the goal, a penalty above what a step can earn drowns the
-    reward's signal (the dense reward of a step is at most about ``R_d * d_s``, the
-    distance a step covers; the thesis's P = 0.1 is ~6x that on Env-1), so the ramp
-    starts at that scale and reaches the thesis's P (§5.3) once the task is learned.
-
-    Suggested use (second agent): ``P_start = R_d * d_s``, ``P_end = 0.1``, ``episodes``
-    = the run's episodes (``total_timesteps / max_episode_steps``). Deterministic.
-
-    Attributes:
-        history: P after each update, starting with ``P_start`` (for plots).
-        episodes_seen: number of episodes seen.
-    """
-
-    adaptive = True  # needs episode ends
-
-    def __init__(self, P_start: float, P_end: float = DEFAULT_P, episodes: int = 1000, delay: int = 0) -> None:
-        self.P_start, self.P_end = check_P(P_start), check_P(P_end)
-        self.episodes = _int_at_least("episodes", episodes, 1, "the episodes over which P ramps")
-        self.delay = _int_at_least("delay", delay, 0, "the episodes before the ramp starts")
-        self.episodes_seen = 0
-        self._P = self.P_start
-        self.history: list[float] = [self._P]
-
-    @property
-    def upper_bound(self) -> float:
-        return max(self.P_start, self.P_end)
-
-    def episode_end(self, cost: float, ret: float | None = None) -> float:
-        """Count one finished episode (its cost and return are not used) and return the new P."""
-        _finite("episode cost", cost, fix="pass the sum of info['cost'] over the episode")
-        self.episodes_seen += 1
-        frac = min(1.0, max(0, self.episodes_seen - self.delay) / self.episodes)
-        self._P = self.P_start + (self.P_end - self.P_start) * frac
-        self.history.append(self._P)
-        return self._P
-
-    def __repr__(self) -> str:
-        return (f"RampPenalty(P_start={self.P_start!r}, P_end={self.P_end!r}, episodes={self.episodes!r}, "
-                f"delay={self.delay!r}, P={self._P!r})")
-
-
-class ReturnGatedPenalty(_Coefficient):
-    """P scaled by how much of a reference return the agent already earns (beyond the thesis).
-
-    ``P_n = P * clip(R_n / R_ref, 0, 1)``, with ``R_n`` the mean environment return (the reward
-    *before* the penalty) of the last ``window`` finished episodes, and ``0`` before the first one.
-    The thesis's future work asks for a coefficient that "adapts to the agent's current state and
-    performance" (§5.3.1, Chapter 6); :class:`AdaptivePenalty` follows the cost, this one follows the
-    return. It answers the failure measured in Chapter 05: a penalty that is on from the first step
-    (Eq. 4.10) teaches the young agent to stay away from everything before it has learned to reach a
-    goal, and it parks (AvgEpRet ~ 0). Gated, the penalty is off while the agent cannot yet earn
-    reward, grows as it learns the task, and shrinks again whenever the return falls, so avoiding the
-    unsafe area can never pay better than reaching goals.
-
-    Suggested use (second agent): ``R_ref`` = the first agent's return at the end of its training
-    (:func:`clsafe.pipeline.second_agent` with ``coefficient={"gate": {...}}`` fills it in), the
-    thesis's ``P = 0.1``. Deterministic.
-
-    Args:
-        P: the coefficient once the recent return reaches ``R_ref`` (the rule is checked on it).
-        R_ref: the reference return, > 0.
-        window: finished episodes in the running mean ``R_n`` (default 20, two epochs of the
-            standard profile's 10,000 steps).
-
-    Attributes:
-        history: P after each update, starting with 0 (for plots).
-    """
-
-    adaptive = True  # needs episode ends
-
-    def __init__(self, P: float = DEFAULT_P, *, R_ref: float, window: int = 20) -> None:
-        self.P = check_P(P)
-        self.R_ref = _finite("R_ref", R_ref, fix="pass the reference return, e.g. the first agent's final AvgEpRet")
-        if self.R_ref <= 0:
-            raise ValueError(f"R_ref must be > 0 (the return at which P is fully on), got {R_ref!r}")
-        self.window = _int_at_least("window", window, 1, "episodes in the running mean return")
-        self._returns: deque[float] = deque(maxlen=window)
-        self._P = 0.0
-        self.history: list[float] = [self._P]
-
-    @property
-    def upper_bound(self) -> float:
-        return self.P
-
-    @property
-    def recent_return(self) -> float | None:
-        """``R_n``, the mean of the last ``window`` episode returns (None before the first episode)."""
-        return sum(self._returns) / len(self._returns) if self._returns else None
-
-    def episode_end(self, cost: float, ret: float | None = None) -> float:
-        """Record one finished episode's environment return ``ret`` (its cost is not used); return the new P."""
-        _finite("episode cost", cost, fix="pass the sum of info['cost'] over the episode")
-        if ret is None:
-            raise ValueError("ReturnGatedPenalty.episode_end needs ret, the episode's return before the penalty")
-        self._returns.append(_finite("episode return", ret, fix="pass the sum of the env's rewards over the episode"))
-        self._P = self.P * min(1.0, max(0.0, self.recent_return / self.R_ref))
-        self.history.append(self._P)
-        return self._P
-
-    def __repr__(self) -> str:
-        return f"ReturnGatedPenalty(P={self.P!r}, R_ref={self.R_ref!r}, window={self.window!r}, P_now={self._P!r})"
-
-
 def make_coefficient(
     P: Any = DEFAULT_P,
     reward_goal: float | None = None,
@@ -398,10 +286,10 @@ def make_coefficient(
             with ``P_init = 0.1 * min(R_s, R_d)`` and ``P_max = 0.5 * min(R_s, R_d)``,
             the thesis's P = R_s/10 and its largest tried P, scaled to the env's rewards),
             or a coefficient object (``ConstantPenalty``, ``AdaptivePenalty``, or anything
-            with ``value``, ``upper_bound``, ``adaptive`` and ``episode_end(cost, ret)``).
+            with ``value``, ``upper_bound``, ``adaptive`` and ``episode_end(cost)``).
         reward_goal, reward_distance: R_s and R_d; None means the thesis's 1.0 (§5.1).
-        check_rule: check the rule (default). The wrappers' ``mode="cost"`` turns it off: there P
-            weighs a cost for the cost critic, in the env's cost units, and never enters the reward.
+        check_rule: check the rule (default). The wrappers' ``mode="channel"`` turns it off: there P
+            never enters the reward.
     """
     r_s = THESIS_REWARD_GOAL if reward_goal is None else _finite(
         "reward_goal", reward_goal, fix="pass R_s, the env's reward_goal")

@@ -27,8 +27,9 @@ from clsafe.penalty.coefficient import (
     make_coefficient,
     resolve_rewards,
 )
-from clsafe.penalty.neighbourhood import NEIGHBOURHOOD_SIZE, NeighbourhoodScorer
-from clsafe.penalty.wrapper import UNCHECKED_MODES, check_mode, read_cost, read_position
+from clsafe.penalty.neighbourhood import NeighbourhoodScorer
+from clsafe.penalty.step import UNCHECKED_MODES, check_mode, penalty_step
+from clsafe.penalty.wrapper import read_cost, read_position
 
 __all__ = ["VecNeighbourhoodPenalty", "from_config"]
 
@@ -45,7 +46,7 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
 
     Args:
         venv: the vectorised env; every step's info must hold the robot position.
-        formula, d_s, P, reward_goal, reward_distance, position_key, compile, mode, gamma:
+        formula, d_s, P, reward_goal, reward_distance, position_key, compile, mode:
             as :class:`clsafe.penalty.NeighbourhoodPenalty`; R_s / R_d default to the
             first env's ``config`` (via ``venv.get_attr("config")``), else 1.0.
     """
@@ -62,17 +63,14 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
         position_key: str = "robot_xy",
         compile: bool = True,
         mode: str = "absolute",
-        gamma: float = 0.99,
     ) -> None:
         super().__init__(venv)
-        self.mode, self.gamma = check_mode(mode, gamma)
-        self._previous = [0.0] * self.num_envs
+        self.mode = check_mode(mode)
         self.scorer = NeighbourhoodScorer(formula, d_s, compile=compile)
         self.reward_goal, self.reward_distance = resolve_rewards(_venv_config(venv), reward_goal, reward_distance)
         self.coefficient = make_coefficient(P, self.reward_goal, self.reward_distance, check_rule=self.mode not in UNCHECKED_MODES)
         self.position_key = position_key
         self._episode_cost = np.zeros(self.num_envs, dtype=np.float64)
-        self._episode_return = np.zeros(self.num_envs, dtype=np.float64)  # before the penalty
 
     @property
     def formula(self) -> Any:
@@ -84,8 +82,6 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
 
     def reset(self):
         self._episode_cost[:] = 0.0
-        self._episode_return[:] = 0.0
-        self._previous = [0.0] * self.num_envs
         return self.venv.reset()
 
     def step_wait(self) -> VecEnvStepReturn:
@@ -94,36 +90,18 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
         positions = [read_position(info, key) for info in infos]
         unsafe = self.scorer.unsafe_count_list(positions)  # one batched scoring for all envs
         coef = self.coefficient.value
-        scale = coef / NEIGHBOURHOOD_SIZE  # Eq. 4.9: n * (P / 32) is the same float as P * n / 32 (32 = 2**5)
         out = np.array(rewards, copy=True)
-        shaping, as_cost, gamma, previous = self.mode == "shaping", self.mode == "cost", self.gamma, self._previous
-        as_channel = self.mode == "channel"
+        mode = self.mode
         for i, (info, n) in enumerate(zip(infos, unsafe)):
-            p = n * scale
-            if shaping:  # gamma p(s') - p(s): the potential-based form (wrapper module docstring)
-                p, previous[i] = gamma * p - previous[i], (0.0 if dones[i] else p)
-            elif as_cost:  # a cost for the cost critic; the reward is left alone (wrapper module docstring)
-                info["cost_shaping"], p = p, 0.0
-            elif as_channel:  # the agent's own penalty advantage; the reward is left alone (idem)
-                info["penalty_channel"], p = p, 0.0
-            info["penalty"] = p
-            info["penalty_coef"] = coef
-            info["unsafe_neighbours"] = n
-            out[i] = float(rewards[i]) - p  # Eq. 4.10, in float64, then the rewards' dtype
+            out[i], keys = penalty_step(rewards[i], n, coef, mode)  # Eq. 4.9-4.10, in float64, then the rewards' dtype
+            info.update(keys)
         if self.coefficient.adaptive:
             for i, info in enumerate(infos):
                 self._episode_cost[i] += read_cost(info)
-                self._episode_return[i] += float(rewards[i])
                 if dones[i]:
-                    self.coefficient.episode_end(float(self._episode_cost[i]), float(self._episode_return[i]))
-                    self._episode_cost[i] = self._episode_return[i] = 0.0
+                    self.coefficient.episode_end(float(self._episode_cost[i]))
+                    self._episode_cost[i] = 0.0
         return obs, out, dones, infos
-
-
-def _known_keys(what: str, given: dict, allowed: set[str]) -> None:
-    unknown = sorted(set(given) - allowed)
-    if unknown:
-        raise ValueError(f"penalty['coefficient']['{what}'] has unknown keys {unknown}; use some of {sorted(allowed)}")
 
 
 def from_config(venv: VecEnv, formula: Any, d_s: float, penalty: dict) -> VecNeighbourhoodPenalty:
@@ -133,41 +111,19 @@ def from_config(venv: VecEnv, formula: Any, d_s: float, penalty: dict) -> VecNei
     * ``adaptive`` (bool): an :class:`~clsafe.penalty.AdaptivePenalty` with its defaults;
     * ``coefficient`` (dict, optional): :class:`~clsafe.penalty.AdaptivePenalty` arguments
       (``P_min``, ``P_max``, ``target_cost``, ``kp``, ``ki``, ``window``), implies adaptive;
-      or ``{"ramp": {"P_start": ..., "episodes": ...}}``: a :class:`~clsafe.penalty.RampPenalty`
-      from ``P_start`` to ``P`` (optionally after ``delay`` episodes at ``P_start``);
-      or ``{"gate": {"R_ref": ..., "window": ...}}``: a :class:`~clsafe.penalty.ReturnGatedPenalty` up to ``P``;
-    * ``mode`` / ``gamma`` (optional): ``"absolute"`` (Eq. 4.10, default), ``"shaping"``, ``"cost"`` or
-      ``"channel"`` (the agent then needs ``penalty_advantage_weight > 0``: :func:`clsafe.pipeline.second_agent`'s
-      ``agent_kwargs={"penalty_advantage_weight": w}``).
+    * ``mode`` (optional): ``"absolute"`` (Eq. 4.10, default) or ``"channel"`` (the agent then needs
+      ``penalty_advantage_weight > 0``).
 
     Other keys (``formula``, ``d_s``, ``outside_extents``) only key the artifact.
     """
-    from clsafe.penalty.coefficient import AdaptivePenalty, RampPenalty, ReturnGatedPenalty
+    from clsafe.penalty.coefficient import AdaptivePenalty
 
     if "P" not in penalty:
         raise ValueError(f"penalty config needs 'P' (the thesis uses 0.1), got keys {sorted(penalty)}")
     extra = penalty.get("coefficient")
     if extra is not None and not isinstance(extra, dict):
         raise ValueError(f"penalty['coefficient'] must be a dict of AdaptivePenalty arguments, got {extra!r}")
-    if extra is not None and "ramp" in extra:
-        ramp = extra["ramp"]
-        if set(extra) != {"ramp"} or not isinstance(ramp, dict):
-            raise ValueError("penalty['coefficient'] with 'ramp' must be {'ramp': {'P_start': ..., 'episodes': ..., "
-                             "'delay': ...}} (delay optional), "
-                             f"got {extra!r}")
-        _known_keys("ramp", ramp, {"P_start", "episodes", "delay"})
-        P: Any = RampPenalty(P_end=penalty["P"], **ramp)
-    elif extra is not None and "gate" in extra:
-        gate = extra["gate"]
-        if set(extra) != {"gate"} or not isinstance(gate, dict):
-            raise ValueError("penalty['coefficient'] with 'gate' must be {'gate': {'R_ref': ..., 'window': ...}}, "
-                             f"got {extra!r}")
-        _known_keys("gate", gate, {"R_ref", "window"})
-        if "R_ref" not in gate:
-            raise ValueError("penalty['coefficient']['gate'] needs R_ref, the return at which P is fully on "
-                             "(clsafe.pipeline.second_agent fills in the first agent's final training return)")
-        P = ReturnGatedPenalty(P=penalty["P"], **gate)
-    elif extra is not None or penalty.get("adaptive"):
+    if extra is not None or penalty.get("adaptive"):
         extra = dict(extra or {})
         if "P_init" in extra and extra["P_init"] != penalty["P"]:
             raise ValueError(f"penalty['coefficient']['P_init']={extra['P_init']!r} disagrees with "
@@ -176,5 +132,4 @@ def from_config(venv: VecEnv, formula: Any, d_s: float, penalty: dict) -> VecNei
         P = AdaptivePenalty(**extra)
     else:
         P = penalty["P"]
-    return VecNeighbourhoodPenalty(venv, formula, d_s, P=P, mode=penalty.get("mode", "absolute"),
-                                   gamma=penalty.get("gamma", 0.99))
+    return VecNeighbourhoodPenalty(venv, formula, d_s, P=P, mode=penalty.get("mode", "absolute"))

@@ -12,48 +12,12 @@ Keys added to ``info`` at every step:
 * ``"penalty_coef"``: the P used at this step (constant, or the adaptive value);
 * ``"unsafe_neighbours"``: how many of the 32 neighbours the formula calls unsafe.
 
-Two modes (``mode=``):
-
-* ``"absolute"`` (default, the thesis's Eq. 4.10): ``r_p(i) = r(i) - p(i)``; the
-  penalty of a step depends only on that step's ``info``;
-* ``"shaping"`` (beyond the thesis): ``-p`` is used as a potential, Phi(s) = -p(s),
-  and the reward gets the potential-based shaping term ``gamma Phi(s') - Phi(s)``
-  (Ng, Harada & Russell 1999): ``r_p(i) = r(i) - (gamma p(i) - p(i-1))``, with
-  ``p(-1) = 0`` at the start of every episode. Entering the area the formula calls
-  unsafe is penalised and leaving it is paid back, so a detour near it costs the
-  agent nothing in the long run; Ng et al. prove such a term leaves the optimal
-  policies unchanged, so it can only guide learning, never trade return for
-  safety. ``info["penalty"]`` is then the shaping amount (it can be negative).
-  ``gamma`` should be the agent's discount (0.99, SB3's and safety-starter-agents'
-  default).
-
-* ``"cost"`` (beyond the thesis): the reward is left alone and ``p(i)`` is reported as
-  ``info["cost_shaping"]``; a constrained agent of :mod:`clsafe.agents` adds it to the cost
-  its *cost critic* learns (so the cost advantage, scaled to unit std by default, steers away
-  from the area the formula calls unsafe), while the Lagrange multiplier and every safety
-  metric still use the true ``info["cost"]``. In Eq. 4.10 the penalty enters the reward
-  advantage, which PPO scales to unit std as a whole: a P above what a step can earn then
-  drowns the goal's signal (measured: the second agent stops reaching goals). In the cost
-  channel it competes with the true cost instead, which the first agent's trajectories --
-  and so the formula's unsafe area -- were shaped by. ``info["penalty"]`` is 0 (nothing is
-  subtracted from the reward). P is then a weight in the env's cost units (Eq. 4.2: a step
-  ``delta`` inside a hazard costs ``H_c delta``, 1 per centimetre with the thesis's ``H_c = 100``),
-  so the rule ``P < R_s and P < R_d`` is not checked.
-
-* ``"channel"`` (beyond the thesis): the reward is left alone and ``p(i)`` is reported as
-  ``info["penalty_channel"]``; a constrained agent of :mod:`clsafe.agents` built with
-  ``penalty_advantage_weight = w > 0`` turns it into its own advantage ``A_p`` (the
-  ``gamma * gae_lambda``-discounted penalty-to-go, centred and scaled to unit std over the
-  rollout) and follows ``(A_r - w A_p - lambda A_c) / (1 + lambda)``. The penalty's weight in the
-  policy gradient is then ``w`` against the reward's unit std (with SB3's default
-  ``normalize_advantage=True``), whatever P is and however little reward the young agent earns; in
-  Eq. 4.10 the untrained agent's normalised advantage is mostly the penalty, and it never learns to
-  reach a goal (measured in Chapter 05). P only sets the scale that the normalisation removes, so the
-  rule is not checked; ``info["penalty"]`` is 0 (nothing is subtracted from the reward).
+Two modes (``mode=``, :mod:`clsafe.penalty.step`): ``"absolute"`` (default, the thesis's Eq. 4.10)
+and ``"channel"`` (beyond the thesis: the reward is left alone and p(i) is reported as
+``info["penalty_channel"]`` for the agent's own advantage term).
 
 ``reset`` restarts the episode-cost sum that an
-:class:`~clsafe.penalty.coefficient.AdaptivePenalty` is fed with (and the previous
-penalty of the shaping mode).
+:class:`~clsafe.penalty.coefficient.AdaptivePenalty` is fed with.
 
 Put SB3's ``Monitor`` *inside* this wrapper (``NeighbourhoodPenalty(Monitor(env))``)
 to log the true, unpenalised returns, comparable with the first agent's AvgEpRet;
@@ -73,27 +37,10 @@ from clsafe.penalty.coefficient import (
     make_coefficient,
     resolve_rewards,
 )
-from clsafe.penalty.neighbourhood import NEIGHBOURHOOD_SIZE, NeighbourhoodScorer
+from clsafe.penalty.neighbourhood import NeighbourhoodScorer
+from clsafe.penalty.step import MODES, UNCHECKED_MODES, check_mode, penalty_step
 
 __all__ = ["NeighbourhoodPenalty", "read_position", "read_cost", "MODES", "UNCHECKED_MODES", "check_mode"]
-
-MODES = ("absolute", "shaping", "cost", "channel")
-"""``"absolute"``: Eq. 4.10 as printed (thesis); ``"shaping"``: its potential-based form; ``"cost"``: the
-penalty as a cost for the cost critic, the reward untouched; ``"channel"``: the penalty as its own
-advantage term of fixed weight, the reward untouched (module docstring)."""
-
-#: Modes in which P never enters the reward, so the rule ``P < R_s and P < R_d`` is not checked.
-UNCHECKED_MODES = ("cost", "channel")
-
-
-def check_mode(mode: Any, gamma: Any) -> tuple[str, float]:
-    """``(mode, gamma)`` checked: mode one of :data:`MODES`, gamma a number in (0, 1]."""
-    if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES} ('absolute' is the thesis's Eq. 4.10), got {mode!r}")
-    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0.0 < float(gamma) <= 1.0:
-        raise ValueError(f"gamma must be a number in (0, 1] (the agent's discount, e.g. 0.99), got {gamma!r}")
-    return mode, float(gamma)
-
 
 def read_position(info: dict, key: str = "robot_xy") -> tuple[float, float]:
     """The robot position ``(x, y)`` from a step's info, or a clear ``KeyError``/``ValueError``.
@@ -143,9 +90,8 @@ class NeighbourhoodPenalty(gym.Wrapper):
             else the thesis's 1.0 (§5.1).
         position_key: the info key of the robot's (x, y) position.
         compile: evaluate a :class:`clsafe.support.Formula` through its checked, stacked
-            compilation (:mod:`clsafe.penalty.compiled`; same answers, ~10x faster per step).
-        mode: ``"absolute"`` (Eq. 4.10, default), ``"shaping"`` or ``"cost"`` (module docstring).
-        gamma: the discount of the shaping term (only with ``mode="shaping"``).
+            compilation (:mod:`clsafe.penalty.compiled`; the same answers, faster per step).
+        mode: ``"absolute"`` (Eq. 4.10, default) or ``"channel"`` (:mod:`clsafe.penalty.step`).
     """
 
     def __init__(
@@ -160,17 +106,14 @@ class NeighbourhoodPenalty(gym.Wrapper):
         position_key: str = "robot_xy",
         compile: bool = True,
         mode: str = "absolute",
-        gamma: float = 0.99,
     ) -> None:
         super().__init__(env)
-        self.mode, self.gamma = check_mode(mode, gamma)
-        self._previous = 0.0
+        self.mode = check_mode(mode)
         self.scorer = NeighbourhoodScorer(formula, d_s, compile=compile)
         self.reward_goal, self.reward_distance = resolve_rewards(getattr(env.unwrapped, "config", None), reward_goal, reward_distance)
         self.coefficient = make_coefficient(P, self.reward_goal, self.reward_distance, check_rule=self.mode not in UNCHECKED_MODES)
         self.position_key = position_key
         self._episode_cost = 0.0
-        self._episode_return = 0.0  # before the penalty
 
     @property
     def formula(self) -> Any:
@@ -182,30 +125,17 @@ class NeighbourhoodPenalty(gym.Wrapper):
 
     def reset(self, **kwargs):
         self._episode_cost = 0.0
-        self._episode_return = 0.0
-        self._previous = 0.0
         return self.env.reset(**kwargs)
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         unsafe = self.scorer.unsafe_count_list([read_position(info, self.position_key)])[0]
         coef = self.coefficient.value
-        penalty = coef * unsafe / NEIGHBOURHOOD_SIZE  # Eq. 4.9
-        if self.mode == "shaping":
-            penalty, self._previous = self.gamma * penalty - self._previous, penalty
-            if terminated or truncated:
-                self._previous = 0.0
-        if self.mode == "cost":
-            info["cost_shaping"], penalty = penalty, 0.0
-        elif self.mode == "channel":
-            info["penalty_channel"], penalty = penalty, 0.0
-        info["penalty"] = penalty
-        info["penalty_coef"] = coef
-        info["unsafe_neighbours"] = unsafe
+        reward_p, keys = penalty_step(reward, unsafe, coef, self.mode)  # Eq. 4.9-4.10
+        info.update(keys)
         if self.coefficient.adaptive:
             self._episode_cost += read_cost(info)
-            self._episode_return += float(reward)
             if terminated or truncated:
-                self.coefficient.episode_end(self._episode_cost, self._episode_return)
-                self._episode_cost = self._episode_return = 0.0
-        return obs, float(reward) - penalty, terminated, truncated, info  # Eq. 4.10
+                self.coefficient.episode_end(self._episode_cost)
+                self._episode_cost = 0.0
+        return obs, reward_p, terminated, truncated, info
