@@ -17,7 +17,7 @@ alternating the order over ``--repeats`` rounds, and prints one JSON object:
   ``scorer_step_us``: ``NeighbourhoodScorer.unsafe_counts`` on ``n_envs`` robots;
   ``scorer_list_step_us``: ``unsafe_count_list``, the call the wrappers make each
   step (with a compiled formula: a grid-cell lookup, or a cell-restricted bitmask
-  formula, :mod:`clsafe.penalty.compiled`); ``decided_share``: the share of uniform
+  formula, :mod:`clsafe.penalty._compiled`); ``decided_share``: the share of uniform
   robot positions over the extents whose cell needs no evaluation.
 
 Measured (shared 2-core machine, ``--timesteps 8192 --repeats 3``, Env-3): training
@@ -205,7 +205,7 @@ def decided_share(scorer, seed: int, n: int = 20000):
     around = getattr(scorer, "_around", None)
     if around is None:
         return None
-    from clsafe.penalty.compiled import MIXED
+    from clsafe.penalty._compiled import MIXED
 
     x0, y0, x1, y1 = EXTENTS
     xy = np.random.default_rng(seed + 1).uniform((x0, y0), (x1, y1), size=(n, 2))

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from clsafe.penalty import NeighbourhoodPenalty, NeighbourhoodScorer, compile_formula
+from clsafe.penalty import NeighbourhoodPenalty, NeighbourhoodScorer
+from clsafe.penalty._compiled import compile_formula
 
 
 @dataclass
@@ -178,7 +179,7 @@ def test_cell_lookup_and_restricted_formulas_equal_the_formula_itself(seed):
     """Decided cells (table lookup) and MIXED cells (restricted bitmask formulas) give Formula.__call__'s counts,
     for robots anywhere, including exactly on the grid's cell edges and a rounding step beside them."""
     from clsafe.penalty import neighbourhood, neighbourhood_offsets
-    from clsafe.penalty.compiled import MIXED, SAFE, UNSAFE
+    from clsafe.penalty._compiled import MIXED, SAFE, UNSAFE
 
     rng = np.random.default_rng(300 + seed)
     f = grid_formula(rng) if seed % 2 else random_formula(rng, n_parts=5)
@@ -207,7 +208,7 @@ def test_cell_lookup_and_restricted_formulas_equal_the_formula_itself(seed):
 def test_robots_past_the_extents_of_an_outside_is_safe_formula_are_decided():
     """Far bands (areas 100 wide around the extents) keep small cells at their inner edges."""
     from clsafe.penalty import neighbourhood, neighbourhood_offsets
-    from clsafe.penalty.compiled import SAFE
+    from clsafe.penalty._compiled import SAFE
 
     rng = np.random.default_rng(7)
     inner = grid_formula(rng, n=3, extent=1.5)

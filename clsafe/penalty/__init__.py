@@ -9,7 +9,6 @@ Introduced in Chapter 05, "Training with prior knowledge"; the channel mode in C
 * :class:`NeighbourhoodPenalty` -- gymnasium wrapper, ``r_p = r - p`` (Eq. 4.10);
 * :class:`VecNeighbourhoodPenalty` -- stable-baselines3 VecEnv wrapper, one batched
   formula evaluation per step (§5.3);
-* :func:`compile_formula` -- a learned formula as stacked arrays, for a fast per-step call;
 * ``mode="channel"`` of both wrappers (beyond the thesis): p(i) as the agent's own advantage term of fixed
   weight ``w`` (``penalty_advantage_weight`` of :class:`clsafe.agents.PPOLagrangian`), the reward untouched;
 * :class:`ConstantPenalty` (the thesis's P = 0.1) and :class:`AdaptivePenalty` (beyond the thesis, the
@@ -18,6 +17,9 @@ Introduced in Chapter 05, "Training with prior knowledge"; the channel mode in C
 
 What the second agents measured lives in ``build/<profile>/results.md``; the variants tried and dropped
 (potential-based shaping, the penalty as a cost, ramped and return-gated P) are in ``experiments/README.md``.
+
+The scorer evaluates a learned :class:`clsafe.support.Formula` through a compiled, checked form
+(the private :mod:`clsafe.penalty._compiled`): the same answers as the formula, faster per step.
 
 ``VecNeighbourhoodPenalty`` is imported lazily, so ``import clsafe.penalty`` pulls
 in neither stable-baselines3 nor torch until it is used.
@@ -35,7 +37,6 @@ from clsafe.penalty.coefficient import (
     check_penalty_rule,
     make_coefficient,
 )
-from clsafe.penalty.compiled import CompiledFormula, compile_formula
 from clsafe.penalty.neighbourhood import (
     NEIGHBOURHOOD_SIZE,
     OUTER_RING_ROTATION,
@@ -56,7 +57,6 @@ __all__ = [
     "OUTER_RING_ROTATION",
     "POINTS_PER_RING",
     "AdaptivePenalty",
-    "CompiledFormula",
     "ConstantPenalty",
     "NeighbourhoodPenalty",
     "NeighbourhoodScorer",
@@ -64,7 +64,6 @@ __all__ = [
     "check_P",
     "check_formula",
     "check_penalty_rule",
-    "compile_formula",
     "make_coefficient",
     "neighbourhood",
     "neighbourhood_offsets",

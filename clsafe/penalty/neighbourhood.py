@@ -37,7 +37,7 @@ from typing import Any, Callable
 import numpy as np
 
 from clsafe.penalty.coefficient import check_P
-from clsafe.penalty.compiled import compile_formula
+from clsafe.penalty._compiled import compile_formula
 
 __all__ = [
     "POINTS_PER_RING",
@@ -189,13 +189,13 @@ class NeighbourhoodScorer:
 
     A formula with the structure of :class:`clsafe.support.Formula` (``parts`` of
     areas, halfspaces and clauses) is compiled once by
-    :func:`clsafe.penalty.compiled.compile_formula` into a stacked evaluator, checked
+    :func:`clsafe.penalty._compiled.compile_formula` into a stacked evaluator, checked
     against the formula's own ``__call__`` first. A robot whose grid cell is provably
     all safe or all unsafe for every neighbour (most of the arena) then costs a table
     lookup and no numpy evaluation; the others cost about seven numpy calls, whatever
     the formula's size, because ``a . (xy + o)`` is split into a precomputed ``a . o``
     for the 32 offsets and one ``a . xy`` per robot
-    (:meth:`~clsafe.penalty.compiled.CompiledFormula.around`). Any other callable is
+    (:meth:`~clsafe.penalty._compiled.CompiledFormula.around`). Any other callable is
     called on the ``(B * 32, 2)`` neighbourhood points.
 
     Args:

@@ -90,7 +90,7 @@ class NeighbourhoodPenalty(gym.Wrapper):
             else the thesis's 1.0 (§5.1).
         position_key: the info key of the robot's (x, y) position.
         compile: evaluate a :class:`clsafe.support.Formula` through its checked, stacked
-            compilation (:mod:`clsafe.penalty.compiled`; the same answers, faster per step).
+            compilation (:mod:`clsafe.penalty._compiled`; the same answers, faster per step).
         mode: ``"absolute"`` (Eq. 4.10, default) or ``"channel"`` (:mod:`clsafe.penalty.step`).
     """
 

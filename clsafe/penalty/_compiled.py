@@ -1,53 +1,19 @@
-"""A learned formula compiled to stacked arrays, for the per-step penalty (thesis §5.3, Eq. 5.2).
+"""Private: a learned formula compiled for the per-step neighbourhood penalty (thesis §5.3, Eq. 5.2).
 
-The thesis credits its 10-15% training overhead to "an evaluation in batch of the
-neighborhood datapoints" (§5.3). With only ``num_envs * 32`` points per step, the
-cost of a formula call is the number of numpy operations, not the arithmetic --
-and inside a training loop, between torch and mujoco, every small numpy call costs
-several times what it costs in a micro-benchmark (cold caches; measured by
-``benchmarks/penalty_overhead.py``). Evaluating ``OR_j (in area_j AND CNF_j)``
-part by part and clause by clause takes hundreds of calls for a 16-area Env-3
-formula; :class:`CompiledFormula` needs five, whatever the formula's size:
+The thesis credits its small training overhead to "an evaluation in batch of the neighborhood
+datapoints" (§5.3). With ``num_envs * 32`` points a step, a formula call costs its number of numpy
+operations, not its arithmetic, so :func:`compile_formula` builds three evaluators behind one call:
 
-1. every literal of every clause of every part is one row ``(a_x, a_y, b)`` of a
-   stacked array laid out ``(W, K, M)`` -- literal slot, clause slot, part. A
-   part's closed area box is four more one-literal clauses (``-x <= -x_min``,
-   ``x <= x_max``, ``-y <= -y_min``, ``y <= y_max``); clauses are padded to the
-   widest one by the never-true literal ``0 <= -1``, parts to the most clauses by
-   the always-true clause ``0 <= 1``;
-2. one ``(W*K*M, 2) @ (2, N)`` product and one comparison give all literals;
-3. OR over the leading ``W`` axis gives the clauses, AND over ``K`` the parts
-   (CNF and area), OR over ``M`` gives chi-hat. Reductions over leading axes are
-   vectorised elementwise operations, not slow reductions over short trailing axes.
+* :class:`CompiledFormula` -- ``OR_j (in area_j AND CNF_j)`` as one stacked ``(W, K, M)`` array of
+  literals: one product and one comparison for any formula size;
+* :class:`NeighbourhoodEvaluator` (``CompiledFormula.around``) -- the 32 offsets' ``a . o`` precomputed,
+  grid cells classified once as SAFE / UNSAFE / MIXED by interval bounds, so most steps are a table
+  lookup; MIXED cells use the formula restricted to the cell, as bitmasks in pure Python (``_Masks``).
 
-For the neighbourhood, :meth:`CompiledFormula.around` goes two steps further.
-``a . (xy + o) <= b`` is ``a . o <= b - a . xy``, and the ``a . o`` of the 32
-fixed offsets are computed once, so a step needs one ``(R, 2) @ (2, B)`` product
-for the B robots and one broadcast comparison, with no neighbourhood points
-built. And only the parts whose area can reach the robots are evaluated (exact
-pruning on a grid, :class:`NeighbourhoodEvaluator`), so the arrays a step touches
-are those of one or a few areas, not of all 16: in a training loop every
-kilobyte a step touches evicts torch's and mujoco's working set, which costs
-more than the arithmetic.
-
-Most steps need no evaluation at all. Each grid cell is classified once: SAFE
-(resp. UNSAFE) when chi-hat is provably True (False) at every point a robot's
-neighbours in that cell can reach, by interval bounds of each literal over the
-cell's box with a margin far above rounding, so the answer is the formula's own
-for any evaluation order. A robot in such a cell costs a table lookup. For the
-other cells the formula is restricted once to the cell (decided literals and
-clauses dropped) and evaluated with bitmasks in pure Python (:class:`_Masks`).
-On the standard run's PointGoal1 formula, 95-97% of the first and second agents'
-test positions fall in decided cells.
-
-:func:`compile_formula` compiles anything with the structure of
-:class:`clsafe.support.Formula` (``parts``, each with ``area``, ``halfspaces`` and
-``clauses``) and checks that the compiled evaluator agrees with the formula's own
-``__call__`` on a fixed probe set (area corners and edges plus seeded uniform
-points) before it is used; on any disagreement it returns None and the scorer
-keeps calling the formula itself. Sums of products are grouped differently, so
-a point lying exactly on a halfspace's line may be classified differently
-(rounding); any other point gets the formula's answer.
+Every compiled formula is checked against the formula's own ``__call__`` on a fixed probe set before it
+is used; on a disagreement :func:`compile_formula` returns None and the scorer calls the formula itself.
+A point exactly on a halfspace's line may round the other way; any other point gets the formula's
+answer. ``benchmarks/penalty_overhead.py`` measures what it saves.
 """
 
 from __future__ import annotations
