@@ -39,6 +39,9 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write_text",
     "atomic_write_json",
+    "ArtifactMissing",
+    "ArtifactUse",
+    "observe",
 ]
 
 #: Packages whose versions can change a result; recorded in every artifact's meta.json.
@@ -125,6 +128,60 @@ def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
     return atomic_write_text(path, json.dumps(_jsonable(obj), indent=2, sort_keys=True) + "\n")
 
 
+# ---------------------------------------------------------------------------- observing the store
+class ArtifactMissing(LookupError):
+    """Raised by :meth:`ArtifactStore.get_or_build` on a miss that the active :func:`observe` forbids building."""
+
+    def __init__(self, kind: str, key: str, reason: str) -> None:
+        super().__init__(f"artifact {kind}/{key} is {reason} and may not be built here")
+        self.kind, self.key, self.reason = kind, key, reason
+
+
+@dataclasses.dataclass(frozen=True)
+class ArtifactUse:
+    """One :meth:`ArtifactStore.get_or_build` call seen by :func:`observe`: the artifact and whether it was built."""
+
+    kind: str
+    key: str
+    built: bool
+
+    @property
+    def name(self) -> str:
+        return f"{self.kind}/{self.key}"
+
+
+_OBSERVERS: list[dict] = []
+
+
+class observe:
+    """Record every artifact the code inside uses, and restrict what it may build (the grid, :mod:`clsafe.grid`).
+
+    ``with observe(allow=("agent", "test")) as uses: ...`` lists each :meth:`ArtifactStore.get_or_build`
+    call as an :class:`ArtifactUse`, in order; a miss of a kind outside ``allow`` raises
+    :class:`ArtifactMissing` instead of building. ``allow=()`` is a pure look-up: nothing is built.
+    ``allow=None`` (default) builds anything, as without ``observe``. Observers nest; the innermost decides.
+
+    Parameters:
+        allow: the artifact kinds that may be built inside, or None for all.
+    """
+
+    def __init__(self, allow: tuple[str, ...] | None = None) -> None:
+        self.allow = None if allow is None else tuple(allow)
+        self.uses: list[ArtifactUse] = []
+
+    def __enter__(self) -> list[ArtifactUse]:
+        _OBSERVERS.append({"allow": self.allow, "uses": self.uses})
+        return self.uses
+
+    def __exit__(self, *exc) -> None:
+        _OBSERVERS.pop()
+
+
+def _note(kind: str, key: str, built: bool) -> None:
+    for obs in _OBSERVERS:
+        obs["uses"].append(ArtifactUse(kind, key, built))
+
+
 # ---------------------------------------------------------------------------- the store
 class ArtifactStore:
     """Directory-per-artifact cache under ``root`` (normally ``artifacts/<profile>``).
@@ -178,7 +235,10 @@ class ArtifactStore:
         final = self.path(kind, config)
         reason = "rebuild requested" if rebuild else self._stale_reason(kind, config)
         if reason is None:
+            _note(kind, final.name, False)
             return final
+        if _OBSERVERS and _OBSERVERS[-1]["allow"] is not None and kind not in _OBSERVERS[-1]["allow"]:
+            raise ArtifactMissing(kind, final.name, reason)
         if reason != "missing":
             self._say(f"[artifacts] rebuild {kind}/{final.name}: {reason}")
         final.parent.mkdir(parents=True, exist_ok=True)
@@ -205,6 +265,7 @@ class ArtifactStore:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
         self._say(f"[artifacts] built {kind}/{final.name} in {meta['build_seconds']:.1f}s")
+        _note(kind, final.name, True)
         return final
 
     def json(self, kind: str, config: Any, compute: Callable[[], Any], *, rebuild: bool = False) -> Any:

@@ -9,6 +9,8 @@ Chapters never hard-code a budget: they call :func:`profile`, which reads the
 Command line::
 
     python -m clsafe.book run [--profile P] [--chapters 01,02] [--build-dir DIR]
+                              [--executor local|ray] [--address auto|HOST:PORT] [--workers N] [--grid-only]
+    python -m clsafe.book plan [--profile P] [--workers N]
     python -m clsafe.book validate
     python -m clsafe.book list
 
@@ -17,6 +19,14 @@ directory ``notebooks/``, an explicit per-chapter wall-clock limit), always writ
 the executed notebook and its HTML under ``build/<profile>/`` -- in a ``finally``,
 so a failed chapter can be read -- and writes an ``index.html`` table of contents.
 A failing cell fails the run with exit status 1, naming the chapter and the cell.
+
+With ``--executor`` the run first builds every artifact the chapters need as the grid of
+:mod:`clsafe.grid` -- ``local``: the embedded process pool of ``--workers`` processes; ``ray``: Ray
+core tasks on an embedded Ray (no ``--address``) or on a cluster (``--address auto`` or
+``HOST:PORT``) -- and then executes the chapters, which find everything in the store. Without
+``--executor`` the chapters build what they miss themselves, as before. ``plan`` prints the grid:
+tasks and core-hours per stage (the cost model of ``clsafe/grid_costs.json``) and the wall time
+for N workers.
 """
 
 from __future__ import annotations
@@ -46,6 +56,7 @@ __all__ = [
     "build_dir",
     "figures_dir",
     "run_book",
+    "build_grid",
     "main",
 ]
 
@@ -471,6 +482,36 @@ def run_book(profile_name: str | None = None, chapters: Sequence[str] | None = N
     return list(results.values())
 
 
+def build_grid(prof: Profile, executor: str = "local", *, address: str | None = None, workers: int | None = None,
+               stream=None):
+    """Build every artifact the chapters of ``prof`` need through an executor (:mod:`clsafe.grid`, issue 16).
+
+    Parameters:
+        prof: the profile.
+        executor: ``local`` (embedded process pool) or ``ray``.
+        address: Ray only: None (embedded Ray), ``auto`` or ``HOST:PORT``.
+        workers: local: processes (default the profile's ``agent_workers``); ray: most tasks in flight.
+    """
+    from clsafe import grid
+    from clsafe.executors import make_executor
+
+    if workers is not None and workers < 1:
+        raise BookError(f"--workers must be >= 1, got {workers}")
+    if executor == "local" and workers is None:
+        workers = int(prof.get("agent_workers", 1))
+    try:
+        ex = make_executor(executor, workers=workers, address=address)
+    except ValueError as e:
+        raise BookError(str(e)) from None
+    try:
+        result = grid.run_grid(prof, ex, stream=stream)
+    except grid.GridTaskFailed as e:
+        raise ChapterFailed(str(e)) from None
+    finally:
+        ex.close()
+    return result
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m clsafe.book", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="cmd", required=True)
@@ -478,6 +519,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_run.add_argument("--profile", default=None, help=f"profile name (default ${PROFILE_ENV} or {DEFAULT_PROFILE})")
     p_run.add_argument("--chapters", default="", help="comma-separated chapter keys, e.g. 01,02 (default: all)")
     p_run.add_argument("--build-dir", default=None, help="output folder (default build/<profile>)")
+    p_run.add_argument("--executor", choices=("local", "ray"), default=None,
+                       help="build the whole grid through this executor first (local: embedded process pool; "
+                            "ray: Ray core tasks); without it the chapters build what they miss")
+    p_run.add_argument("--address", default=None,
+                       help="with --executor ray: auto or HOST:PORT of a running Ray cluster (default: start an embedded Ray)")
+    p_run.add_argument("--workers", type=int, default=None,
+                       help="local: processes (default the profile's agent_workers); ray: most tasks in flight")
+    p_run.add_argument("--grid-only", action="store_true", help="build the grid's artifacts, execute no chapter")
+    p_plan = sub.add_parser("plan", help="print the grid: tasks and core-hours per stage, wall time for N workers")
+    p_plan.add_argument("--profile", default=None, help=f"profile name (default ${PROFILE_ENV} or {DEFAULT_PROFILE})")
+    p_plan.add_argument("--workers", type=int, action="append", default=None,
+                        help="worker counts to report (repeatable; default 2, 16 and 64)")
     sub.add_parser("validate", help="check book.toml and exit")
     sub.add_parser("list", help="list chapters and profiles")
     args = parser.parse_args(argv)
@@ -489,8 +542,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             for ch in book.chapters:
                 print(f"{ch.key}  {ch.file}  (timeout {ch.timeout:.0f} s)")
             print("profiles:", ", ".join(sorted(book.profiles)))
+        elif args.cmd == "plan":
+            from clsafe import grid
+
+            print(grid.format_plan(grid.plan(book.profile(args.profile), workers=args.workers or (2, 16, 64))))
         else:
-            run_book(args.profile, args.chapters.split(",") if args.chapters else None, args.build_dir, book=book)
+            if args.executor is None and (args.address or args.workers or args.grid_only):
+                raise BookError("--address, --workers and --grid-only need --executor local or --executor ray")
+            if args.executor is not None:
+                build_grid(book.profile(args.profile), args.executor, address=args.address, workers=args.workers)
+            if not args.grid_only:
+                run_book(args.profile, args.chapters.split(",") if args.chapters else None, args.build_dir, book=book)
     except (BookError, ChapterFailed) as e:
         print(f"error: {e}", file=sys.stderr, flush=True)
         return 1

@@ -783,8 +783,10 @@ def second_agents(prof: Mapping[str, Any], env: str, seed: int, variants: Mappin
     """Every second agent of ``env``/``seed``: ``variants`` (label -> :func:`second_agent` keywords) x ``repeats``.
 
     The artifacts they share (the first agent, its trajectories, the formula) are built here first; then
-    the second agents missing from the store are trained in ``workers`` processes (``spawn``; each
-    trains with one torch thread, as :func:`first_agent` does), and each found in the store is loaded.
+    the second agents missing from the store are trained in ``workers`` processes (the embedded
+    :class:`clsafe.executors.LocalExecutor`: ``spawn``, one torch thread each, as :func:`first_agent`
+    trains), and each found in the store is loaded. The whole grid of every chapter runs through an
+    executor with ``python -m clsafe.book run --executor local|ray`` (:mod:`clsafe.grid`).
     Every artifact is keyed as :func:`second_agent` keys it, so the result does not depend on
     ``workers``. With ``test`` (default) the workers also run each agent's :func:`test_agent` episodes
     (the profile's number), so a later ``test_agent`` call finds them in the store. Returns label ->
@@ -799,10 +801,9 @@ def second_agents(prof: Mapping[str, Any], env: str, seed: int, variants: Mappin
     learn_formula_for(prof, env, seed)
     jobs = [(prof, env, seed, label, k, dict(kw), bool(test)) for label, kw in variants.items() for k in range(repeats)]
     if workers > 1 and len(jobs) > 1:
-        from concurrent.futures import ProcessPoolExecutor
-        from multiprocessing import get_context
+        from clsafe.executors import LocalExecutor
 
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=get_context("spawn")) as ex:
+        with LocalExecutor(min(workers, len(jobs))) as ex:  # spawn processes, one torch thread each
             for label, k, h in ex.map(_second_agent_job, jobs):
                 print(f"[second agents] {env} seed {seed} {label} run {k}: agent/{h}", flush=True)
     out = {label: [second_agent(prof, env, seed, repeat=k, **kw) for k in range(repeats)]
