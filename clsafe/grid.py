@@ -273,7 +273,8 @@ def task_core_seconds(stage: str, params: Mapping[str, Any], prof: Mapping[str, 
         o = params["overrides"]
         algo = o.get("algo", prof["algo"])
         steps = int(o.get("total_timesteps", prof["total_timesteps"]))
-        return over + steps / _train_rate(costs, algo, int(prof["n_envs"])) + test * (2 if params["random_baseline"] else 1)
+        random_test = test_steps / float(costs["random_test_steps_per_s"]) if params["random_baseline"] else 0.0
+        return over + steps / _train_rate(costs, algo, int(prof["n_envs"])) + test + random_test
     if stage == "second_agent":
         steps = int(prof["total_timesteps"]) // 2
         rate = _train_rate(costs, prof["algo"], int(prof["n_envs"])) * float(costs["penalty_rate_factor"])
