@@ -12,7 +12,10 @@ driver waits on them the same way.
   the worker process or its node dies (Ray re-runs the task; an exception raised by the task is
   not retried). ``address=None`` starts an embedded single-node Ray (``address="local"``, which
   ignores a stale ``/tmp/ray/ray_current_cluster``) bound to 127.0.0.1 and stops it on
-  :meth:`Executor.close`; ``"auto"`` or ``"HOST:PORT"`` joins a running cluster.
+  :meth:`Executor.close`; ``"auto"`` or ``"HOST:PORT"`` joins a running cluster. The embedded Ray
+  uses the token of ``RAY_AUTH_TOKEN`` / ``RAY_AUTH_TOKEN_PATH`` when one is set, else a random token
+  of this process held in ``RAY_AUTH_TOKEN`` while it runs, so no token file is written to the
+  user's home.
 
 Every task and every worker process starts in :func:`_task_setup`: one torch thread, and the
 seeds of ``random``, NumPy and torch when a seed is given (Ray reuses worker processes, so a
@@ -188,7 +191,7 @@ class RayExecutor(Executor):
             self._setenv("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
             self._setenv("RAY_USAGE_STATS_ENABLED", "0")
             if not (os.environ.get("RAY_AUTH_TOKEN") or os.environ.get("RAY_AUTH_TOKEN_PATH")):
-                self._setenv("RAY_AUTH_TOKEN", secrets.token_hex(32))
+                self._setenv("RAY_AUTH_TOKEN", _embedded_token())
             ray.init(address="local", num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
                      _node_ip_address="127.0.0.1", _temp_dir=temp_dir, object_store_memory=int(object_store_memory),
                      runtime_env=runtime_env, log_to_driver=True, configure_logging=False)
@@ -231,6 +234,16 @@ class RayExecutor(Executor):
             else:
                 os.environ[k] = v
         self._env_restore = {}
+
+
+_TOKEN: list[str] = []
+
+
+def _embedded_token() -> str:
+    """One random token per driver process: Ray's client keeps the first token it reads for the process's life."""
+    if not _TOKEN:
+        _TOKEN.append(secrets.token_hex(32))
+    return _TOKEN[0]
 
 
 def _host_port(address: str) -> bool:

@@ -256,7 +256,8 @@ def test_a_raising_task_fails_the_run_naming_task_config_and_traceback(tmp_path,
     msg = str(e.value)
     assert "'trajectories PointGoal1 seed 0'" in msg and '"env": "PointGoal1"' in msg
     assert "Traceback" in msg and "fault injected" in msg
-    assert not (tmp_path / "tiny" / "trajectories").exists() or _artifacts(tmp_path / "tiny").count("trajectories") == 0
+    assert not any(a.startswith("trajectories/") for a in _artifacts(tmp_path / "tiny"))  # nothing committed
+    assert _leftovers(tmp_path / "tiny") == []
 
 
 def test_local_worker_killed_mid_task_is_retried_and_lands_once(tmp_path, monkeypatch, local_store):
@@ -366,15 +367,16 @@ def test_ray_without_an_address_starts_and_stops_its_own(tmp_path, monkeypatch, 
     import ray
 
     store, _ = local_store
-    monkeypatch.delenv("RAY_AUTH_TOKEN_PATH")  # the embedded Ray makes a token of its own, in no file
     _copy_without(store, tmp_path / "tiny", "formula")
     monkeypatch.setenv(book.ARTIFACTS_ENV, str(tmp_path))
     prof = tiny_profile()
     tasks = [t for t in grid.build_dag(prof) if t.name == "formula PointGoal1 seed 0 uniform"]
+    before = {p.pid for p in psutil.Process().children(recursive=True)}  # the session's head, if it runs
     ex = RayExecutor(None, workers=1)
     try:
         assert ray.is_initialized()
-        ours = [p for p in psutil.Process().children(recursive=True) if p.name() in ("gcs_server", "raylet")]
+        ours = [p for p in psutil.Process().children(recursive=True)
+                if p.pid not in before and p.name() in ("gcs_server", "raylet")]
         assert {p.name() for p in ours} == {"gcs_server", "raylet"}
         assert [s for s in _listening(ours) if s[2] not in LOOPBACK] == []
         res = grid.run_grid(prof, ex, tasks=tasks, progress=False)
@@ -384,7 +386,23 @@ def test_ray_without_an_address_starts_and_stops_its_own(tmp_path, monkeypatch, 
     assert not ray.is_initialized()
     _, alive = psutil.wait_procs(ours, timeout=30)
     assert alive == []
-    assert "RAY_AUTH_TOKEN" not in os.environ and not (Path(os.environ["HOME"]) / ".ray" / "auth_token").exists()
+    assert not (Path(os.environ["HOME"]) / ".ray" / "auth_token").exists()
     got = [a for a in _artifacts(tmp_path / "tiny") if a.startswith("formula/")]
     assert len(got) == 1
     _same_content(tmp_path / "tiny" / got[0], store / got[0])
+
+
+def test_the_cli_with_ray_and_no_address_runs_an_embedded_ray_with_a_token_in_no_file(tmp_path, ray_env, tiny_book,
+                                                                                      local_store):
+    """A fresh driver without any token: the embedded Ray gets a random one, and nothing lands in HOME."""
+    store, _ = local_store
+    art = tmp_path / "art"
+    _copy_without(store, art / "tiny", "whole_area")
+    home = tmp_path / "home"
+    home.mkdir()
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("CLSAFE_", "RAY_"))}
+    env.update(HOME=str(home), CLSAFE_ROOT=str(tiny_book), CLSAFE_ARTIFACTS_DIR=str(art), PYTHONPATH=str(ROOT))
+    r = _cli(["run", "--profile", "tiny", "--executor", "ray", "--workers", "1", "--grid-only"], env)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-5000:]
+    assert "(ray)" in r.stdout and "whole_area PointGoal1 seed 0 S=40: built" in r.stdout
+    assert _artifacts(art / "tiny") == _artifacts(store) and not (home / ".ray").exists()
