@@ -28,6 +28,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import os
 import secrets
+from pathlib import Path
 from typing import Any, Callable
 
 __all__ = ["Executor", "LocalExecutor", "RayExecutor", "make_executor", "EXECUTORS"]
@@ -177,13 +178,9 @@ class RayExecutor(Executor):
         self.embedded = address is None
         self._env_restore: dict[str, str | None] = {}
         env_vars = {k: os.environ[k] for k in FORWARDED_ENV if os.environ.get(k)}
-        from clsafe.book import find_root
-
-        try:
-            root = str(find_root())
-            env_vars["PYTHONPATH"] = os.pathsep.join(filter(None, [root, env_vars.get("PYTHONPATH")]))
-        except Exception:
-            pass
+        # the workers import clsafe from the driver's checkout (the same path on every node)
+        checkout = str(Path(__file__).resolve().parent.parent)
+        env_vars["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(filter(None, [checkout, env_vars.get("PYTHONPATH")])))
         runtime_env = {"env_vars": env_vars} if env_vars else None
         if self.embedded:
             # every socket on loopback (issue 16's pitfalls), no usage report, and a token of this run only,

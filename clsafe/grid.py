@@ -486,10 +486,13 @@ def run_task(task: dict, prof, deps: Mapping[str, bytes]) -> dict:
                          .encode()).hexdigest()[:16]
     scratch = _scratch_root() / key
     scratch.mkdir(parents=True, exist_ok=True)
-    lock = open(scratch.with_name(key + ".lock"), "w")
+    lock_path = scratch.with_name(key + ".lock")
+    lock = open(lock_path, "w")
+    locked = True
     try:
         fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:  # the same task runs here already (a duplicate): use a folder of its own
+        locked = False
         scratch = Path(tempfile.mkdtemp(dir=_scratch_root(), prefix=key + "-"))
     try:
         from clsafe import book
@@ -534,6 +537,8 @@ def run_task(task: dict, prof, deps: Mapping[str, bytes]) -> dict:
         shutil.rmtree(scratch, ignore_errors=True)
     finally:
         lock.close()
+    if locked:  # the task ended (a killed one never gets here): its scratch folder is gone, so is its lock
+        lock_path.unlink(missing_ok=True)
     out["seconds"] = time.perf_counter() - t0
     return out
 
