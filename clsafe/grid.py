@@ -307,7 +307,6 @@ def plan(prof: Mapping[str, Any], workers: Sequence[int] = (2, 16, 64), costs: M
     """
     costs = load_costs() if costs is None else costs
     tasks = build_dag(prof, costs)
-    by = {t.name: t for t in tasks}
     tail = _tails(tasks)
     stages = {}
     for t in tasks:
@@ -321,7 +320,6 @@ def plan(prof: Mapping[str, Any], workers: Sequence[int] = (2, 16, 64), costs: M
         path.append(cur)
         nxt = [t.name for t in tasks if cur in t.deps]
         cur = max(nxt, key=lambda n: tail[n]) if nxt else None
-    del by
     walls = {int(n): {"bound_hours": max(cp, work / n) / 3600, "scheduled_hours": _simulate(tasks, int(n), tail) / 3600}
              for n in workers}
     return {"profile": getattr(prof, "name", "?"), "tasks": len(tasks), "stages": stages, "core_hours": work / 3600,
