@@ -19,8 +19,9 @@ driver waits on them the same way.
 
 Every task and every worker process starts in :func:`_task_setup`: one torch thread, and the
 seeds of ``random``, NumPy and torch when a seed is given (Ray reuses worker processes, so a
-task must never rely on a fresh interpreter's state). Numerical pinning that must happen before
-torch or NumPy load belongs in :func:`_worker_init`, the first code a local worker runs.
+task must never rely on a fresh interpreter's state). The pinned numerics (:mod:`clsafe.numerics`)
+reach every worker before it loads torch or NumPy: local workers inherit the driver's environment,
+and Ray workers get the same variables through the job's ``runtime_env``.
 """
 
 from __future__ import annotations
@@ -35,8 +36,10 @@ __all__ = ["Executor", "LocalExecutor", "RayExecutor", "make_executor", "EXECUTO
 
 EXECUTORS = ("local", "ray")
 
-#: Environment variables a driver forwards to Ray workers (the checkout on the path, the grid's fault hook).
-FORWARDED_ENV = ("PYTHONPATH", "CLSAFE_GRID_FAULT")
+#: Environment variables a driver forwards to Ray workers (the checkout on the path, the grid's fault hook,
+#: the numerics mode and the variables that pin the kernels, :mod:`clsafe.numerics`).
+FORWARDED_ENV = ("PYTHONPATH", "CLSAFE_GRID_FAULT", "CLSAFE_NUMERICS", "MKL_CBWR", "ATEN_CPU_CAPABILITY",
+                 "NPY_DISABLE_CPU_FEATURES")
 
 
 def _task_setup(seed: int | None = None, threads: int = 1) -> dict:
@@ -52,13 +55,16 @@ def _task_setup(seed: int | None = None, threads: int = 1) -> dict:
     """
     import torch
 
+    from clsafe import numerics
+
+    numerics.check_torch()
     torch.set_num_threads(int(threads))
     if seed is not None:
         from clsafe.pipeline import seed_everything
 
         seed_everything(int(seed))
     return {"seed": None if seed is None else int(seed), "torch_threads": int(torch.get_num_threads()),
-            "seeded": ["random", "numpy", "torch"] if seed is not None else []}
+            "seeded": ["random", "numpy", "torch"] if seed is not None else [], "numerics_pinned": numerics.is_pinned()}
 
 
 def _worker_init() -> None:
