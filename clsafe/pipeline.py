@@ -452,7 +452,8 @@ def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: s
         X = None
     else:
         raise ValueError(f"regime must be 'trajectories' or 'uniform', got {regime!r}")
-    knobs = {k: prof[k] for k in ("support_hops", "support_timeout", "subarea_dimension", "samples_per_area", "backend", "score_n")}
+    knobs = {k: prof[k] for k in ("support_hops", "support_timeout", "support_rlimit", "support_mip_nodes",
+                                  "subarea_dimension", "samples_per_area", "backend", "score_n")}
     config = {"stage": "formula", "env": env, "layout_seed": int(seed), "seed": int(seed), **source, **knobs,
               "learner": learner_defaults(learn_support_in_subareas, learn_support)}
     extra = dict(settings or {})
@@ -476,7 +477,8 @@ def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: s
         details: list = []
         kwargs = dict(dimension=knobs["subarea_dimension"], samples_per_area=knobs["samples_per_area"],
                       seed=int(seed), workers=int(prof["support_workers"]), hops=int(knobs["support_hops"]),
-                      timeout=float(knobs["support_timeout"]), backend=knobs["backend"])
+                      timeout=float(knobs["support_timeout"]), backend=knobs["backend"],
+                      rlimit=int(knobs["support_rlimit"]), mip_nodes=int(knobs["support_mip_nodes"]))
         kwargs.update(extra)
         f = learn_support_in_subareas(pts, layout.extents, progress=progress, details=details, **kwargs)
         wall = time.perf_counter() - t0
@@ -535,7 +537,8 @@ def learn_whole_area(prof: Mapping[str, Any], env: str, seed: int, S: int, *, re
         ds, src = None, {"uniform_safe": True}
     else:
         raise ValueError(f"regime must be 'trajectories' or 'uniform', got {regime!r}")
-    knobs = {k: prof[k] for k in ("support_hops", "support_timeout", "backend", "score_n")}
+    knobs = {k: prof[k] for k in ("support_hops", "support_timeout", "support_rlimit", "support_mip_nodes", "backend",
+                                  "score_n")}
     config = {"stage": "whole_area", "env": env, "layout_seed": int(seed), "S": int(S), "mu0": 1.5, "mult": 2.0,
               "tolerance": 0.2, "nb": 1.0, "validation": ["per-candidate theta", "common theta d_V"], **src, **knobs,
               "learner": learner_defaults(learn_supports_adaptive, learn_support, validate)}
@@ -552,6 +555,7 @@ def learn_whole_area(prof: Mapping[str, Any], env: str, seed: int, S: int, *, re
         history: list = []
         cands = learn_supports_adaptive(X, layout.extents, mu0=1.5, mult=2.0, timeout=float(knobs["support_timeout"]),
                                         hops=int(knobs["support_hops"]), tolerance=0.2, nb=1.0,
+                                        rlimit=int(knobs["support_rlimit"]), mip_nodes=int(knobs["support_mip_nodes"]),
                                         backend=knobs["backend"], seed=int(seed), progress=progress, history=history)
         best, theta, scores = validate(cands, V, layout.extents, seed=int(seed)) if cands else (None, None, [])
         # beyond the thesis: one W for every candidate, so a large theta cannot empty W' and win with a trivial formula
@@ -604,7 +608,8 @@ def learner_defaults(*functions) -> dict:
 
 #: Learner options added after formulas were first stored, with the default that keeps the old
 #: behaviour: at that value they are left out of the artifact key (:func:`learner_defaults`).
-KEYLESS_LEARNER_DEFAULTS = {"learn_support.coverage": None}
+KEYLESS_LEARNER_DEFAULTS = {"learn_support.coverage": None, "learn_support.rlimit": None,
+                            "learn_support.mip_nodes": None}
 
 
 def _n_subareas(extents, dimension: float) -> int:

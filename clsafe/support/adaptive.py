@@ -93,7 +93,8 @@ def learn_supports_adaptive(X: Any, extents: Sequence[float], mu0: float = 1.5, 
             if history is not None:
                 history.append({"hop": hop, "mu": mu, "found": f is not None, "seconds": time.monotonic() - t0,
                                 "status": st.get("status"), "k": st.get("k"), "h": st.get("h"),
-                                "levels": st.get("levels")})
+                                "levels": st.get("levels"), "work": st.get("work", 0), "ends": st.get("ends", {}),
+                                "limit": st.get("limit")})
             if f is not None:
                 theta = tuple(float(t) for t in f.meta["theta"])
                 f.meta["hop"] = hop

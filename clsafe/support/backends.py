@@ -37,10 +37,17 @@ Two choices of ours, both documented in the report of issue 4:
   did. z3 receives the positions rounded to 1e-6 (small rationals solve much faster);
   the margin covers that rounding.
 
+Budgets (issue 19). ``solve(timeout, ..., work=None)`` takes two limits: ``work`` is a
+deterministic resource count -- z3's ``rlimit`` units (the solver's own count of the steps it
+takes, the same on every machine for the same inputs) or, for the MILP, HiGHS
+branch-and-bound nodes (``mip_max_nodes``, one thread) -- and ``timeout`` is wall-clock
+seconds, kept as a safety net. :class:`SolveResult` reports the ``work`` the call used and,
+when a limit ended it, which one (``limit``: ``"rlimit"``, ``"nodes"`` or ``"wall"``).
+
 Determinism: z3's ``random_seed`` is set from ``seed``; with the same examples in the
-same order the answer is identical. A run that hits a time limit can end at a different
-point on a faster or slower machine, so only results that did not time out are
-reproducible bit for bit.
+same order the answer is identical, and a solve ended by ``work`` ends at the same point on
+any machine with the same package versions. Only a solve ended by the wall-clock safety
+net depends on the machine's speed and load.
 """
 
 from __future__ import annotations
@@ -69,6 +76,8 @@ class SolveResult:
     halfspaces: np.ndarray | None = None
     clauses: tuple[tuple[int, ...], ...] | None = None
     seconds: float = 0.0
+    work: int = 0
+    limit: str | None = None
 
 
 def _cnf_eval(points: np.ndarray, halfspaces: np.ndarray, clauses) -> np.ndarray:
@@ -105,8 +114,13 @@ class CnfSolver:
     def _add(self, p: np.ndarray, y: np.ndarray) -> None:  # pragma: no cover - interface
         pass
 
-    def solve(self, timeout: float, skip_pos: int = 0, skip_neg: int = 0) -> SolveResult:  # pragma: no cover
-        """Find a CNF that fits the examples, except at most ``skip_pos`` positives and ``skip_neg`` negatives."""
+    def solve(self, timeout: float, skip_pos: int = 0, skip_neg: int = 0,
+              work: int | None = None) -> SolveResult:  # pragma: no cover
+        """Find a CNF that fits the examples, except at most ``skip_pos`` positives and ``skip_neg`` negatives.
+
+        ``timeout`` is the wall-clock safety net in seconds; ``work`` the deterministic budget of
+        this call (z3 rlimit units or HiGHS nodes), None for none.
+        """
         raise NotImplementedError
 
     def _checked(self, hs: np.ndarray, clauses, t0: float, skip_pos: int = 0, skip_neg: int = 0) -> SolveResult:
@@ -213,23 +227,42 @@ class Z3CnfSolver(CnfSolver):
                     add(z3.Implies(t[c], z3.And([z3.Or(z3.Not(s), z3.Not(l)) for s, l in zip(self._s[c], lits)])))
                 add(z3.Or([r_i] + t))
 
-    def solve(self, timeout: float, skip_pos: int = 0, skip_neg: int = 0) -> SolveResult:
+    def _rlimit_count(self) -> int:
+        st = self._solver.statistics()
+        for key in st.keys():
+            if key == "rlimit count":
+                return int(st.get_key_value(key))
+        return 0
+
+    def solve(self, timeout: float, skip_pos: int = 0, skip_neg: int = 0, work: int | None = None) -> SolveResult:
         z3 = self._z3
         t0 = time.monotonic()
+        if work is not None and int(work) <= 0:
+            return SolveResult("unknown", limit="rlimit")
         if not timeout > 0:
-            return SolveResult("unknown")
+            return SolveResult("unknown", limit="wall")
         self._solver.set("timeout", max(1, int(timeout * 1000)))
+        self._solver.set("rlimit", 0 if work is None else int(work))  # z3 counts rlimit per check call
         # this round's skip budgets, switched on by an assumption literal (INCAL-style incremental solving)
         self._round += 1
         on = z3.Bool(f"round_{self._round}", self._ctx)
         for rs, budget in ((self._r_pos, skip_pos), (self._r_neg, skip_neg)):
             if rs:
                 self._solver.add(z3.Implies(on, z3.AtMost(*rs, int(max(0, budget)))))
+        before = self._rlimit_count()
         res = self._solver.check(on)
+        used = max(0, self._rlimit_count() - before)
         if res == z3.unsat:
-            return SolveResult("unsat", seconds=time.monotonic() - t0)
+            return SolveResult("unsat", seconds=time.monotonic() - t0, work=used)
         if res != z3.sat:
-            return SolveResult("unknown", seconds=time.monotonic() - t0)
+            reason = self._solver.reason_unknown()
+            if work is not None and used >= int(work):
+                limit = "rlimit"
+            elif "timeout" in reason or "canceled" in reason:
+                limit = "wall"
+            else:
+                limit = None  # solver trouble (e.g. incomplete), no limit
+            return SolveResult("unknown", seconds=time.monotonic() - t0, work=used, limit=limit)
         m = self._solver.model()
 
         def val(v) -> float:
@@ -245,7 +278,9 @@ class Z3CnfSolver(CnfSolver):
         for c in range(self.k):
             clauses.append(tuple(j for j, s in enumerate(self._s[c]) if z3.is_true(m.eval(s, model_completion=True))))
         hs_arr, clauses = _compact(np.asarray(rows, dtype=np.float64), clauses)
-        return self._checked(hs_arr, clauses, t0, skip_pos, skip_neg)
+        out = self._checked(hs_arr, clauses, t0, skip_pos, skip_neg)
+        out.work = used
+        return out
 
 
 def _compact(rows: np.ndarray, clauses) -> tuple[np.ndarray, tuple[tuple[int, ...], ...]]:
@@ -274,12 +309,14 @@ class MilpCnfSolver(CnfSolver):
         super().__init__(k, h, seed, margin)
         self.normalize = bool(normalize)
 
-    def solve(self, timeout: float, skip_pos: int = 0, skip_neg: int = 0) -> SolveResult:
+    def solve(self, timeout: float, skip_pos: int = 0, skip_neg: int = 0, work: int | None = None) -> SolveResult:
         import cvxpy as cp
 
         t0 = time.monotonic()
+        if work is not None and int(work) <= 0:
+            return SolveResult("unknown", limit="nodes")
         if not timeout > 0:
-            return SolveResult("unknown")
+            return SolveResult("unknown", limit="wall")
         P, y = self.points, self.labels
         pos, neg = P[y], P[~y]
         k, h = self.k, self.h
@@ -315,22 +352,38 @@ class MilpCnfSolver(CnfSolver):
         prob = cp.Problem(cp.Minimize(cp.sum(s)), cons)
         remaining = timeout - (time.monotonic() - t0)
         if remaining <= 0:
-            return SolveResult("unknown", seconds=time.monotonic() - t0)
+            return SolveResult("unknown", seconds=time.monotonic() - t0, limit="wall")
+        opts = dict(time_limit=float(remaining), random_seed=self.seed % (2**31), mip_rel_gap=1.0, threads=1,
+                    output_flag=False)
+        if work is not None:
+            opts["mip_max_nodes"] = int(work)
         try:
             with _quiet_stdout_fd():
-                prob.solve(solver=cp.HIGHS, time_limit=float(remaining), random_seed=self.seed % (2**31),
-                           mip_rel_gap=1.0, threads=1, output_flag=False)
+                prob.solve(solver=cp.HIGHS, **opts)
         except cp.error.SolverError:
-            return SolveResult("unknown", seconds=time.monotonic() - t0)
+            return SolveResult("unknown", seconds=time.monotonic() - t0, work=1)
+        info = getattr(prob.solver_stats, "extra_stats", None)
+        nodes = int(getattr(info, "mip_node_count", 0) or 0)
+        used = max(1, nodes)  # every solve costs at least one unit, so a budget always ends a loop of solves
         if prob.status in ("infeasible", "infeasible_inaccurate"):
-            return SolveResult("unsat", seconds=time.monotonic() - t0)
+            return SolveResult("unsat", seconds=time.monotonic() - t0, work=used)
+
+        def _limit() -> str | None:
+            if work is not None and nodes >= int(work):
+                return "nodes"
+            return "wall" if time.monotonic() - t0 >= timeout else None
+
         if a.value is None or b.value is None or s.value is None:
-            return SolveResult("unknown", seconds=time.monotonic() - t0)
+            return SolveResult("unknown", seconds=time.monotonic() - t0, work=used, limit=_limit())
         # "user_limit" with zero-filled variables, or any inaccurate answer, fails this re-check
         hs = np.column_stack([a.value, b.value])
         clauses = [tuple(int(j) for j in np.flatnonzero(s.value[c] > 0.5)) for c in range(k)]
         hs, clauses = _compact(hs, clauses)
-        return self._checked(hs, clauses, t0, skip_pos, skip_neg)
+        out = self._checked(hs, clauses, t0, skip_pos, skip_neg)
+        out.work = used
+        if out.status != "sat":
+            out.limit = _limit()
+        return out
 
 
 @contextlib.contextmanager

@@ -54,6 +54,52 @@ def _check_timeout(timeout: float, name: str = "timeout") -> float:
     return t
 
 
+def _check_work(value: Any, name: str) -> int | None:
+    """A deterministic budget: None (none) or an integer >= 1, else a ValueError naming ``name``."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be None or an integer >= 1 (a deterministic solver budget), got {value!r}")
+    return int(value)
+
+
+class _Budget:
+    """What is left of one call's limits: ``work`` (z3 rlimit units or MILP nodes, deterministic;
+    None for none) and a wall-clock deadline (the safety net)."""
+
+    def __init__(self, seconds: float, work: int | None, unit: str):
+        self.deadline = time.monotonic() + seconds
+        self.left, self.unit, self.used = work, unit, 0
+
+    def wall_left(self) -> float:
+        return self.deadline - time.monotonic()
+
+    def over(self) -> str | None:
+        """None while both limits hold, else the one that ran out (``unit`` or ``"wall"``)."""
+        if self.left is not None and self.left <= 0:
+            return self.unit
+        return "wall" if self.wall_left() <= 0 else None
+
+    def charge(self, work: int) -> None:
+        self.used += int(work)
+        if self.left is not None:
+            self.left -= int(work)
+
+
+def _count_end(st: dict, res) -> None:
+    """Record how a solve ended in ``st["ends"]``: sat / unsat, or the limit that stopped it."""
+    key = res.status if res.status != "unknown" else (res.limit or "unknown")
+    ends = st.setdefault("ends", {})
+    ends[key] = ends.get(key, 0) + 1
+
+
+def merge_ends(total: dict, ends: dict | None) -> dict:
+    """Add the solve-ending counts ``ends`` into ``total`` (in place) and return it."""
+    for key, n in (ends or {}).items():
+        total[key] = total.get(key, 0) + int(n)
+    return total
+
+
 def _check_backend(backend: str) -> str:
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
@@ -244,7 +290,8 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
                   refine: bool = False, refine_position: float = 0.5, low_factor: float | None = None,
                   solver_tolerance: bool = False, clause_sides: tuple[int, int] | None = None,
                   carry: bool = False, decompose: bool = False, min_cluster: int = 1, negatives: Any = None,
-                  coverage: Any = None, stats: dict | None = None) -> Formula | None:
+                  coverage: Any = None, rlimit: int | None = None, mip_nodes: int | None = None,
+                  stats: dict | None = None) -> Formula | None:
     """LEARN SUPPORT (Algorithm 2): a ``CNF(k, h)`` covering ``X`` but not the far-away region.
 
     Args:
@@ -252,7 +299,8 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
         extents: ``(xmin, ymin, xmax, ymax)``, the variable domains (Safety Gym's
             ``placement_extents``).
         mu: threshold multiplier; ``theta = mu * d`` (Eq. 4.5, 4.6). Thesis default 1.5.
-        timeout: seconds for the whole call; each solver call gets what is left.
+        timeout: seconds for the whole call; each solver call gets what is left. With ``rlimit`` /
+            ``mip_nodes`` set it is only the safety net (a run ended by it depends on the machine).
         tolerance: alpha; a formula is accepted when it misclassifies at most
             ``alpha |X|`` positives and at most ``alpha |Neg|`` negatives. This per-class
             reading of "right on ``|S| - alpha |S|`` instances" is stricter than the total
@@ -308,8 +356,16 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
             bootstrapped negatives in the subset do not force extra clauses or *unsat*.
         refine, refine_position: beyond the thesis: re-solve the accepted formula's
             coefficients as a max-margin QP on ``S`` (:func:`clsafe.support.refine.refine_formula`).
+        rlimit: beyond the thesis (issue 19): the deterministic budget of the whole call for the z3
+            backend, in z3 resource units (``rlimit``); each solve gets what is left. The same
+            inputs then give the same formula on any machine. None: the wall clock only.
+        mip_nodes: the same for the MILP backend, in HiGHS branch-and-bound nodes (each solve
+            costs at least one).
         stats: if a dict is given, it is filled with ``k``, ``h``, ``rounds``, ``n_neg``,
-            ``levels`` (``[(k, h, status)]``) and ``status`` ("found", "timeout", "exhausted").
+            ``levels`` (``[(k, h, status)]``), ``status`` ("found", "timeout", "exhausted"; "timeout"
+            when a budget ran out), ``work`` (the budget units used), ``ends`` (how many solves
+            ended sat / unsat / by ``"rlimit"``, ``"nodes"`` or ``"wall"``) and ``limit`` (the
+            budget that ended the call, if one did).
 
     Returns:
         The formula (single part, ``area=None``; ``meta`` holds ``theta``, ``mu``, ``k``,
@@ -332,14 +388,17 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
         raise ValueError(f"nb must be > 0 (it sets nb*|X| negative draws), got {nb!r}")
     if not 0 < initial_fraction <= 1:
         raise ValueError(f"initial_fraction must be in (0, 1], got {initial_fraction!r}")
-    deadline = t0 + timeout
+    rlimit = _check_work(rlimit, "rlimit")
+    mip_nodes = _check_work(mip_nodes, "mip_nodes")
+    budget = _Budget(timeout - (time.monotonic() - t0), rlimit if backend == "z3" else mip_nodes,
+                     "rlimit" if backend == "z3" else "nodes")
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 4242]))
     if d is None:
         d = nn_distance(X, extents)
     theta = theta_for(d, float(mu), extents)
     n_draws = max(1, int(round(nb * len(X))))
     st = stats if stats is not None else {}
-    st.update(levels=[], rounds=0, status="exhausted", theta=theta)
+    st.update(levels=[], rounds=0, status="exhausted", theta=theta, ends={}, work=0, limit=None)
     opts: dict[str, Any] = {"margin": margin}
     if backend == "z3":
         opts.update(symmetries=symmetries, negations=negations)
@@ -353,7 +412,7 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
         comps = [c for c in negative_components(neg, theta) if len(c) >= int(min_cluster)]
         if len(neg):
             return _learn_decomposed(
-                X, extents, neg, comps, deadline, st, tol_pos=tol_pos, tol_neg=tol_neg,
+                X, extents, neg, comps, budget, st, tol_pos=tol_pos, tol_neg=tol_neg,
                 meta={"theta": list(theta), "mu": float(mu), "d": float(d), "backend": backend, "seed": int(seed)},
                 refine=refine, refine_position=refine_position,
                 kwargs=dict(mu=mu, nb=nb, backend=backend, k0=k0, h0=h0, w_k=w_k, w_h=w_h,
@@ -372,8 +431,8 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
             continue
         if clause_sides is not None and not (clause_sides[0] * k <= h <= clause_sides[1] * k):
             continue
-        if time.monotonic() >= deadline:
-            st["status"] = "timeout"
+        if budget.over():
+            st.update(status="timeout", limit=budget.over(), work=budget.used)
             return None
         if not carry or carried is None:  # Algorithm 2, line 6: fresh negatives for this (k, h)
             neg = (bootstrap_negatives(X, extents, theta, n_draws, rng, low_factor, cover) if fixed_neg is None
@@ -399,9 +458,11 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
             f, wrong = best
             st["levels"].append((k, h, "sat"))
             st.update(status="found", k=k, h=h, n_neg=len(neg), errors=int(wrong.sum()), negatives=neg)
+            st.update(work=budget.used)
             meta = {"theta": list(theta), "mu": float(mu), "d": float(d), "k": k, "h": h,
                     "backend": backend, "seed": int(seed), "n_pos": len(X), "n_neg": int(len(neg)),
-                    "errors_pos": int(wrong[: len(X)].sum()), "errors_neg": int(wrong[len(X):].sum())}
+                    "errors_pos": int(wrong[: len(X)].sum()), "errors_neg": int(wrong[len(X):].sum()),
+                    "ends": dict(st["ends"])}
             f = _prune(Formula(f.parts, meta), neg)
             if refine:
                 from .refine import refine_formula
@@ -410,22 +471,27 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
             return f
 
         while True:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0 and best is not None:
+            ran_out = budget.over()
+            if ran_out and best is not None:
+                st["limit"] = ran_out
                 return _found()
-            if remaining <= 0:
+            if ran_out:
                 st["levels"].append((k, h, "timeout"))
-                st["status"] = "timeout"
+                st.update(status="timeout", limit=ran_out, work=budget.used)
                 return None
             skip_pos = int(math.floor(tol_pos * active[: len(X)].sum())) if solver_tolerance else 0
             skip_neg = int(math.floor(tol_neg * active[len(X):].sum())) if solver_tolerance else 0
-            res = solver.solve(remaining, skip_pos, skip_neg)
+            res = solver.solve(budget.wall_left(), skip_pos, skip_neg, work=budget.left)
+            budget.charge(res.work)
+            _count_end(st, res)
             st["rounds"] += 1
             if res.status != "sat" and best is not None:
+                if res.status == "unknown":
+                    st["limit"] = res.limit
                 return _found()
             if res.status == "unknown":
                 st["levels"].append((k, h, "timeout"))
-                st["status"] = "timeout"
+                st.update(status="timeout", limit=res.limit, work=budget.used)
                 return None
             if res.status == "unsat":
                 st["levels"].append((k, h, "unsat"))
@@ -452,6 +518,7 @@ def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: fl
             pick = rng.choice(cand, size=min(len(cand), max(1, n // 2)), replace=False)
             active[pick] = True
             solver.add(S[pick], lab[pick])
+    st["work"] = budget.used
     return None
 
 
@@ -500,7 +567,7 @@ def _split_two(P: np.ndarray, iters: int = 20) -> tuple[np.ndarray, np.ndarray]:
     return np.flatnonzero(~lab), np.flatnonzero(lab)
 
 
-def _learn_decomposed(X: np.ndarray, extents, neg: np.ndarray, comps: list[np.ndarray], deadline: float, st: dict,
+def _learn_decomposed(X: np.ndarray, extents, neg: np.ndarray, comps: list[np.ndarray], budget: _Budget, st: dict,
                       tol_pos: float, tol_neg: float, meta: dict, refine: bool, refine_position: float,
                       kwargs: dict) -> Formula | None:
     """``decompose=True`` of :func:`learn_support`: one convex polygon (a clause) per piece, ANDed."""
@@ -518,19 +585,28 @@ def _learn_decomposed(X: np.ndarray, extents, neg: np.ndarray, comps: list[np.nd
     n_fail_neg = 0
     while queue:
         idx = queue.pop(0)
-        remaining = deadline - time.monotonic()
-        if remaining <= 0:
+        remaining = budget.wall_left()
+        ran_out = budget.over()
+        if ran_out:
             st["levels"].append((None, None, "timeout"))
+            st["limit"] = ran_out
             failed.extend(range(n_pieces, n_pieces + 1 + len(queue)))
             n_fail_neg += len(idx) + sum(len(c) for c in queue)
             break
         sub: dict = {}
-        share = remaining * len(idx) / (len(idx) + sum(len(c) for c in queue))  # by size; leftovers flow on
+        frac = len(idx) / (len(idx) + sum(len(c) for c in queue))  # by size; leftovers flow on
+        share = remaining * frac
+        work_share = None if budget.left is None else max(1, int(math.floor(budget.left * frac)))
         # the positives the pieces may misclassify share one budget, alpha_pos |X| (an upper bound on the whole's)
         pos_left = max(0, math.floor(tol_pos * len(X)) - pos_wrong.sum())
         f = learn_support(X, extents, timeout=share, tolerance=(pos_left / len(X) + 1e-12, tol_neg),
                           seed=int(np.random.SeedSequence([seed, 7, n_pieces]).generate_state(1)[0]),
-                          refine=False, negatives=neg[idx], stats=sub, **kw)
+                          refine=False, negatives=neg[idx], stats=sub,
+                          **dict(kw, **{("rlimit" if budget.unit == "rlimit" else "mip_nodes"): work_share}))
+        budget.charge(sub.get("work", 0))
+        merge_ends(st["ends"], sub.get("ends"))
+        if sub.get("limit"):
+            st["limit"] = sub["limit"]
         st["rounds"] += sub.get("rounds", 0)
         st["levels"].extend(sub.get("levels", []))
         if f is None and sub.get("status") == "exhausted" and len(idx) >= 2:
@@ -553,15 +629,15 @@ def _learn_decomposed(X: np.ndarray, extents, neg: np.ndarray, comps: list[np.nd
     lab = np.concatenate([np.ones(len(X), bool), np.zeros(len(neg), bool)])
     wrong = f(S) != lab
     e_pos, e_neg = int(wrong[: len(X)].sum()), int(wrong[len(X):].sum())
-    st.update(failed_components=failed, pieces=n_pieces)
+    st.update(failed_components=failed, pieces=n_pieces, work=budget.used)
     if e_pos > math.floor(tol_pos * len(X)) or e_neg > math.floor(tol_neg * len(neg)):
-        st["status"] = "timeout" if time.monotonic() >= deadline else "exhausted"
+        st["status"] = "timeout" if budget.over() else "exhausted"
         return None
     k, h = len(clauses), len(hs)
     st.update(status="found", k=k, h=h, n_neg=len(neg), errors=e_pos + e_neg, negatives=neg)
     f = Formula(f.parts,
                 dict(meta, k=k, h=h, n_pos=len(X), n_neg=int(len(neg)), errors_pos=e_pos, errors_neg=e_neg,
-                     components=len(comps), pieces=n_pieces, failed_components=failed))
+                     components=len(comps), pieces=n_pieces, failed_components=failed, ends=dict(st["ends"])))
     f = _prune(f, neg)
     if refine:
         from .refine import refine_formula

@@ -19,8 +19,11 @@ sub-area holds denser data, so Eq. 4.5's ``d`` and ``theta`` shrink and the nega
 reach closer to the hazard edges; the price is more sub-areas (time).
 
 Parallelism (the thesis names it as future work): sub-areas are independent, so they
-are learned in worker processes (``multiprocessing`` ``spawn`` context, so z3 and
-cvxpy start clean). Each sub-area's seed is derived from the global seed and the
+are learned in worker processes (``multiprocessing`` ``spawn`` context, so z3 and cvxpy start
+clean, whatever threads the parent runs). The workers need nothing from the main module, so
+while they start the main module is hidden from ``spawn`` and a plain script needs no
+``if __name__ == "__main__":`` guard (:func:`_without_main_reimport`); should a child still
+re-enter the learner while importing, the error names the cause and the fix. Each sub-area's seed is derived from the global seed and the
 sub-area index only (:func:`area_seed`), never from the worker, so the formula is the
 same for any number of workers (up to z3 time limits, see
 :mod:`clsafe.support.backends`). A worker that dies (killed, out of memory) makes the
@@ -29,8 +32,10 @@ call raise :class:`RuntimeError` naming the sub-area; it never hangs.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import sys
 import time
 import warnings
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -42,7 +47,7 @@ import numpy as np
 
 from .adaptive import learn_supports_adaptive
 from .formula import Formula, Part, check_extents, check_points
-from .incremental import _check_timeout, check_inside
+from .incremental import _check_timeout, _check_work, check_inside, merge_ends
 from .validation import validate
 
 __all__ = ["create_subsets", "learn_support_in_subareas", "area_seed", "select_sample", "SUBAREA_RULES",
@@ -171,15 +176,19 @@ def _learn_one_area(task: dict) -> dict:
     cands = learn_supports_adaptive(S, area, seed=task["seed"], history=hist, **task["adaptive"])
     f, theta, scores = validate(cands, V, area, n_mc=task["n_mc"], seed=task["seed"] % (2**32),
                                 theta=task["validation_theta"])
+    ends: dict = {}
+    for hop in hist:
+        merge_ends(ends, hop.get("ends"))
     out = {"index": task["index"], "seconds": time.monotonic() - t0, "history": hist, "n_candidates": len(cands),
-           "scores": scores, "theta": theta}
+           "scores": scores, "theta": theta, "ends": ends, "work": int(sum(hop.get("work", 0) for hop in hist))}
     out["part"] = None if f is None else f.restricted(area).parts[0].to_dict()
     out["meta"] = None if f is None else {k: v for k, v in f.meta.items() if isinstance(v, (int, float, str, list))}
     return out
 
 
 def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float = 1.0, samples_per_area: int = 200,
-                              seed: int = 0, workers: int = 2, *, hops: int = 4, timeout: float = 4.0,
+                              seed: int = 0, workers: int = 2, *, hops: int = 4, timeout: float = 20.0,
+                              rlimit: int | None = 2_000_000, mip_nodes: int | None = 1000,
                               mu0: float = 1.5, mult: float = 2.0, tolerance: Any = (0.01, 0.25), nb: float = 5.0,
                               carry: bool = True, decompose: bool = True, min_cluster: int = 8,
                               backend: str = "z3", refine: bool = True, refine_position: float = 0.3,
@@ -199,9 +208,17 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             it has (a warning says so) and then validates on its own sample.
         seed: global seed; sub-area seeds derive from it and the sub-area index.
         workers: processes; ``1`` learns in this process. The result does not depend on it.
-        hops, timeout: Algorithm 1 budget per sub-area (hops x seconds per hop). The thesis
-            used 8 x 180 s (``paper`` profile); these defaults keep Env-3 (25 sub-areas with ``rule="alg4"``) within
-            the benchmark's 120 s on 2 cores.
+        rlimit, mip_nodes: the deterministic budget of one hop (issue 19): z3 resource units
+            (``rlimit``, backend ``"z3"``) or HiGHS nodes (``mip_nodes``, backend ``"milp"``). With
+            one set, ``timeout`` is only the wall-clock safety net and the same inputs give the
+            same formula on any machine with the same package versions (unless the safety net
+            ends a solve; ``meta["solve_ends"]`` records which limit ended each solve, per
+            sub-area). None: the wall clock is the budget (load-dependent).
+        hops, timeout: Algorithm 1 budget per sub-area: ``hops`` hops, each with the deterministic
+            budget above and ``timeout`` wall-clock seconds as its safety net. The thesis used
+            8 x 180 s of wall clock (``paper`` profile); the default ``rlimit`` is sized to keep Env-3
+            (25 sub-areas with ``rule="alg4"``) within the benchmark's time goal on 2 cores
+            (``experiments/README.md``, issue 19).
         mu0, mult: Eq. 4.7 (thesis 1.5 and 2).
         tolerance: alpha, or ``(alpha_pos, alpha_neg)`` (thesis 0.2 for both).
         nb: negatives bootstrap coefficient (thesis 1).
@@ -282,6 +299,8 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
     _check_int(samples_per_area, "samples_per_area", 2)
     _check_int(workers, "workers", 1)
     _check_int(hops, "hops", 1)
+    rlimit = _check_work(rlimit, "rlimit")
+    mip_nodes = _check_work(mip_nodes, "mip_nodes")
     if thin not in ("reuse", "split"):
         raise ValueError(f"thin must be 'reuse' or 'split', got {thin!r}")
     if coverage not in ("sample", "rest", "all"):
@@ -296,7 +315,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
     adaptive = dict(mu0=mu0, timeout=timeout, mult=mult, hops=int(hops), tolerance=tolerance, nb=nb,
                     backend=backend, refine=refine, refine_position=refine_position, low_factor=low_factor,
                     clause_sides=clause_sides, carry=carry, decompose=decompose,
-                    min_cluster=min_cluster, **learn_kwargs)
+                    min_cluster=min_cluster, rlimit=rlimit, mip_nodes=mip_nodes, **learn_kwargs)
     tasks, empty, sizes = [], [], {}
     for j, (area, idx) in enumerate(zip(areas, members)):
         rng = np.random.default_rng(area_seed(seed, j))
@@ -374,30 +393,91 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
                             "n_S": sizes.get(j, (0, 0))[0], "n_V": sizes.get(j, (0, 0))[1],
                             **({} if r is None else {k: r[k] for k in ("seconds", "history", "n_candidates",
                                                                         "scores", "theta", "meta")})})
+    solve_ends = {str(j): results[j].get("ends", {}) for j in sorted(results)}
     meta = {"method": "learn_support_in_subareas", "seed": int(seed), "dimension": float(dimension), "rule": rule,
-            "samples_per_area": spa, "hops": int(hops), "timeout": float(timeout), "backend": backend,
-            "refine": bool(refine), "failed_areas": failed, "empty_areas": empty, "extents": list(extents)}
+            "samples_per_area": spa, "hops": int(hops), "timeout": float(timeout), "rlimit": rlimit,
+            "mip_nodes": mip_nodes, "backend": backend,
+            "refine": bool(refine), "failed_areas": failed, "empty_areas": empty, "extents": list(extents),
+            "solve_ends": solve_ends, "solve_ends_total": _sum_ends(solve_ends.values()),
+            "wall_limited_areas": [int(j) for j, e in solve_ends.items() if e.get("wall")]}
     return Formula(tuple(parts), meta)
 
 
+def _sum_ends(all_ends) -> dict:
+    total: dict = {}
+    for e in all_ends:
+        merge_ends(total, e)
+    return dict(sorted(total.items()))
+
+
+@contextlib.contextmanager
+def _without_main_reimport():
+    """While worker processes start, hide the main module's file and spec from ``spawn``.
+
+    ``spawn`` re-runs the parent's main module in every child (as ``__mp_main__``) so that
+    functions defined there can be unpickled; a plain script that calls the learner at top level,
+    without ``if __name__ == "__main__":``, would then call it again in every child, which dies.
+    The workers run only :func:`_learn_area` and receive plain data (arrays, numbers, strings),
+    so they never need the main module: without a file or spec to point at, the child skips it.
+    Both are restored at once, before the first result is read.
+    """
+    main = sys.modules.get("__main__")
+    saved = {}
+    if main is not None:
+        for attr in ("__file__", "__spec__"):
+            if getattr(main, attr, None) is not None:
+                saved[attr] = getattr(main, attr)
+        for attr in saved:
+            setattr(main, attr, None) if attr == "__spec__" else delattr(main, attr)
+    try:
+        yield
+    finally:
+        for attr, value in saved.items():
+            setattr(main, attr, value)
+
+
+def _main_is_script() -> bool:
+    main = sys.modules.get("__main__")
+    return bool(getattr(main, "__file__", None))
+
+
+def _check_not_bootstrapping() -> None:
+    """Refuse to start workers from a spawned child that is still importing the main module: that is
+    a script calling the learner without the main-module guard."""
+    import multiprocessing as mp
+
+    if getattr(mp.current_process(), "_inheriting", False):
+        raise RuntimeError(
+            "learn_support_in_subareas was called while a worker process was importing the main script: the "
+            "script calls it at top level without 'if __name__ == \"__main__\":', and worker processes started "
+            "with 'spawn' re-import the main module. Put the call under that guard, or pass workers=1")
+
+
 def _run_parallel(tasks: list, workers: int, bar, budget: float) -> dict[int, dict]:
-    ctx = get_context("spawn")
+    _check_not_bootstrapping()
+    method = "spawn"
+    ctx = get_context(method)
     results: dict[int, dict] = {}
     # generous wall limit: every sub-area's hop budget, in waves of `workers`, plus process start-up
     limit = budget * math.ceil(len(tasks) / workers) * 1.5 + 120.0
     ex = ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx)
     futs = {}
     try:
-        futs = {ex.submit(_learn_area, t): t["index"] for t in tasks}
+        with _without_main_reimport():  # the workers start in submit; they need no main module
+            futs = {ex.submit(_learn_area, t): t["index"] for t in tasks}
         for fut in as_completed(futs, timeout=limit):
             j = futs[fut]
             try:
                 results[j] = fut.result()
             except BrokenProcessPool:
+                hint = ""
+                if method == "spawn" and _main_is_script():
+                    hint = (" If this runs from a script, the likely cause is that the 'spawn' workers re-import "
+                            "the main module: put the call under 'if __name__ == \"__main__\":'.")
                 raise RuntimeError(
                     f"a support-learning worker process died (killed or out of memory); sub-area {j} and the "
                     f"{len(tasks) - len(results) - 1} other unfinished sub-areas were lost. Rerun, or use "
-                    "workers=1 to learn in this process") from None
+                    f"workers=1 to learn in this process.{hint}") from None
             if bar is not None:
                 bar.update(1)
     except TimeoutError:
