@@ -187,7 +187,7 @@ def _learn_one_area(task: dict) -> dict:
 
 
 def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float = 1.0, samples_per_area: int = 200,
-                              seed: int = 0, workers: int = 2, *, hops: int = 4, timeout: float = 20.0,
+                              seed: int = 0, workers: int = 2, *, hops: int = 4, timeout: float = 60.0,
                               rlimit: int | None = 2_000_000, mip_nodes: int | None = 1000,
                               mu0: float = 1.5, mult: float = 2.0, tolerance: Any = (0.01, 0.25), nb: float = 5.0,
                               carry: bool = True, decompose: bool = True, min_cluster: int = 8,
