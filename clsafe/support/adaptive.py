@@ -45,7 +45,8 @@ def hop_seed(seed: int, hop: int) -> int:
 def learn_supports_adaptive(X: Any, extents: Sequence[float], mu0: float = 1.5, timeout: float = 5.0,
                             mult: float = 2.0, hops: int = 4, tolerance: Any = 0.2, nb: float = 1.0,
                             backend: str = "z3", seed: int = 0, progress: bool = False,
-                            history: list | None = None, **learn_kwargs) -> list[tuple[Formula, tuple[float, float]]]:
+                            history: list | None = None, d: float | None = None,
+                            **learn_kwargs) -> list[tuple[Formula, tuple[float, float]]]:
     """LEARN SUPPORTS ADAPTIVE (Algorithm 1): every formula found, each with its theta.
 
     Args:
@@ -59,6 +60,8 @@ def learn_supports_adaptive(X: Any, extents: Sequence[float], mu0: float = 1.5, 
         seed: the hop seeds are derived from it (:func:`hop_seed`).
         progress: show a tqdm bar over the hops.
         history: if a list is given, one dict per hop is appended (``mu``, ``found``, ``seconds``, ``stats``).
+        d: Eq. 4.5's distance (normalised, :func:`~clsafe.support.incremental.nn_distance`); None
+            computes it from ``X`` (the thesis).
         learn_kwargs: further keyword arguments of ``learn_support`` (``refine``, ``polish``, ...).
 
     Returns:
@@ -74,7 +77,10 @@ def learn_supports_adaptive(X: Any, extents: Sequence[float], mu0: float = 1.5, 
         raise ValueError(f"mult must be > 1 (Eq. 4.7), got {mult!r}")
     if not mu0 > 0:
         raise ValueError(f"mu0 must be > 0, got {mu0!r}")
-    d = nn_distance(X, extents)
+    if d is None:
+        d = nn_distance(X, extents)
+    elif not (isinstance(d, (int, float, np.floating)) and d > 0):
+        raise ValueError(f"d must be None or a positive number (Eq. 4.5's distance), got {d!r}")
     results: list[tuple[Formula, tuple[float, float]]] = []
     tried: list[float] = []
     mu = float(mu0)

@@ -173,7 +173,12 @@ def _learn_one_area(task: dict) -> dict:
     t0 = time.monotonic()
     area, S, V = task["area"], task["S"], task["V"]
     hist: list = []
-    cands = learn_supports_adaptive(S, area, seed=task["seed"], history=hist, **task["adaptive"])
+    d = None
+    if task.get("theta_data") == "veto" and len(task["adaptive"].get("coverage", ())):
+        from .incremental import nn_distance
+
+        d = nn_distance(np.vstack([S, task["adaptive"]["coverage"]]), area)
+    cands = learn_supports_adaptive(S, area, seed=task["seed"], history=hist, d=d, **task["adaptive"])
     f, theta, scores = validate(cands, V, area, n_mc=task["n_mc"], seed=task["seed"] % (2**32),
                                 theta=task["validation_theta"])
     ends: dict = {}
@@ -195,7 +200,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
                               low_factor: float | None = 0.5, clause_sides: tuple[int, int] | None = (4, 8),
                               rule: str = "alg4", select: str = "spread", validation_factor: float = 2.0,
                               n_mc: int = 10_000, validation_theta: Any = "V", thin: str = "split",
-                              coverage: str = "rest", progress: bool = True,
+                              coverage: str = "rest", theta_data: str = "sample", progress: bool = True,
                               on_failure: str = "safe",
                               details: list | None = None, **learn_kwargs) -> Formula:
     """Learn the safe region sub-area by sub-area and return the union (§5.2.1, Eq. 5.2).
@@ -276,6 +281,10 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             ``"sample"`` and ``"rest"`` on trajectories are within noise (seed 1: 0.743 / 0.744;
             ``benchmarks/support_learning.py --dataset``: 0.773 / 0.762), but ``"rest"`` is about 3x
             faster there (50 s against 165 s, one worker): fewer stray negatives, fewer clauses.
+        theta_data: which points Eq. 4.5's ``d`` (and so ``theta = mu d``) is measured on:
+            ``"sample"`` (the thesis: ``S_j``) or ``"veto"`` (``S_j`` and the points that veto
+            negatives, ``coverage``), so the boxes that veto are sized for the density of the
+            points they sit on (issue 19).
         progress: tqdm bar over the sub-areas (and the hops when ``workers == 1``).
         on_failure: what a sub-area without any formula contributes: ``"safe"`` (the whole
             sub-area safe, the default) or ``"unsafe"``. Either way a warning is issued.
@@ -305,6 +314,8 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
         raise ValueError(f"thin must be 'reuse' or 'split', got {thin!r}")
     if coverage not in ("sample", "rest", "all"):
         raise ValueError(f"coverage must be 'sample', 'rest' or 'all', got {coverage!r}")
+    if theta_data not in ("sample", "veto"):
+        raise ValueError(f"theta_data must be 'sample' or 'veto', got {theta_data!r}")
     if on_failure not in ("safe", "unsafe"):
         raise ValueError(f"on_failure must be 'safe' or 'unsafe', got {on_failure!r}")
     if not validation_factor > 0:
@@ -351,7 +362,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             veto = np.setdiff1d(np.arange(len(pool)), s_idx if coverage == "all" else np.union1d(s_idx, v_idx))
             task_adaptive["coverage"] = pool[veto]
         tasks.append({"index": j, "area": area, "S": pool[s_idx], "V": pool[v_idx], "seed": area_seed(seed, j),
-                      "adaptive": task_adaptive, "n_mc": int(n_mc),
+                      "adaptive": task_adaptive, "n_mc": int(n_mc), "theta_data": theta_data,
                       "validation_theta": validation_theta})
 
     results: dict[int, dict] = {}
