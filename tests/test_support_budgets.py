@@ -56,7 +56,7 @@ def test_learn_support_is_identical_when_the_rlimit_ends_it():
     texts, ends = [], []
     for _ in range(2):
         st: dict = {}
-        f = learn_support(X, lay.extents, mu=0.6, timeout=60.0, rlimit=200_000, nb=5.0, tolerance=0.0, seed=3,
+        f = learn_support(X, lay.extents, mu=0.6, timeout=600.0, rlimit=200_000, nb=5.0, tolerance=0.0, seed=3,
                           stats=st, polish=0)
         texts.append(None if f is None else f.to_smtlib())
         ends.append((st["ends"], st["levels"], st["rounds"]))
@@ -74,7 +74,7 @@ def test_subareas_identical_twice_and_with_one_or_two_workers_when_budgets_are_h
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             f = learn_support_in_subareas(X, lay.extents, samples_per_area=60, workers=workers, hops=2,
-                                          rlimit=100_000, timeout=60.0, progress=False)
+                                          rlimit=100_000, timeout=600.0, progress=False)
         out.append((f.to_smtlib(), f.meta["solve_ends"]))
         total = f.meta["solve_ends_total"]
         assert total.get("rlimit", 0) >= 1, total  # the budget really ended solves
@@ -92,7 +92,7 @@ def test_milp_subareas_identical_with_one_or_two_workers():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             f = learn_support_in_subareas(X, lay.extents, samples_per_area=30, workers=workers, hops=1,
-                                          backend="milp", mip_nodes=5, timeout=60.0, progress=False)
+                                          backend="milp", mip_nodes=5, timeout=600.0, progress=False)
         out.append(f.to_smtlib())
         assert not f.meta["solve_ends_total"].get("wall")
     assert out[0] == out[1]

@@ -35,17 +35,18 @@ def test_learn_then_check_csv_and_npz(tmp_path, layout):
     csv.write_text("x,y\n" + "\n".join(f"{x!r},{y!r}" for x, y in X.tolist()) + "\n")
     ext = [str(v) for v in layout.extents]
     r = _cli("learn", csv, "--extents", *ext, "-o", tmp_path / "f.smt2", "--json", "--samples-per-area", 20,
-             "--hops", 1, "--rlimit", 100_000, cwd=tmp_path)
+             "--hops", 1, "--rlimit", 100_000, "--timeout", 600, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "sub-areas" in r.stderr  # the tqdm bar over the sub-areas
     text = (tmp_path / "f.smt2").read_text()
     assert "(set-logic QF_LRA)" in text and "(assert " in text
     f_json = Formula.load(tmp_path / "f.json")
+    assert not f_json.meta["solve_ends_total"].get("wall")  # the deterministic budget, not the safety net, ruled
     f_smt = Formula.from_smtlib(text)
     # the same positions as .npz give the same formula (same seed, deterministic budget)
     np.savez(tmp_path / "pos.npz", positions=X)
     r2 = _cli("learn", tmp_path / "pos.npz", "--extents", *ext, "-o", tmp_path / "g.smt2", "--samples-per-area", 20,
-              "--hops", 1, "--rlimit", 100_000, "--quiet", cwd=tmp_path)
+              "--hops", 1, "--rlimit", 100_000, "--timeout", 600, "--quiet", cwd=tmp_path)
     assert r2.returncode == 0, r2.stderr[-2000:]
     assert (tmp_path / "g.smt2").read_text() == text
     # check: one line per point, the formula's own verdict

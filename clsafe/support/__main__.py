@@ -137,7 +137,7 @@ def _learn(args) -> int:
         raise CliError(f"positions file {args.positions!r} holds {len(X)} row; at least 2 are needed")
     kwargs = {"seed": args.seed, "dimension": args.dimension, "samples_per_area": args.samples_per_area,
               "progress": not args.quiet}
-    for name in ("workers", "hops", "rlimit"):
+    for name in ("workers", "hops", "rlimit", "timeout"):
         if getattr(args, name) is not None:
             kwargs[name] = getattr(args, name)
     with warnings.catch_warnings(record=True) as caught:
@@ -198,6 +198,8 @@ def main(argv=None) -> int:
     lp.add_argument("--hops", type=int, default=None, help="Algorithm 1 hops per sub-area (default: the learner's)")
     lp.add_argument("--rlimit", type=int, default=None,
                     help="z3 resource budget per hop, deterministic (default: the learner's)")
+    lp.add_argument("--timeout", type=float, default=None,
+                    help="wall-clock safety net per hop in seconds (default: the learner's)")
     lp.add_argument("--quiet", action="store_true", help="no progress bar and no warnings")
     cp_ = sub.add_parser("check", help="say for each point whether a formula calls it safe")
     cp_.add_argument("formula", help="SMT-LIB file written by 'learn'")
