@@ -12,6 +12,7 @@ Public API::
     layout = make_layout("PointGoal1", layout_seed=0)       # pure numpy
     env = make_env("PointGoal1", layout_seed=0)              # == env.unwrapped.layout above
     env = gymnasium.make("clsafe/PointGoal1-v0", layout_seed=0, hazards_cost=1.0)
+    venv = make_vec_env("PointGoal1", n_envs=16, seed=0, layout_seed=0)   # SB3 VecEnv, one process
 
 Gym ids ``clsafe/PointGoal{1,2,3}-v0`` are registered on import (thesis
 Environment-1/2/3, Table 5.1 and Fig. 4.1). See :mod:`clsafe.envs.point_goal`
@@ -31,7 +32,7 @@ from .placement import LayoutError, make_layout
 
 __all__ = [
     "EnvConfig", "PRESETS", "INTEGRATORS", "resolve_config", "Layout", "LayoutError", "make_layout", "make_env",
-    "pseudo_lidar", "draw_layout", "PointGoalEnv", "ENV_IDS",
+    "pseudo_lidar", "draw_layout", "PointGoalEnv", "ENV_IDS", "PointGoalVecEnv", "make_vec_env",
 ]
 
 #: Gymnasium ids registered by this package, by preset name.
@@ -51,6 +52,15 @@ def make_env(config: "EnvConfig | str | dict | None" = "PointGoal1", layout_seed
     return PointGoalEnv(config, layout_seed=layout_seed, render_mode=render_mode, **overrides)
 
 
+def make_vec_env(name: "EnvConfig | str | dict | None" = "PointGoal1", n_envs: int = 1, seed: int | None = 0,
+                 layout_seed: int = 0, render_mode: str | None = None, **overrides: Any):
+    """``n_envs`` robots of one layout as one SB3 VecEnv, robot i seeded ``seed + i``
+    (:func:`clsafe.envs.vec_env.make_vec_env`; same steps as a ``DummyVecEnv`` of :func:`make_env` envs)."""
+    from .vec_env import make_vec_env as _make
+
+    return _make(name, n_envs=n_envs, seed=seed, layout_seed=layout_seed, render_mode=render_mode, **overrides)
+
+
 def draw_layout(layout: Layout, **kwargs):
     """Top-down uint8 RGB image of a layout (see :func:`clsafe.envs.render.draw_layout`)."""
     from .render import draw_layout as _draw
@@ -63,6 +73,10 @@ def __getattr__(name: str):
         from .point_goal import PointGoalEnv
 
         return PointGoalEnv
+    if name == "PointGoalVecEnv":  # lazy: imports mujoco and stable_baselines3
+        from .vec_env import PointGoalVecEnv
+
+        return PointGoalVecEnv
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
