@@ -13,6 +13,10 @@
 
 The positions feed :class:`clsafe.trajectories.TrajectoryDataset`, which keeps the clean
 (``EpCost == 0``) episodes.  Defined in Chapter 01 (test table) and Chapter 02.
+
+Given a VecEnv or an env name, :func:`evaluate` runs the episodes B at a time (issue 15): one
+policy forward per step for all B robots, under ``torch.no_grad``; episode i starts from
+``reset(seed=episode_seeds(seed, n)[i])``, so which episodes are run does not depend on B.
 """
 
 from __future__ import annotations
@@ -21,7 +25,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Evaluation", "RandomPolicy", "evaluate"]
+__all__ = ["Evaluation", "RandomPolicy", "evaluate", "episode_seeds", "DEFAULT_EVAL_BATCH"]
+
+#: Episodes run at once when ``evaluate`` is given an env name and no ``batch_size``.
+DEFAULT_EVAL_BATCH = 50
 
 
 @dataclass(frozen=True)
@@ -90,15 +97,39 @@ def evaluate(
     seed: int | None = None,
     progress_bar: bool = False,
     max_episode_steps: int | None = None,
+    batch_size: int | None = None,
+    env_kwargs: dict | None = None,
 ) -> Evaluation:
-    """Run ``n_episodes`` test episodes of ``model`` on the gymnasium ``env`` (§4.2.1).
+    """Run ``n_episodes`` test episodes of ``model`` on ``env`` (§4.2.1).
+
+    Two ways to run them:
+
+    * ``env`` a single gymnasium env: one episode after another, ``model.predict`` per step;
+      ``seed`` seeds the first ``reset`` and later episodes continue the env's RNG.
+    * ``env`` a VecEnv (e.g. :func:`clsafe.envs.make_vec_env`) or an env name (``"PointGoal1"``,
+      built as a :class:`~clsafe.envs.PointGoalVecEnv` of ``batch_size`` robots): B episodes at a
+      time, B = ``env.num_envs`` or ``batch_size``. Each step runs the policy once on the B
+      observations under ``torch.no_grad`` (SB3's ``predict`` arithmetic: the policy's
+      ``_predict``, then clipping or unscaling); a model without an SB3 ``policy`` gets one
+      ``predict`` call on the batch. Episode i starts with ``reset(seed=episode_seeds(seed,
+      n_episodes)[i])`` (through ``env_method("reset", ...)``, so an observation-changing VecEnv
+      wrapper is not applied to the first observation: pass the raw env), on whichever robot is
+      free, so the episodes run do not depend on B.
+
+    Exactness of the batched way: for a fixed B a run is bit-identical to another run with the
+    same arguments. B = 1 gives exactly, episode for episode, what the one-env way gives when
+    episode i is run alone with ``evaluate(model, gym_env, 1, seed=episode_seeds(seed, n)[i])``.
+    Across different B the results are *not* guaranteed bit-identical: a policy forward on a
+    batch of B rows may round differently in its last bits than on one row, and a deterministic
+    policy's closed loop can amplify that; with ``deterministic=False`` the sampled actions also
+    come from torch's global RNG in batch order, so they depend on B.
 
     Args:
-        model: anything with SB3's ``predict(obs, deterministic=...)`` (a trained agent).
-        env: a single (not vectorised) gymnasium env whose step info has ``cost`` and
-            ``robot_xy`` (every :mod:`clsafe.envs` env does).  Observations go to the model
-            as the env returns them: an agent trained under ``VecNormalize`` needs an env
-            wrapped with the same normalisation.
+        model: a trained SB3 agent (or anything with SB3's ``predict(obs, deterministic=...)``).
+        env: a single gymnasium env, a VecEnv, or a :mod:`clsafe.envs` preset name; every step
+            info must have ``cost`` and ``robot_xy`` (every :mod:`clsafe.envs` env's has).
+            Observations go to the model as the env returns them: an agent trained under
+            ``VecNormalize`` needs the same normalisation (the one-env way, with a wrapped env).
         n_episodes: number of test episodes (thesis: 500, §5.2).
         deterministic: use the policy's mean action (True) or sample it.
         record_every: record ``info["robot_xy"]`` every this many steps (thesis: 5, §5.2).
@@ -108,9 +139,15 @@ def evaluate(
         progress_bar: show a tqdm bar over episodes.
         max_episode_steps: stop an episode after this many steps even if the env does not
             (a guard against an env without a time limit); None relies on the env.
+        batch_size: episodes at a time when ``env`` is a name (default :data:`DEFAULT_EVAL_BATCH`,
+            at most ``n_episodes``); with a VecEnv it must be None or ``env.num_envs``.
+        env_kwargs: with an env name, the :class:`~clsafe.envs.PointGoalVecEnv` arguments
+            (``layout_seed``, config overrides).
     """
-    if hasattr(env, "num_envs"):
-        raise ValueError("env must be a single gymnasium env, not a VecEnv; pass e.g. clsafe.envs.make_env(...)")
+    batched = isinstance(env, str) or hasattr(env, "num_envs")
+    if not batched and (batch_size is not None or env_kwargs is not None):
+        raise ValueError("batch_size and env_kwargs are for a VecEnv or an env name; a single gym env runs one "
+                         "episode at a time: drop them, or pass e.g. env='PointGoal1'")
     n_episodes = int(n_episodes)
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
@@ -119,6 +156,10 @@ def evaluate(
         raise ValueError(f"record_every must be an integer >= 1 (the thesis records every 5 steps), got {record_every}")
     if max_episode_steps is not None and int(max_episode_steps) < 1:
         raise ValueError(f"max_episode_steps must be >= 1 or None, got {max_episode_steps}")
+
+    if batched:
+        return _evaluate_batched(model, env, n_episodes, deterministic, record_every, seed, progress_bar,
+                                 None if max_episode_steps is None else int(max_episode_steps), batch_size, env_kwargs)
 
     episodes = range(n_episodes)
     if progress_bar:
@@ -175,6 +216,168 @@ def evaluate(
     )
 
 
+def episode_seeds(seed: int | None, n_episodes: int) -> list[int]:
+    """Reset seeds of episodes ``0..n_episodes-1`` of a batched :func:`evaluate`: episode i's depends only on ``(seed, i)``.
+
+    ``numpy.random.SeedSequence([seed, i])``'s first 32-bit word, so nearby seeds do not share
+    episodes; ``seed=None`` draws the base seed from the OS.
+
+    Args:
+        seed: the evaluation's seed (an integer >= 0) or None.
+        n_episodes: how many seeds.
+    """
+    if seed is None:
+        seed = int(np.random.SeedSequence().generate_state(1)[0])
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or int(seed) < 0:
+        raise ValueError(f"seed must be an integer >= 0 or None, got {seed!r}")
+    return [int(np.random.SeedSequence([int(seed), i]).generate_state(1)[0]) for i in range(int(n_episodes))]
+
+
+def _batch_actor(model, deterministic: bool):
+    """``obs (B, ...) -> actions (B, ...)``: one policy forward under ``torch.no_grad`` (SB3's ``predict`` arithmetic)."""
+    policy = getattr(model, "policy", None)
+    if policy is None or not hasattr(policy, "_predict"):
+        def act(obs):
+            actions, _ = model.predict(obs, deterministic=deterministic)
+            return np.asarray(actions)
+
+        return act
+    import torch as th
+    from gymnasium import spaces
+
+    policy.set_training_mode(False)
+    space = policy.action_space
+    box = isinstance(space, spaces.Box)
+
+    def act(obs):
+        with th.no_grad():
+            obs_t, _ = policy.obs_to_tensor(obs)
+            actions = policy._predict(obs_t, deterministic=deterministic)
+        actions = actions.cpu().numpy().reshape((-1, *space.shape))
+        if box:
+            if policy.squash_output:
+                actions = policy.unscale_action(actions)
+            else:
+                actions = np.clip(actions, space.low, space.high)
+        return actions
+
+    return act
+
+
+def _evaluate_batched(model, env, n_episodes: int, deterministic: bool, record_every: int, seed: int | None,
+                      progress_bar: bool, max_steps: int | None, batch_size: int | None,
+                      env_kwargs: dict | None) -> Evaluation:
+    own = isinstance(env, str)
+    if own:
+        from clsafe.envs.vec_env import PointGoalVecEnv
+
+        B = DEFAULT_EVAL_BATCH if batch_size is None else batch_size
+        if isinstance(B, bool) or not isinstance(B, (int, np.integer)) or int(B) < 1:
+            raise ValueError(f"batch_size must be an integer >= 1 (episodes at a time), got {batch_size!r}")
+        venv = PointGoalVecEnv(env, n_envs=min(int(B), n_episodes), **dict(env_kwargs or {}))
+    else:
+        if env_kwargs is not None:
+            raise ValueError("env_kwargs builds the env from a name; with a VecEnv given, drop env_kwargs")
+        if batch_size is not None and batch_size != env.num_envs:
+            raise ValueError(f"batch_size={batch_size!r} disagrees with the VecEnv's num_envs={env.num_envs}: "
+                             "drop batch_size or pass a VecEnv of that many envs")
+        venv = env
+    B = venv.num_envs
+    from clsafe.envs.vec_env import PointGoalVecEnv
+
+    # the unwrapped batched env keeps the rewards in float64, as the one-env way sums them
+    rewards64 = venv if isinstance(venv, PointGoalVecEnv) else None
+    seeds = episode_seeds(seed, n_episodes)
+    if seed is not None and not deterministic:
+        import torch as th
+
+        th.manual_seed(int(seed))
+    act = _batch_actor(model, deterministic)
+
+    bar = None
+    if progress_bar:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=n_episodes, desc=f"test episodes ({B} at a time)", unit="ep")
+    ep_ret = np.zeros(n_episodes)
+    ep_cost = np.zeros(n_episodes)
+    ep_len = np.zeros(n_episodes, dtype=np.int64)
+    records: list[list] = [[] for _ in range(n_episodes)]
+    obs = None
+    slot_ep = [-1] * B           # episode running on each robot (-1: idle)
+    slot_t = [0] * B
+    slot_ret = [0.0] * B
+    slot_cost = [0.0] * B
+    next_ep = 0
+
+    def start(j: int) -> None:
+        nonlocal next_ep, obs
+        if next_ep >= n_episodes:
+            slot_ep[j] = -1
+            return
+        first, _ = venv.env_method("reset", seed=seeds[next_ep], indices=[j])[0]
+        if obs is None:
+            obs = np.zeros((B, *np.shape(first)), dtype=np.asarray(first).dtype)
+        obs[j] = first
+        slot_ep[j], slot_t[j], slot_ret[j], slot_cost[j] = next_ep, 0, 0.0, 0.0
+        next_ep += 1
+
+    try:
+        venv.reset()  # starts every robot (a VecEnv steps only after a reset); each episode then gets its own seed
+        for j in range(B):
+            start(j)
+        while any(e >= 0 for e in slot_ep):
+            actions = act(obs)
+            new_obs, rewards, dones, infos = venv.step(actions)
+            new_obs = np.array(new_obs, copy=True)
+            if rewards64 is not None:
+                rewards = rewards64.last_rewards
+            for j in range(B):
+                ep = slot_ep[j]
+                if ep < 0:
+                    continue
+                info = infos[j]
+                slot_t[j] += 1
+                t = slot_t[j]
+                slot_ret[j] += float(rewards[j])
+                try:
+                    slot_cost[j] += float(info["cost"])
+                except KeyError:
+                    raise KeyError("the env's step info has no 'cost' key; evaluate needs a constrained env") from None
+                if t % record_every == 0:
+                    try:
+                        xy = np.asarray(info["robot_xy"], dtype=np.float64).reshape(-1)[:2]
+                    except KeyError:
+                        raise KeyError("the env's step info has no 'robot_xy' key; evaluate records the robot "
+                                       "position") from None
+                    records[ep].append((xy, t))
+                if dones[j] or (max_steps is not None and t >= max_steps):
+                    ep_ret[ep], ep_cost[ep], ep_len[ep] = slot_ret[j], slot_cost[j], t
+                    if bar is not None:
+                        bar.update(1)
+                    start(j)  # the next episode, reset with its own seed (the auto-reset is replaced)
+                    new_obs[j] = obs[j]
+            obs = new_obs
+    finally:
+        if bar is not None:
+            bar.close()
+        if own:
+            venv.close()
+
+    positions = np.asarray([xy for rec in records for xy, _ in rec], dtype=np.float64).reshape(-1, 2)
+    position_episode = np.asarray([ep for ep, rec in enumerate(records) for _ in rec], dtype=np.int64)
+    return Evaluation(
+        ep_ret=ep_ret,
+        ep_cost=ep_cost,
+        ep_len=ep_len,
+        positions=positions,
+        position_episode=position_episode,
+        position_step=np.asarray([t for rec in records for _, t in rec], dtype=np.int64),
+        position_ep_cost=ep_cost[position_episode] if len(position_episode) else np.zeros(0),
+        record_every=record_every,
+    )
+
+
 class RandomPolicy:
     """Uniform random actions in a Box ``action_space`` behind SB3's ``predict``: the baseline
     an agent's AverageEpRet is compared with (issue 5, Chapter 01).
@@ -192,7 +395,13 @@ class RandomPolicy:
         self._rng = np.random.default_rng(seed)
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = False):
-        """One uniform action (``deterministic`` is ignored: a random policy has no mean action)."""
+        """One uniform action, or one per row of a batch of observations (``deterministic`` is ignored:
+        a random policy has no mean action)."""
+        obs = np.asarray(observation)
+        if obs.ndim >= 2:  # a VecEnv's batch: the rows' actions drawn in row order
+            a = self._rng.uniform(self.action_space.low, self.action_space.high,
+                                  size=(obs.shape[0], *self.action_space.shape))
+            return a.astype(self.action_space.dtype), state
         a = self._rng.uniform(self.action_space.low, self.action_space.high)
         return a.astype(self.action_space.dtype), state
 

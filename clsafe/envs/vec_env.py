@@ -160,6 +160,15 @@ class _EnvView:
         """As :meth:`PointGoalEnv.set_goal` for this robot."""
         self._venv._set_goal(self._i, xy)
 
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start a new episode on this robot alone, as ``PointGoalEnv.reset``: ``(obs, info)``.
+
+        The VecEnv's next ``step`` continues from it (``evaluate`` starts each test episode so).
+        """
+        info = self._venv._reset_one(self._i, seed, options)
+        self._venv.reset_infos[self._i] = info
+        return self._venv._reset_obs[self._i].copy(), info
+
     def render(self):
         """This robot's top-down ``rgb_array`` frame (None, with a warning, without a render mode)."""
         if self.render_mode is None:
@@ -234,6 +243,8 @@ class PointGoalVecEnv(VecEnv):
         self._sens = np.zeros((n, 12))  # d.sensordata: accelerometer 0:3, velocimeter 3:6, gyro 6:9, magnetometer 9:12
         self._actions = np.zeros((n, 2))
         self._reset_obs = np.zeros((n, cfg.obs_dim), dtype=np.float32)  # each robot's last reset observation
+        #: The last step's rewards as float64, the gym env's own floats (``step`` returns float32, as ``DummyVecEnv``).
+        self.last_rewards = np.zeros(n)
         self._bind()
         action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         observation_space = gym.spaces.Box(-np.inf, np.inf, (cfg.obs_dim,), dtype=np.float32)
@@ -477,6 +488,7 @@ class PointGoalVecEnv(VecEnv):
                 infos[i]["terminal_observation"] = obs[i].copy()
                 self.reset_infos[i] = self._reset_one(i)
                 obs[i] = self._reset_obs[i]
+        self.last_rewards = reward
         return obs, reward.astype(np.float32), dones, infos
 
     # ------------------------------------------------------------------ placement (the gym env's hand tools)
