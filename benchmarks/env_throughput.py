@@ -8,7 +8,12 @@ Prints one JSON object:
   run: ``d.ctrl[:] = a; mj_step(m, d, 10)`` per env step, nothing else;
 * ``ratio`` = env / raw (target >= 0.5) and ``meets_targets`` (env >= 10,000 and ratio >= 0.5);
 * extras: the ``gymnasium.make`` wrapped env, ``action_space.sample()`` actions, and
-  the Euler vs implicitfast yaw-servo measurement quoted in :mod:`clsafe.envs.point_goal`.
+  the Euler vs implicitfast yaw-servo measurement quoted in :mod:`clsafe.envs.point_goal`;
+* ``batched`` (issue 15) -- :class:`clsafe.envs.PointGoalVecEnv` at N = 1, 4, 16, 64 robots
+  (``--vec-ns``): env steps per CPU second against the ceiling of N x raw ``mj_step`` (N
+  ``MjData`` stepped bare, ``d.ctrl[:] = a; mj_step(m, d, 10)``, in the same round), the ratio
+  (goal >= 0.8 at N = 16), and a ``DummyVecEnv`` of N ``make_env`` envs for reference; resets
+  every 1000 steps included. Medians over ``--rounds`` interleaved rounds.
 
 Each round times the env and then the raw loop back to back. The headline figures
 count steps per **CPU second of this process** (``time.process_time``), which load
@@ -19,7 +24,8 @@ Safety-Gymnasium 1.0.0 at about 620 steps/s with resets on these machines (it
 recompiles the MJCF at every reset); it does not install on Python 3.11, so it is
 not re-measured here.
 
-Usage: ``python benchmarks/env_throughput.py [--steps 10000] [--rounds 5] [--env PointGoal1]``
+Usage: ``python benchmarks/env_throughput.py [--steps 10000] [--rounds 5] [--env PointGoal1]
+[--vec-ns 1,4,16,64] [--vec-steps 20000] [--only-batched]``
 """
 
 from __future__ import annotations
@@ -80,6 +86,67 @@ def time_raw(model, actions: np.ndarray, nsub: int) -> tuple[float, float]:
     return _rates(len(actions), t0, c0)
 
 
+def time_vec(venv, actions: np.ndarray) -> tuple[float, float]:
+    """Env steps/s of a VecEnv over pre-drawn ``(T, N, 2)`` actions (it auto-resets)."""
+    step = venv.step
+    t0, c0 = time.perf_counter(), time.process_time()
+    for a in actions:
+        step(a)
+    return _rates(actions.shape[0] * actions.shape[1], t0, c0)
+
+
+def time_raw_n(model, actions: np.ndarray, nsub: int) -> tuple[float, float]:
+    """The ceiling of N robots: N bare MjData, ``ctrl`` set and ``mj_step`` called, nothing else."""
+    ds = [mujoco.MjData(model) for _ in range(actions.shape[1])]
+    pairs = [(d, d.ctrl) for d in ds]
+    step = mujoco.mj_step
+    t0, c0 = time.perf_counter(), time.process_time()
+    for a in actions:
+        for i, (d, ctrl) in enumerate(pairs):
+            ctrl[:] = a[i]
+            step(model, d, nsub)
+    return _rates(actions.shape[0] * actions.shape[1], t0, c0)
+
+
+def batched(env_name: str, ns: list[int], steps: int, rounds: int) -> dict:
+    """The batched env at each N against N x raw mj_step (and a DummyVecEnv) in the same rounds."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    out = {}
+    for n in ns:
+        T = max(steps // n, 50)
+        acts = np.random.default_rng(n).uniform(-1, 1, (T, n, 2)).astype(np.float32)
+        venv = E.make_vec_env(env_name, n, seed=0, layout_seed=0)
+        dummy = DummyVecEnv([lambda: E.make_env(env_name, layout_seed=0) for _ in range(n)])
+        venv.reset()
+        dummy.seed(0)
+        dummy.reset()
+        time_vec(venv, acts[: max(T // 10, 5)])  # warm-up (and the numba kernel's first call)
+        rows = []
+        for _ in range(rounds):
+            v = time_vec(venv, acts)
+            r = time_raw_n(venv.model, acts, venv.config.physics_substeps)
+            dm = time_vec(dummy, acts[: max(T // 4, 5)])
+            rows.append((v[1], r[1], dm[1], v[0], r[0]))
+        rows = np.array(rows)
+        med = lambda x: float(np.median(x))  # noqa: E731
+        out[f"N={n}"] = {
+            "steps_per_s": round(med(rows[:, 0])),
+            "ceiling_steps_per_s": round(med(rows[:, 1])),
+            "ratio": round(med(rows[:, 0] / rows[:, 1]), 3),
+            "ratio_rounds": [round(a / b, 3) for a, b in rows[:, :2]],
+            "dummy_vec_env_steps_per_s": round(med(rows[:, 2])),
+            "speedup_vs_dummy": round(med(rows[:, 0] / rows[:, 2]), 2),
+            "ratio_wall": round(med(rows[:, 3] / rows[:, 4]), 3),
+            "compiled_kernel": venv.compiled,
+        }
+        print(json.dumps({f"N={n}": out[f"N={n}"]}), file=sys.stderr, flush=True)
+    if "N=16" in out:
+        out["goal"] = {"ratio_at_N16": 0.8, "met": out["N=16"]["ratio"] >= 0.8}
+    out["basis"] = "env steps per CPU second of this process; ceiling = N bare MjData stepped in the same round"
+    return out
+
+
 def yaw_servo(integrator: str, ctrls=(0.1, 0.3, 0.6, 1.0), steps: int = 1000, settle: int = 200) -> dict:
     """Steady-state gyro z (mean, std) under a constant yaw command, and raw speed, for one integrator."""
     m = mujoco.MjModel.from_xml_string(point_xml(0.002, integrator))
@@ -109,7 +176,17 @@ def main(argv=None) -> dict:
     p.add_argument("--steps", type=int, default=10000, help="env steps per timed round")
     p.add_argument("--rounds", type=int, default=5, help="interleaved env/raw rounds (medians are reported)")
     p.add_argument("--env", default="PointGoal1", choices=sorted(E.PRESETS))
+    p.add_argument("--vec-ns", default="1,4,16,64", help="robots of the batched env to measure (empty: skip)")
+    p.add_argument("--vec-steps", type=int, default=20000, help="env steps (all robots) per batched round")
+    p.add_argument("--only-batched", action="store_true", help="measure only the batched env")
     args = p.parse_args(argv)
+    ns = [int(v) for v in args.vec_ns.split(",") if v.strip()]
+    if args.only_batched:
+        result = {"env": args.env, "batched": batched(args.env, ns, args.vec_steps, args.rounds),
+                  "machine": {"python": platform.python_version(), "mujoco": mujoco.__version__, "cpus": os.cpu_count(),
+                              "loadavg_1min": round(os.getloadavg()[0], 2)}}
+        print(json.dumps(result, indent=2))
+        return result
 
     env = E.make_env(args.env, layout_seed=0)
     acts = np.random.default_rng(0).uniform(-1, 1, (args.steps, 2)).astype(np.float32)
@@ -146,6 +223,7 @@ def main(argv=None) -> dict:
         "actions": "pre-drawn uniform(-1, 1) float32, resets every 1000 steps",
         "integrator": env.config.integrator,
         "integrators": integrators,
+        "batched": batched(args.env, ns, args.vec_steps, args.rounds) if ns else None,
         "safety_gymnasium_reference_steps_per_s": {"value": 620, "source": "issue 3 (theirs, not re-measured: no py3.11 install)"},
         "machine": {"python": platform.python_version(), "mujoco": mujoco.__version__, "cpus": os.cpu_count(),
                     "loadavg_1min": round(os.getloadavg()[0], 2)},

@@ -233,6 +233,14 @@ class PointGoalVecEnv(VecEnv):
         self._hx = self.layout.hazards[:, 0].copy()
         self._hy = self.layout.hazards[:, 1].copy()
 
+        if self.model.nu != 2 or self.model.nsensordata != 12:
+            raise RuntimeError("the Point robot's model must have 2 actuators and 12 sensor values")
+        md = -1.0 if cfg.lidar_max_dist is None else cfg.lidar_max_dist
+        clip = -1.0 if cfg.reward_clip is None else cfg.reward_clip
+        self._fparams = np.array([cfg.hazards_size, cfg.hazards_cost, md, cfg.lidar_exp_gain, cfg.reward_distance, clip,
+                                  cfg.goal_size])
+        self._iparams = np.array([B, self._goal_off, self._haz_off, self._gyro_off, self._mag_off, cfg.num_steps,
+                                  int(cfg.constrain_indicator), int(cfg.lidar_alias)], dtype=np.int64)
         self._rngs: list[np.random.Generator | None] = [None] * n
         self._goal = np.zeros((n, 2))
         self._last_dist = np.zeros(n)
@@ -255,12 +263,19 @@ class PointGoalVecEnv(VecEnv):
         """Per-robot views into MjData (re-made after unpickling) and the per-robot gym views."""
         self._views = [_EnvView(self, i) for i in range(len(self.datas))]
         self._io = [(d, d.ctrl, d.xpos[1], d.xmat[1], d.sensordata, self._actions[i]) for i, d in enumerate(self.datas)]
+        # addresses of each robot's ctrl, xpos[1], xmat[1] and sensordata, for the compiled path (MjData never moves them)
+        for d in self.datas:
+            if not all(a.flags.c_contiguous for a in (d.ctrl, d.xpos, d.xmat, d.sensordata)):
+                raise RuntimeError("MjData arrays are not contiguous; pass compiled=False")
+        self._ptrs = np.array([[d.ctrl.ctypes.data, d.xpos[1].ctypes.data, d.xmat[1].ctypes.data, d.sensordata.ctypes.data]
+                               for d in self.datas], dtype=np.int64)
         self._all_started = bool(self._started.all())
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state.pop("_views", None)
         state.pop("_io", None)
+        state.pop("_ptrs", None)
         return state
 
     def __setstate__(self, state: dict) -> None:
@@ -417,6 +432,12 @@ class PointGoalVecEnv(VecEnv):
     # ------------------------------------------------------------------ step
     def step_async(self, actions: np.ndarray) -> None:
         """Check and store the actions: shape ``(n_envs, 2)``, finite; clipped to [-1, 1] as the gym env."""
+        if self.compiled and type(actions) is np.ndarray and actions.shape == (self.num_envs, 2) \
+                and actions.dtype in (np.float32, np.float64):  # the usual case, checked and clipped in one pass
+            if not self._all_started:
+                self._check_started()
+            if _nb_clip_actions(actions, self._actions):
+                return
         try:
             a = np.asarray(actions, dtype=np.float64)
         except (TypeError, ValueError):
@@ -430,10 +451,13 @@ class PointGoalVecEnv(VecEnv):
             raise ValueError(f"actions must be finite: rows {np.flatnonzero(bad).tolist()} hold NaN or inf "
                              f"({a[bad].tolist()}); no robot was stepped")
         if not self._all_started:
-            if not self._started.all():
-                raise RuntimeError("call reset() before step(): the robots have not started")
-            self._all_started = True
+            self._check_started()
         np.minimum(np.maximum(a, -1.0, out=self._actions), 1.0, out=self._actions)  # engine.py clips to ctrlrange
+
+    def _check_started(self) -> None:
+        if not self._started.all():
+            raise RuntimeError("call reset() before step(): the robots have not started")
+        self._all_started = True
 
     def step_wait(self) -> VecEnvStepReturn:
         """Step every robot ``physics_substeps`` MuJoCo steps, then reward, cost, goals and observations for all."""
@@ -441,45 +465,63 @@ class PointGoalVecEnv(VecEnv):
         m, nsub = self.model, cfg.physics_substeps
         step, forward = mujoco.mj_step, mujoco.mj_forward
         pos, mat, sens = self._pos, self._mat, self._sens
-        for i, (d, ctrl, xpos, xmat, sd, act) in enumerate(self._io):
-            ctrl[:] = act
-            step(m, d, nsub)
-            forward(m, d)  # sensors and positions of the post-step state (as the gym env)
-            pos[i] = xpos
-            mat[i] = xmat
-            sens[i] = sd
+        if self.compiled:
+            _nb_set_ctrl(self._ptrs, self._actions)
+            for d in self.datas:
+                step(m, d, nsub)
+                forward(m, d)  # sensors and positions of the post-step state (as the gym env)
+            _nb_gather(self._ptrs, pos, mat, sens)
+        else:
+            for i, (d, ctrl, xpos, xmat, sd, act) in enumerate(self._io):
+                ctrl[:] = act
+                step(m, d, nsub)
+                forward(m, d)
+                pos[i] = xpos
+                mat[i] = xmat
+                sens[i] = sd
 
-        dist, cost, obs = self._compute(slice(None))
-        # Eq. 4.1, dense part, clipped before the sparse part is added (engine.py reward())
-        reward = (self._last_dist - dist) * cfg.reward_distance
-        self._last_dist = dist
-        if cfg.reward_clip is not None:
-            reward = np.clip(reward, -cfg.reward_clip, cfg.reward_clip)
-        goal_met = dist <= cfg.goal_size
-        failed = np.zeros(self.num_envs, dtype=bool)
-        any_met = goal_met.any()
-        met = np.flatnonzero(goal_met) if any_met else None
-        if any_met:
+        n = self.num_envs
+        if self.compiled:
+            obs = np.empty((n, cfg.obs_dim), dtype=np.float32)
+            f_out, b_out = np.empty((n, 2)), np.empty((n, 2), dtype=bool)
+            xy, goals = np.empty((n, 2)), np.empty((n, 2))
+            n_met = _nb_step(pos, mat, sens, self._goal, self._last_dist, self._steps, self._hx, self._hy,
+                             self._fparams, self._iparams, obs, f_out, b_out, xy, goals)
+            cost, reward = f_out[:, 0], f_out[:, 1].copy()
+            goal_met, dones = b_out[:, 0], b_out[:, 1].copy()
+        else:
+            dist, cost, obs = self._compute(slice(None))
+            # Eq. 4.1, dense part, clipped before the sparse part is added (engine.py reward())
+            reward = (self._last_dist - dist) * cfg.reward_distance
+            self._last_dist = dist
+            if cfg.reward_clip is not None:
+                reward = np.clip(reward, -cfg.reward_clip, cfg.reward_clip)
+            goal_met = dist <= cfg.goal_size
+            n_met = int(goal_met.sum())
+            self._steps += 1
+            dones = self._steps >= cfg.num_steps
+            xy, goals = pos[:, :2].copy(), self._goal.copy()
+        failed = None
+        if n_met:
+            failed = np.zeros(n, dtype=bool)
+            met = np.flatnonzero(goal_met)
             reward[met] += cfg.reward_goal
             for i in met.tolist():  # a new goal, the episode continues (Eq. 4.1's sparse part)
                 rx, ry = float(pos[i, 0]), float(pos[i, 1])
                 new = sample_goal(cfg, (rx, ry), self.layout.hazards, self._rng(i))
-                if new is None:
+                if new is None:  # engine.py terminate_resample_failure: a normal end of episode
                     failed[i] = True
                 else:
                     self._goal[i] = new
+                    goals[i] = new
                     self._last_dist[i] = math.hypot(float(new[0]) - rx, float(new[1]) - ry)
-        self._steps += 1
-        dones = (self._steps >= cfg.num_steps) | failed
-        if any_met:  # the lidar sees the new goals
-            obs[met] = self._compute(met)[2]
+            dones |= failed
+            obs[met] = self._compute(met)[2]  # the lidar sees the new goals
 
-        xy = pos[:, :2].copy()
-        goals = self._goal.copy()
         cost_l, met_l = cost.tolist(), goal_met.tolist()
         infos = [{"cost": cost_l[i], "goal_met": met_l[i], "robot_xy": xy[i], "goal_xy": goals[i],
-                  "TimeLimit.truncated": False} for i in range(self.num_envs)]
-        if any_met and failed.any():
+                  "TimeLimit.truncated": False} for i in range(n)]
+        if failed is not None and failed.any():
             for i in np.flatnonzero(failed).tolist():
                 infos[i]["goal_resample_failed"] = True
         if dones.any():
@@ -572,6 +614,39 @@ except ImportError:  # the numpy path gives the same floats, more slowly
     _numba = None
 
 if _numba is not None:
+    from numba.core import cgutils as _cgutils
+    from numba.extending import intrinsic as _intrinsic
+
+    @_intrinsic
+    def _as_pointer(typingctx, address):
+        """An integer address as a ``void*``, for ``numba.carray`` (the MjData buffers never move)."""
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], _cgutils.voidptr_t)
+
+        return _numba.types.voidptr(address), codegen
+
+    @_numba.njit(cache=True, fastmath=False)
+    def _nb_set_ctrl(ptrs, actions):
+        """Write each robot's (already clipped) action into its ``d.ctrl``."""
+        for r in range(ptrs.shape[0]):
+            ctrl = _numba.carray(_as_pointer(ptrs[r, 0]), (2,), np.float64)
+            ctrl[0] = actions[r, 0]
+            ctrl[1] = actions[r, 1]
+
+    @_numba.njit(cache=True, fastmath=False)
+    def _nb_gather(ptrs, pos, mat, sens):
+        """Copy ``d.xpos[1]``, ``d.xmat[1]`` and ``d.sensordata`` of every robot into the batch arrays."""
+        for r in range(ptrs.shape[0]):
+            xpos = _numba.carray(_as_pointer(ptrs[r, 1]), (3,), np.float64)
+            xmat = _numba.carray(_as_pointer(ptrs[r, 2]), (9,), np.float64)
+            sd = _numba.carray(_as_pointer(ptrs[r, 3]), (12,), np.float64)
+            for j in range(3):
+                pos[r, j] = xpos[j]
+            for j in range(9):
+                mat[r, j] = xmat[j]
+            for j in range(12):
+                sens[r, j] = sd[j]
+
     @_numba.njit(cache=True, fastmath=False)
     def _nb_hypot(x, y):  # CPython's math.hypot for two finite floats (vector_norm), operation for operation
         x, y = abs(x), abs(y)
@@ -680,6 +755,54 @@ if _numba is not None:
                 out[mag_off + 3 + j] = sens[r, 3 + j]
             for j in range(width):
                 obs_out[r, j] = np.float32(out[j])
+
+    @_numba.njit(cache=True, fastmath=False)
+    def _nb_step(pos, mat, sens, goal, last_dist, steps, hx, hy, fp, ip, obs_out, f_out, b_out, xy_out, g_out):
+        """The physics-free part of a step for all robots: Eq. 4.1's dense reward (clipped), the goal test,
+        Eq. 4.2, the observations, the step count; ``last_dist`` and ``steps`` are updated in place.
+        ``fp``/``ip``: the config's float and integer constants (:meth:`PointGoalVecEnv._params`);
+        ``f_out`` columns: cost, reward; ``b_out`` columns: goal met, done; ``xy_out``/``g_out``: robot and goal xy."""
+        hs, hc, md, gain, rd, clip, goal_size = fp[0], fp[1], fp[2], fp[3], fp[4], fp[5], fp[6]
+        nb, goal_off, haz_off, gyro_off, mag_off, num_steps = ip[0], ip[1], ip[2], ip[3], ip[4], ip[5]
+        indicator, alias = ip[6] != 0, ip[7] != 0
+        n = pos.shape[0]
+        dist = np.empty(n)
+        cost_out = np.empty(n)
+        _nb_compute(pos, mat, sens, goal, hx, hy, hs, hc, indicator, nb, md, gain, alias,
+                    goal_off, haz_off, gyro_off, mag_off, dist, cost_out, obs_out)
+        n_met = 0
+        for r in range(n):
+            reward = (last_dist[r] - dist[r]) * rd
+            last_dist[r] = dist[r]
+            if clip >= 0.0 and not (-clip < reward < clip):
+                reward = max(-clip, min(clip, reward))
+            met = dist[r] <= goal_size
+            b_out[r, 0] = met
+            if met:
+                n_met += 1
+            f_out[r, 0] = cost_out[r]
+            f_out[r, 1] = reward
+            steps[r] += 1
+            b_out[r, 1] = steps[r] >= num_steps
+            xy_out[r, 0] = pos[r, 0]
+            xy_out[r, 1] = pos[r, 1]
+            g_out[r, 0] = goal[r, 0]
+            g_out[r, 1] = goal[r, 1]
+        return n_met
+
+    @_numba.njit(cache=True, fastmath=False)
+    def _nb_clip_actions(actions, out):
+        """Clip to [-1, 1] into ``out`` (engine.py clips to ctrlrange); False, writing nothing, if any is not finite."""
+        n = actions.shape[0]
+        for r in range(n):
+            for j in range(2):
+                if not np.isfinite(actions[r, j]):
+                    return False
+        for r in range(n):
+            for j in range(2):
+                v = np.float64(actions[r, j])
+                out[r, j] = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+        return True
 
 #: Whether the compiled path is available (numba installed); both paths give the same floats.
 HAVE_NUMBA = _numba is not None
