@@ -245,14 +245,25 @@ def _batch_actor(model, deterministic: bool):
     import torch as th
     from gymnasium import spaces
 
+    from stable_baselines3.common.distributions import DiagGaussianDistribution
+    from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
+
     policy.set_training_mode(False)
     space = policy.action_space
     box = isinstance(space, spaces.Box)
+    # the mode of SB3's diagonal Gaussian is its mean, action_net(latent): computed without building the
+    # torch Normal that _predict builds and discards (the same tensor operations, so the same floats)
+    mean_only = (deterministic and isinstance(policy, ActorCriticPolicy)
+                 and type(policy.action_dist) is DiagGaussianDistribution and not policy.squash_output)
 
     def act(obs):
         with th.no_grad():
             obs_t, _ = policy.obs_to_tensor(obs)
-            actions = policy._predict(obs_t, deterministic=deterministic)
+            if mean_only:
+                features = BasePolicy.extract_features(policy, obs_t, policy.pi_features_extractor)
+                actions = policy.action_net(policy.mlp_extractor.forward_actor(features))
+            else:
+                actions = policy._predict(obs_t, deterministic=deterministic)
         actions = actions.cpu().numpy().reshape((-1, *space.shape))
         if box:
             if policy.squash_output:
