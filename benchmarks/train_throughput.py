@@ -11,8 +11,16 @@ load from other processes hurts both alike.
 * ``fastest`` -- the configuration with the highest PPOLagrangian steps/s;
 * ``targets`` -- ratio >= 0.85 and >= 2500 steps/s, and whether the fastest meets them.
 
+``--compare envs`` (issue 15) instead trains PPO-Lagrangian on the batched
+:class:`clsafe.envs.PointGoalVecEnv` (``native``) against the book's DummyVecEnv of ``make_env`` envs
+(``dummy``) at the same ``n_envs``, both with the book's settings by default (10k-step epochs,
+batch 1000, target_kl 0.02): ``native_steps_per_s``, ``dummy_steps_per_s`` and their ratio
+(goal >= 2, and >= 8000 steps/s on one core). ``--target-kl none`` switches the KL early stop off
+(every update runs all ``n_epochs``), the setting of issue 15's cost-critic goal
+(``--compare algos --batch-size 256 --target-kl none``: PPO-Lagrangian >= 0.9 of PPO).
+
 Usage: ``python benchmarks/train_throughput.py [--total 20000] [--epoch 10000] [--rounds 2]
-[--envs 1,4,8] [--vec dummy,subproc] [--threads 1]``
+[--envs 1,4,8] [--vec dummy,subproc] [--threads 1] [--compare algos|envs] [--target-kl 0.01|none]``
 
 Measured under contention (2 cores shared, load average 4-6): DummyVecEnv with 4 envs and
 one torch thread was fastest (about 5 500 steps/s, ratio 0.97); SubprocVecEnv lost to
@@ -42,12 +50,27 @@ from clsafe.agents import PPOLagrangian  # noqa: E402
 ENV_ID = "clsafe/PointGoal1-v0"
 
 
-def _run(algo: str, n_envs: int, vec: str, total: int, epoch: int, batch_size: int, n_epochs: int) -> float:
+def _env(n_envs: int, vec: str):
+    if vec == "native":  # the batched env (issue 15)
+        from clsafe.envs import make_vec_env as clsafe_vec_env
+
+        return clsafe_vec_env("PointGoal1", n_envs, seed=0, layout_seed=0)
+    if vec == "book":  # the pipeline's path before issue 15: a DummyVecEnv of bare make_env envs
+        from clsafe.envs import make_env
+
+        venv = DummyVecEnv([lambda: make_env("PointGoal1", layout_seed=0) for _ in range(n_envs)])
+        venv.seed(0)
+        return venv
     vec_cls = SubprocVecEnv if vec == "subproc" else DummyVecEnv
     kwargs = {"start_method": "fork"} if vec == "subproc" else None
-    env = make_vec_env(ENV_ID, n_envs=n_envs, seed=0, vec_env_cls=vec_cls, vec_env_kwargs=kwargs)
+    return make_vec_env(ENV_ID, n_envs=n_envs, seed=0, vec_env_cls=vec_cls, vec_env_kwargs=kwargs)
+
+
+def _run(algo: str, n_envs: int, vec: str, total: int, epoch: int, batch_size: int, n_epochs: int,
+         target_kl: float | None = 0.01) -> float:
+    env = _env(n_envs, vec)
     common = dict(n_steps=max(epoch // n_envs, 2), batch_size=batch_size, n_epochs=n_epochs, gamma=0.99,
-                  gae_lambda=0.97, target_kl=0.01, seed=0, device="cpu", verbose=0)
+                  gae_lambda=0.97, target_kl=target_kl, seed=0, device="cpu", verbose=0)
     model = PPOLagrangian("MlpPolicy", env, **common) if algo == "ppo_lag" else PPO("MlpPolicy", env, **common)
     t0 = time.perf_counter()
     model.learn(total)
@@ -67,7 +90,13 @@ def main() -> None:
     ap.add_argument("--envs", default="1,4,8")
     ap.add_argument("--vec", default="dummy,subproc")
     ap.add_argument("--threads", default="1", help="torch threads to try, e.g. 1,2 (1 is fastest for these MLPs)")
+    ap.add_argument("--compare", default="algos", choices=("algos", "envs"),
+                    help="algos: PPO-Lagrangian vs PPO; envs: PPO-Lagrangian on the batched env vs the book's DummyVecEnv")
+    ap.add_argument("--target-kl", default="0.01", help="PPO's target_kl, or 'none' (every update runs all epochs)")
     args = ap.parse_args()
+    target_kl = None if args.target_kl.lower() == "none" else float(args.target_kl)
+    if args.compare == "envs":
+        return _compare_envs(args, target_kl)
 
     configs = []
     for threads in [int(v) for v in args.threads.split(",")]:
@@ -83,7 +112,8 @@ def main() -> None:
         best = {"ppo_lag": 0.0, "ppo": 0.0}
         for _ in range(args.rounds):
             for algo in ("ppo", "ppo_lag"):
-                best[algo] = max(best[algo], _run(algo, n_envs, vec, args.total, args.epoch, args.batch_size, args.n_epochs))
+                best[algo] = max(best[algo], _run(algo, n_envs, vec, args.total, args.epoch, args.batch_size, args.n_epochs,
+                                                  target_kl))
         results.append({
             "torch_threads": threads, "vec_env": vec, "n_envs": n_envs,
             "ppo_lag_steps_per_s": round(best["ppo_lag"], 1), "ppo_steps_per_s": round(best["ppo"], 1),
@@ -96,11 +126,44 @@ def main() -> None:
         "benchmark": "train_throughput",
         "env": ENV_ID,
         "settings": {"total_steps": args.total, "steps_per_epoch": args.epoch, "batch_size": args.batch_size,
-                     "n_epochs": args.n_epochs, "net_arch": "SB3 default [64, 64]", "rounds": args.rounds},
+                     "n_epochs": args.n_epochs, "target_kl": target_kl, "net_arch": "SB3 default [64, 64]",
+                     "rounds": args.rounds},
         "configs": results,
         "fastest": fastest,
         "targets": {"ratio": 0.85, "steps_per_s": 2500,
                     "met": fastest["ratio"] >= 0.85 and fastest["ppo_lag_steps_per_s"] >= 2500},
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "torch": th.__version__,
+                    "load_avg_1m": os.getloadavg()[0]},
+    }
+    print(json.dumps(out, indent=1))
+
+
+def _compare_envs(args, target_kl) -> None:
+    """PPO-Lagrangian on the batched env against the book's DummyVecEnv path, at each n_envs, interleaved rounds."""
+    th.set_num_threads(int(args.threads.split(",")[0]))
+    results = []
+    for n_envs in [int(v) for v in args.envs.split(",")]:
+        best = {"native": 0.0, "book": 0.0}
+        for _ in range(args.rounds):
+            for vec in ("book", "native"):
+                best[vec] = max(best[vec], _run("ppo_lag", n_envs, vec, args.total, args.epoch, args.batch_size,
+                                                args.n_epochs, target_kl))
+        results.append({"n_envs": n_envs, "native_steps_per_s": round(best["native"], 1),
+                        "dummy_steps_per_s": round(best["book"], 1), "ratio": round(best["native"] / best["book"], 3)})
+        print(json.dumps(results[-1]), file=sys.stderr, flush=True)
+    fastest = max(results, key=lambda r: r["native_steps_per_s"])
+    out = {
+        "benchmark": "train_throughput --compare envs",
+        "env": "PointGoal1",
+        "settings": {"total_steps": args.total, "steps_per_epoch": args.epoch, "batch_size": args.batch_size,
+                     "n_epochs": args.n_epochs, "target_kl": target_kl, "torch_threads": th.get_num_threads(),
+                     "rounds": args.rounds, "dummy": "DummyVecEnv of clsafe.envs.make_env (the pipeline's path before)",
+                     "native": "clsafe.envs.make_vec_env (PointGoalVecEnv)"},
+        "configs": results,
+        "fastest": fastest,
+        "targets": {"ratio": 2.0, "steps_per_s": 8000,
+                    "met": fastest["ratio"] >= 2.0 and fastest["native_steps_per_s"] >= 8000},
+        "basis": "env steps per wall second of learn() (rollouts and updates), best of the rounds",
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "torch": th.__version__,
                     "load_avg_1m": os.getloadavg()[0]},
     }

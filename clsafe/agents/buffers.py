@@ -240,13 +240,26 @@ class CostRolloutBuffer(RolloutBuffer):
 
     def penalty_batches(self, batch_size: int) -> Generator[tuple[th.Tensor, th.Tensor], None, None]:
         """Shuffled ``(observations, penalty_returns)`` minibatches for the penalty critic (after :meth:`get`)."""
+        return self.critic_batches(batch_size, "penalty_returns")
+
+    def critic_batches(self, batch_size: int, target: str = "cost_returns") -> Generator[tuple[th.Tensor, th.Tensor], None, None]:
+        """Shuffled ``(observations, target)`` minibatches for a critic's regression (after :meth:`get`).
+
+        The same minibatches as one pass of :meth:`get` (one ``np.random.permutation`` of the buffer,
+        the same slices), converting only the two arrays a critic needs.
+
+        Args:
+            batch_size: minibatch size.
+            target: the flattened buffer array to regress on (``cost_returns``, ``penalty_returns``).
+        """
         if not self.generator_ready:
-            raise RuntimeError("penalty_batches needs the flattened buffer: iterate get() first")
+            raise RuntimeError("critic_batches needs the flattened buffer: iterate get() first")
         n = self.buffer_size * self.n_envs
         indices = np.random.permutation(n)
+        values = self.__dict__[target]
         for start in range(0, n, batch_size):
             idx = indices[start : start + batch_size]
-            yield self.to_torch(self.observations[idx]), self.to_torch(self.penalty_returns[idx].flatten())
+            yield self.to_torch(self.observations[idx]), self.to_torch(values[idx].flatten())
 
     def _get_samples(self, batch_inds: np.ndarray, env=None) -> CostRolloutBufferSamples:  # type: ignore[override]
         data = (

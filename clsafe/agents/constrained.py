@@ -362,7 +362,7 @@ class ConstrainedOnPolicyMixin:
         buffer = self.rollout_buffer
         losses = self._regress_critic(
             self.policy.cost_value_net, self.policy.predict_cost_values,
-            lambda: ((data.observations, data.cost_returns) for data in buffer.get(self.batch_size)), passes, max_norm)
+            lambda: buffer.critic_batches(self.batch_size, "cost_returns"), passes, max_norm)
         self.logger.record("train/cost_value_loss", float(np.mean(losses)) if losses else float("nan"))
         if self._has_penalty_critic():
             # V_P as the cost critic: same passes, minibatch size and clipping, on the penalty returns
@@ -381,13 +381,17 @@ class ConstrainedOnPolicyMixin:
         """``passes`` of MSE regression of ``predict`` (the critic ``net``) on ``batches()``'s ``(obs, target)``
         minibatches with the policy's optimizer, ``net``'s gradient clipped to ``max_norm`` (0: no clipping)."""
         losses = []
+        optimizer = self.policy.optimizer
+        params = list(net.parameters())
+        optimizer.zero_grad()  # every other parameter's gradient goes (to None): the optimizer steps only ``net``
         for _ in range(passes):
             for obs, target in batches():
                 loss = F.mse_loss(target, predict(obs).flatten())
-                self.policy.optimizer.zero_grad()
+                for p in params:  # == optimizer.zero_grad() here: only net's parameters hold gradients
+                    p.grad = None
                 loss.backward()
                 if max_norm > 0:
-                    th.nn.utils.clip_grad_norm_(net.parameters(), max_norm)
-                self.policy.optimizer.step()
+                    th.nn.utils.clip_grad_norm_(params, max_norm)
+                optimizer.step()
                 losses.append(loss.item())
         return losses
