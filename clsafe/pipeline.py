@@ -210,6 +210,12 @@ class AgentRun:
 
         return make_env(self.config["env"], layout_seed=self.config["layout_seed"], **kwargs)
 
+    def make_vec_env(self, n_envs: int, **kwargs):
+        """``n_envs`` robots of this agent's env and layout in one batched VecEnv (:func:`clsafe.envs.make_vec_env`)."""
+        from clsafe.envs import make_vec_env
+
+        return make_vec_env(self.config["env"], n_envs, seed=None, layout_seed=self.config["layout_seed"], **kwargs)
+
 
 def _load_run(path: Path, config: dict) -> AgentRun:
     return AgentRun(path, config, json.loads((path / "metrics.json").read_text()))
@@ -217,10 +223,9 @@ def _load_run(path: Path, config: dict) -> AgentRun:
 
 def _train(config: dict, out: Path, *, formula=None, d_s: float | None = None, progress: bool = True) -> None:
     import torch
-    from stable_baselines3.common.vec_env import DummyVecEnv
 
     from clsafe.agents import PPOLagrangian, TRPOLagrangian
-    from clsafe.envs import make_env
+    from clsafe.envs import make_vec_env
 
     from clsafe.checkpoint import resume_or_start
 
@@ -229,8 +234,9 @@ def _train(config: dict, out: Path, *, formula=None, d_s: float | None = None, p
     def build():
         seed_everything(config["seed"])
         n_envs = config["n_envs"]
-        venv = DummyVecEnv([lambda: make_env(config["env"], layout_seed=config["layout_seed"]) for _ in range(n_envs)])
-        venv.seed(config["seed"])
+        # the batched env (issue 15) steps bit for bit as the DummyVecEnv of make_env envs it replaced
+        # (tests/test_vec_env.py), so the agents' keys need no entry for it
+        venv = make_vec_env(config["env"], n_envs, seed=config["seed"], layout_seed=config["layout_seed"])
         if pen:
             from clsafe.penalty.vec_wrapper import from_config
 
@@ -337,7 +343,10 @@ def test_agent(prof: Mapping[str, Any], run: AgentRun, n_episodes: int | None = 
     n = int(n_episodes if n_episodes is not None else prof["test_episodes"])
     config = {"stage": "test", "agent": run.hash, "n_episodes": n, "record_every": int(prof["record_every"]),
               "deterministic": bool(deterministic), "seed": TEST_SEED_OFFSET + int(run.config["seed"])}
-
+    batch = min(int(prof.get("test_batch", 1)), n)
+    if batch > 1:  # batched episodes, each reset from its own seed (clsafe.agents.evaluate): other episodes, another key
+        config["batch"] = batch
+        return _tested(prof, config, lambda: (run.model, run.make_vec_env(batch)), progress)
     return _tested(prof, config, lambda: (run.model, run.make_env()), progress)
 
 
