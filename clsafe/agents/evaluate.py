@@ -28,7 +28,7 @@ import numpy as np
 __all__ = ["Evaluation", "RandomPolicy", "evaluate", "episode_seeds", "DEFAULT_EVAL_BATCH"]
 
 #: Episodes run at once when ``evaluate`` is given an env name and no ``batch_size``.
-DEFAULT_EVAL_BATCH = 50
+DEFAULT_EVAL_BATCH = 100
 
 
 @dataclass(frozen=True)
