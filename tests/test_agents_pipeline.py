@@ -49,7 +49,9 @@ def test_the_standard_first_agents_key_is_pinned():
     """The key of the artifact every standard chapter builds on (a changed key retrains everything)."""
     from clsafe.artifacts import config_hash
 
-    assert config_hash(pipeline.agent_config(book.profile("standard"), "PointGoal1", 0)) == "97b4396153de5d26"
+    # issue 15 changed the standard profile's n_envs from 4 to 16 (the batched env): a new agent, so a new key
+    # (it was 97b4396153de5d26); the batched env itself trains bit-identically and is not in the key
+    assert config_hash(pipeline.agent_config(book.profile("standard"), "PointGoal1", 0)) == "428b39dcbd98f328"
 
 
 def test_second_agent_refuses_bad_options_before_training(monkeypatch):
