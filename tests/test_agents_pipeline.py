@@ -54,6 +54,7 @@ def test_the_standard_first_agents_key_is_pinned():
     """The key of the artifact every standard chapter builds on (a changed key retrains everything)."""
     from clsafe.artifacts import config_hash
 
+    # the batched env trains bit-identically to the DummyVecEnv it replaced, so it is not in the key
     assert config_hash(pipeline.agent_config(book.profile("standard"), "PointGoal1", 0)) == "97b4396153de5d26"
 
 
