@@ -1,7 +1,8 @@
 """``python -m clsafe.book doctor``: what decides reproducibility here, and the golden digests.
 
-:func:`golden_digests` runs each stage small -- a short PPO-Lagrangian training run (thesis
-§4.1.3), its deterministic test episodes (§4.2.1), the trajectory dataset they record (§5.2) and a
+:func:`golden_digests` runs each stage small, on the code paths the pipeline uses -- a short
+PPO-Lagrangian training run on the batched env (thesis §4.1.3), its deterministic test episodes
+run as one batch (§4.2.1), the trajectory dataset they record (§5.2) and a
 learned support formula (Algorithm 2) -- and hashes what each produced. :data:`GOLDEN` holds the
 digests of the pinned numerics (:mod:`clsafe.numerics`); a machine whose kernels give other
 numbers gives other digests, and ``tests/test_golden.py`` fails there.
@@ -30,8 +31,8 @@ __all__ = ["GOLDEN", "golden_digests", "report", "main"]
 #: requirements.txt. Changing them needs a reason in the commit message.
 GOLDEN = {
     "agent_weights": "676c5848fd32f55c",
-    "test_episodes": "6a8a10930415f557",
-    "trajectories": "49ba71a65df2cc2a",
+    "test_episodes": "1db3b87021a8c7a1",
+    "trajectories": "ca746a3cc835dda2",
     "formula": "52fbb5fe82b398c6",
 }
 
@@ -66,10 +67,9 @@ def golden_digests(run: dict | None = None) -> dict[str, str]:
         run: overrides of :data:`GOLDEN_RUN` (the defaults are what :data:`GOLDEN` pins).
     """
     import torch
-    from stable_baselines3.common.vec_env import DummyVecEnv
 
     from clsafe.agents import PPOLagrangian, evaluate
-    from clsafe.envs import make_env, make_layout
+    from clsafe.envs import make_layout, make_vec_env
     from clsafe.pipeline import seed_everything
     from clsafe.support import learn_support
     from clsafe.support.smtlib import formula_to_smtlib
@@ -79,17 +79,16 @@ def golden_digests(run: dict | None = None) -> dict[str, str]:
     cfg = {**GOLDEN_RUN, **(run or {})}
     torch.set_num_threads(1)
     seed_everything(cfg["seed"])
-    venv = DummyVecEnv([lambda: make_env(cfg["env"], layout_seed=cfg["layout_seed"]) for _ in range(cfg["n_envs"])])
-    venv.seed(cfg["seed"])
+    venv = make_vec_env(cfg["env"], cfg["n_envs"], seed=cfg["seed"], layout_seed=cfg["layout_seed"])
     model = PPOLagrangian("MlpPolicy", venv, n_steps=cfg["n_steps"], batch_size=cfg["batch_size"], target_kl=0.02,
                           cost_limit=5.0, seed=cfg["seed"])
     model.learn(cfg["total_timesteps"])
     state = model.policy.state_dict()
     weights = _sha(*(name.encode() + state[name].detach().cpu().numpy().tobytes() for name in sorted(state)))
 
-    env = make_env(cfg["env"], layout_seed=cfg["layout_seed"])
-    ev = evaluate(model, env, cfg["test_episodes"], deterministic=True, record_every=cfg["record_every"],
-                  seed=cfg["test_seed"], progress_bar=False)
+    ev = evaluate(model, cfg["env"], cfg["test_episodes"], deterministic=True, record_every=cfg["record_every"],
+                  seed=cfg["test_seed"], progress_bar=False, batch_size=cfg["test_episodes"],
+                  env_kwargs={"layout_seed": cfg["layout_seed"]})
     episodes = _sha(ev.ep_ret.astype(np.float64).tobytes(), ev.ep_cost.astype(np.float64).tobytes(),
                     ev.ep_len.astype(np.int64).tobytes())
     # every recorded position: the dataset before the clean-episode filter, so a short run's costs

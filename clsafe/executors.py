@@ -39,7 +39,7 @@ EXECUTORS = ("local", "ray")
 #: Environment variables a driver forwards to Ray workers (the checkout on the path, the grid's fault hook,
 #: the numerics mode and the variables that pin the kernels, :mod:`clsafe.numerics`).
 FORWARDED_ENV = ("PYTHONPATH", "CLSAFE_GRID_FAULT", "CLSAFE_NUMERICS", "MKL_CBWR", "ATEN_CPU_CAPABILITY",
-                 "NPY_DISABLE_CPU_FEATURES")
+                 "NPY_DISABLE_CPU_FEATURES", "NUMBA_DISABLE_INTEL_SVML")
 
 
 def _task_setup(seed: int | None = None, threads: int = 1) -> dict:

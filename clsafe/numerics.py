@@ -14,6 +14,8 @@ What is pinned (chosen by measurement; the numbers are in ``experiments/README.m
 * ``ATEN_CPU_CAPABILITY=default`` -- torch's own CPU kernels without AVX2/AVX-512 dispatch.
 * ``NPY_DISABLE_CPU_FEATURES`` -- numpy's AVX-512 dispatch targets (x86-64 only), so that an
   AVX-512 machine runs the same numpy kernels as an AVX2 one.
+* ``NUMBA_DISABLE_INTEL_SVML=1`` -- the batched env's numba kernel (``fastmath=False``) calls libm as
+  the gym env does, never Intel's SVML, whether or not ``icc_rt`` is installed.
 
 What is not pinned, and why: OpenBLAS (numpy's BLAS) is left as the machine sets it, since no
 stage's result goes through it; glibc's libm picks FMA variants by CPU feature, which changes
@@ -64,7 +66,7 @@ def pinned_environment(machine: str | None = None) -> dict[str, str]:
             only named on x86-64.
     """
     machine = platform.machine() if machine is None else machine
-    env = {"MKL_CBWR": "COMPATIBLE", "ATEN_CPU_CAPABILITY": "default"}
+    env = {"MKL_CBWR": "COMPATIBLE", "ATEN_CPU_CAPABILITY": "default", "NUMBA_DISABLE_INTEL_SVML": "1"}
     if machine.lower() in ("x86_64", "amd64"):
         env["NPY_DISABLE_CPU_FEATURES"] = _NUMPY_ABOVE_AVX2
     return env
@@ -143,7 +145,7 @@ def facts() -> dict:
     the mode, whether the pinning is in force, the pinned variables' values, the CPU and the
     features that pick glibc's libm variants, glibc's version and OpenBLAS's core type.
     """
-    keys = ("MKL_CBWR", "ATEN_CPU_CAPABILITY", "NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE")
+    keys = ("MKL_CBWR", "ATEN_CPU_CAPABILITY", "NPY_DISABLE_CPU_FEATURES", "NUMBA_DISABLE_INTEL_SVML", "OPENBLAS_CORETYPE")
     out = {
         "mode": mode(),
         "pinned": is_pinned(),

@@ -36,7 +36,7 @@ def test_pin_sets_every_variable_and_reports_them():
 def test_numpy_targets_are_only_named_on_x86():
     assert "NPY_DISABLE_CPU_FEATURES" in numerics.pinned_environment("x86_64")
     assert "NPY_DISABLE_CPU_FEATURES" not in numerics.pinned_environment("aarch64")
-    assert set(numerics.pinned_environment("aarch64")) == {"MKL_CBWR", "ATEN_CPU_CAPABILITY"}
+    assert set(numerics.pinned_environment("aarch64")) == {"MKL_CBWR", "ATEN_CPU_CAPABILITY", "NUMBA_DISABLE_INTEL_SVML"}
 
 
 def test_native_mode_sets_nothing_and_warns(monkeypatch):
