@@ -10,9 +10,7 @@ from clsafe import book
 TINY = {"envs": ["PointGoal1", "PointGoal2"], "seeds": [0, 1], "total_timesteps": 1000, "steps_per_epoch": 500,
         "n_envs": 1, "z_sweep": [5.0], "trpo_timesteps": 500, "test_episodes": 3, "sample_sizes": [40],
         "support_hops": 1, "support_timeout": 30.0, "samples_per_area": 20, "score_n": 500,
-        "penalty_sweep": [0.1], "adaptive_penalty": False, "penalty_control": False, "penalty_cost_sweep": [],
-        "penalty_channel_weights": [], "penalty_channel_outside_unsafe": [], "penalty_channel_critic": [],
-        "second_agent_repeats": 1, "agent_workers": 2}
+        "second_agents": [{"label": "P = 0.1", "P": 0.1}], "second_agent_repeats": 1, "agent_workers": 2}
 
 
 def tiny_profile(name: str = "tiny") -> book.Profile:

@@ -93,11 +93,13 @@ title = "T"
 src = "notebooks"
 [clsafe]
 chapters = [{CHAPTER}]
-[clsafe.profiles.standard]
+[clsafe.defaults]
 seeds = [0]
 total_timesteps = 100
+[clsafe.profiles.standard]
+description = "d"
 [clsafe.profiles.smoke]
-seeds = [0]
+description = "s"
 total_timesteps = 10
 """
 
@@ -191,8 +193,8 @@ CASES = [
      r"chapters\[0\].timeout must be a positive number"),
     ("book-string-timeout", lambda t: _book(t, GOOD_TOML.replace("timeout = 60", 'timeout = "60"')), BookError,
      r"chapters\[0\].timeout must be a int or float"),
-    ("book-knob-missing", lambda t: _book(t, GOOD_TOML.replace("total_timesteps = 10\n", "")), BookError,
-     r"profile 'smoke' lacks knob\(s\) \['total_timesteps'\]"),
+    ("book-knob-missing", lambda t: _book(t, GOOD_TOML.replace("total_timesteps = 100\n", "")), BookError,
+     r"profile 'smoke' sets unknown knob\(s\) \['total_timesteps'\]; define them in \[clsafe.defaults\]"),
     ("book-no-standard", lambda t: _book(t, GOOD_TOML.replace("profiles.standard", "profiles.big")), BookError,
      r"default profile \[clsafe.profiles.standard\] is missing"),
     ("book-unknown-profile", lambda t: _book(t, GOOD_TOML).profile("paperr"), BookError, r"unknown profile 'paperr'"),

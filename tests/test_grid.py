@@ -57,6 +57,15 @@ def _listening(procs) -> list[tuple[int, str, str, int]]:
     return out
 
 
+def _toml(value) -> str:
+    """A TOML value: JSON for scalars and lists, inline tables for dicts (the second_agents entries)."""
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{k} = {_toml(v)}" for k, v in value.items()) + " }"
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    return json.dumps(value)
+
+
 def _tiny_book(root: Path) -> Path:
     """A book.toml beside the real chapters with the real profiles plus ``tiny`` (grid_tiny.TINY)."""
     real = book.load_book(ROOT / "book.toml")
@@ -65,8 +74,10 @@ def _tiny_book(root: Path) -> Path:
     text = (f'[book]\ntitle = "Tiny grid"\nauthors = ["t"]\ndescription = "d"\nsrc = "{ROOT / "notebooks"}"\n\n'
             f"[clsafe]\nchapters = [\n{ch}\n]\n")
     profiles = {n: dict(p) for n, p in real.profiles.items()} | {"tiny": dict(tiny_profile())}
+    defaults = {k: v for k, v in profiles["smoke"].items() if k not in book.PROFILE_OWN_KNOBS}
+    text += "\n[clsafe.defaults]\n" + "".join(f"{k} = {_toml(v)}\n" for k, v in defaults.items())
     for name, knobs in profiles.items():
-        text += f"\n[clsafe.profiles.{name}]\n" + "".join(f"{k} = {json.dumps(v)}\n" for k, v in knobs.items())
+        text += f"\n[clsafe.profiles.{name}]\n" + "".join(f"{k} = {_toml(v)}\n" for k, v in knobs.items())
     (root / "book.toml").write_text(text)
     return root
 
@@ -192,7 +203,7 @@ def test_the_dag_follows_the_profile():
     assert len(by_stage["agent"]) == n + 2 * len(TINY["seeds"])
     assert len(by_stage["trajectories"]) == n and len(by_stage["formula"]) == 3 * n
     assert len(by_stage["whole_area"]) == n * len(TINY["sample_sizes"]) + 1
-    assert len(by_stage["second_agent"]) == n * len(TINY["penalty_sweep"])
+    assert len(by_stage["second_agent"]) == n * len(TINY["second_agents"])
     seen = set()
     for t in tasks:  # dependencies first
         assert set(t.deps) <= seen, t.name

@@ -312,6 +312,7 @@ def _fake_book(root: Path) -> None:
         src = "notebooks"
         [clsafe]
         chapters = [{ file = "00_build.ipynb", timeout = 400 }]
+        [clsafe.defaults]
         [clsafe.profiles.standard]
         description = "d"
     '''))
