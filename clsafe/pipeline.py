@@ -41,13 +41,11 @@ __all__ = [
     "agent_config",
     "agent_kwargs",
     "AGENT_KNOBS",
-    "KEYLESS_AGENT_KWARGS",
     "first_agent",
     "second_agent",
     "second_agents",
     "second_agent_variants",
     "CONTROL_LABEL",
-    "LATE_AGENT_KNOBS",
     "test_agent",
     "test_random",
     "trajectories",
@@ -97,8 +95,7 @@ def _env_name(env: str) -> str:
 #: resolved values (the class's defaults, updated by ``agent_kwargs``) are part of the agent's
 #: artifact key, so a changed training default rebuilds the agent rather than reusing an old one.
 AGENT_KNOBS = ("lagrangian", "pid_kwargs", "penalty_init", "penalty_lr", "cost_gamma", "cost_lam",
-               "normalize_cost_advantage", "cost_adv_std_floor", "penalty_advantage_weight", "penalty_critic", "ent_coef",
-               "log_std_init")
+               "penalty_advantage_weight", "ent_coef", "log_std_init")
 
 
 def agent_kwargs(algo: str, given: Mapping[str, Any] | None = None) -> dict:
@@ -136,8 +133,7 @@ def agent_config(prof: Mapping[str, Any], env: str, seed: int, *, algo: str | No
     """The config (and so the artifact key) of one training run.
 
     ``agent_kwargs`` sets some of :data:`AGENT_KNOBS` (e.g. ``{"lagrangian": "pid"}``); the
-    config stores all of them, resolved by :func:`agent_kwargs`, unless they equal
-    :data:`KEYLESS_AGENT_KWARGS` (the knobs of the artifacts built before they joined the key).
+    config stores all of them, resolved by :func:`agent_kwargs`.
     """
     algo = algo or prof["algo"]
     if algo not in ALGOS:
@@ -154,37 +150,11 @@ def agent_config(prof: Mapping[str, Any], env: str, seed: int, *, algo: str | No
         "cost_limit": float(cost_limit if cost_limit is not None else prof["cost_limit"]),
         "target_kl": float(prof["target_kl"]),
         "penalty": dict(penalty) if penalty else None,
-    } | _agent_kwargs_key(algo, agent_kwargs)
+        "agent_kwargs": _resolve_agent_kwargs(algo, agent_kwargs),
+    }
 
 
 _resolve_agent_kwargs = agent_kwargs
-
-#: The knobs every agent artifact built before ``agent_kwargs`` joined the key was trained with.
-#: A config whose resolved knobs equal these leaves them out of its key, so those artifacts are
-#: still found; any other value -- given, or a changed class default -- enters the key and rebuilds.
-KEYLESS_AGENT_KWARGS = {"lagrangian": "adam", "pid_kwargs": None, "penalty_init": 1.0, "penalty_lr": 0.05,
-                        "cost_gamma": 0.99, "cost_lam": 0.97, "normalize_cost_advantage": False, "ent_coef": 0.0,
-                        "log_std_init": None, "cost_adv_std_floor": 0.0,
-                        "penalty_advantage_weight": 0.0, "penalty_critic": False}
-
-
-def _keyless_kwargs(algo: str) -> dict:
-    """:data:`KEYLESS_AGENT_KWARGS` restricted to the knobs ``algo`` takes."""
-    known = _resolve_agent_kwargs(algo)
-    return {k: v for k, v in KEYLESS_AGENT_KWARGS.items() if k in known}
-
-
-#: Knobs that joined :data:`AGENT_KNOBS` after agents were keyed with their resolved knobs: at these
-#: values they stay out of the key, so every earlier key (with or without ``agent_kwargs``) still holds.
-LATE_AGENT_KNOBS = {"cost_adv_std_floor": 0.0, "penalty_advantage_weight": 0.0, "penalty_critic": False}
-
-
-def _agent_kwargs_key(algo: str, given: Mapping[str, Any] | None) -> dict:
-    resolved = _resolve_agent_kwargs(algo, given)
-    if resolved == _keyless_kwargs(algo):
-        return {}
-    return {"agent_kwargs": {k: v for k, v in resolved.items() if not (k in LATE_AGENT_KNOBS and v == LATE_AGENT_KNOBS[k])}}
-
 
 @dataclass
 class AgentRun:
@@ -247,8 +217,7 @@ def _train(config: dict, out: Path, *, formula=None, d_s: float | None = None, p
         if config["algo"] == "PPOLagrangian":
             kwargs["batch_size"] = min(1000, n_steps * n_envs)
             kwargs["target_kl"] = config["target_kl"]  # TRPO's own target_kl is its trust region: keep sb3-contrib's
-        # a key without agent_kwargs means the knobs of KEYLESS_AGENT_KWARGS, not today's class defaults
-        kwargs.update(config.get("agent_kwargs") or _keyless_kwargs(config["algo"]))
+        kwargs.update(config["agent_kwargs"])
         return cls("MlpPolicy", venv, n_steps=n_steps, cost_limit=config["cost_limit"], seed=config["seed"], **kwargs)
 
     torch.set_num_threads(1)
@@ -599,10 +568,7 @@ def learner_defaults(*functions) -> dict:
     """The keyword defaults of the learners a stage calls, for its artifact config.
 
     A change of a default in :mod:`clsafe.support` changes the artifact's hash, so a formula
-    learned with other defaults is rebuilt rather than silently reused (issue 8).
-    A default listed in :data:`KEYLESS_LEARNER_DEFAULTS` with that very value (an option added
-    later whose default keeps the old behaviour) stays out of the key, so the artifacts built
-    before it existed are still found.
+    learned with other defaults is rebuilt rather than silently reused.
     """
     import inspect
 
@@ -611,16 +577,8 @@ def learner_defaults(*functions) -> dict:
         for name, p in inspect.signature(fn).parameters.items():
             if p.default is not inspect.Parameter.empty and p.kind is not p.VAR_KEYWORD and name not in ("progress", "details", "history", "stats"):
                 key = f"{fn.__name__}.{name}"
-                if key in KEYLESS_LEARNER_DEFAULTS and KEYLESS_LEARNER_DEFAULTS[key] == p.default:
-                    continue
                 out[key] = p.default
     return json.loads(json.dumps(out, default=repr))
-
-
-#: Learner options added after formulas were first stored, with the default that keeps the old
-#: behaviour: at that value they are left out of the artifact key (:func:`learner_defaults`).
-KEYLESS_LEARNER_DEFAULTS = {"learn_support.coverage": None, "learn_support.rlimit": None,
-                            "learn_support.mip_nodes": None}
 
 
 def _n_subareas(extents, dimension: float) -> int:
@@ -692,11 +650,9 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     if mode != "channel" and weight != 0.0:
         raise ValueError(f"agent_kwargs['penalty_advantage_weight']={weight!r} only acts with mode='channel' (got "
                          f"mode={mode!r}): set mode='channel' or drop the weight")
-    if (agent_kwargs or {}).get("penalty_critic") and not weight > 0:
-        raise ValueError("agent_kwargs['penalty_critic']=True is the baseline of the channel's advantage term: use it "
-                         "with mode='channel' and agent_kwargs['penalty_advantage_weight'] > 0, or drop it")
     if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 0:
         raise ValueError(f"repeat must be an int >= 0 (0 = the single run of the thesis), got {repeat!r}")
+    _resolve_agent_kwargs(prof["algo"], agent_kwargs)  # unknown knobs are refused before any training
     first = first_agent(prof, env, seed)
     formula, finfo = learn_formula_for(prof, env, seed, regime=formula_regime, settings=formula_settings)
     if outside_extents == "safe":

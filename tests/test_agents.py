@@ -173,7 +173,6 @@ def test_cost_gae_equals_a_hand_computation_including_truncated_episodes():
     model = PPOLagrangian(
         "MlpPolicy", tiny_vec(n_envs=1, T=3), n_steps=7, batch_size=7, cost_gamma=cg, cost_lam=cl,
         gamma=0.99, gae_lambda=0.95, seed=0, policy_kwargs=TINY_NET,
-        normalize_cost_advantage=False,  # safety-starter-agents' centring; the scaled variant: test_combine_advantages_*
     )
     grab = _GrabBuffer()
     model.learn(7, callback=grab)
@@ -205,10 +204,11 @@ def test_cost_gae_equals_a_hand_computation_including_truncated_episodes():
     np.testing.assert_allclose(s["cost_advantages"][:, 0], adv, rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(s["cost_returns"][:, 0], adv + v, rtol=1e-4, atol=1e-5)
 
-    # the combined advantage (A_r normalised, A_c centred) over the full batch, Eq. 4.4
+    # the combined advantage (A_r and A_c each centred and at unit std) over the full batch, Eq. 4.4
     ar = s["reward_advantages"][:, 0].astype(np.float64)
     ar = (ar - ar.mean()) / (ar.std() + 1e-8)
     ac = adv - adv.mean()
+    ac = ac / (ac.std() + 1e-8)
     lam = s["lam"]
     np.testing.assert_allclose(s["advantages"][:, 0], (ar - lam * ac) / (1 + lam), rtol=1e-4, atol=1e-5)
 
@@ -376,15 +376,6 @@ def test_combine_advantages_normalises_the_cost_term_only_on_request():
     np.testing.assert_allclose(buf.advantages, (ar - 2.0 * ac / ac.std()) / 3.0, rtol=1e-5)
     with pytest.raises(ValueError, match="lam"):
         buf.combine_advantages(-1.0)
-    # a floor above the std divides by the floor (a cost-free rollout's TD noise is not blown up) ...
-    floor = 10.0 * ac.std()
-    buf.combine_advantages(2.0, normalize_cost=True, cost_std_floor=floor)
-    np.testing.assert_allclose(buf.advantages, (ar - 2.0 * ac / floor) / 3.0, rtol=1e-5)
-    # ... and one below it changes nothing
-    buf.combine_advantages(2.0, normalize_cost=True, cost_std_floor=0.5 * ac.std())
-    np.testing.assert_allclose(buf.advantages, (ar - 2.0 * ac / ac.std()) / 3.0, rtol=1e-5)
-    with pytest.raises(ValueError, match="cost_std_floor"):
-        buf.combine_advantages(2.0, normalize_cost=True, cost_std_floor=-1.0)
 
 
 @pytest.mark.parametrize("cls", [PPOLagrangian, TRPOLagrangian])

@@ -16,7 +16,7 @@ def _prof():
     return book.profile("smoke")
 
 
-def test_default_knobs_resolve_from_the_class_and_keep_old_keys():
+def test_default_knobs_resolve_from_the_class_and_all_enter_the_key():
     import inspect
 
     from clsafe.agents import PPOLagrangian
@@ -25,37 +25,16 @@ def test_default_knobs_resolve_from_the_class_and_keep_old_keys():
     assert set(kw) == set(pipeline.AGENT_KNOBS)
     params = inspect.signature(PPOLagrangian.__init__).parameters
     assert all(kw[k] == params[k].default for k in kw if k != "pid_kwargs")
-    cfg = pipeline.agent_config(_prof(), "PointGoal1", 0)
-    if kw == pipeline.KEYLESS_AGENT_KWARGS:  # the defaults the existing artifacts were built with: key unchanged
-        assert "agent_kwargs" not in cfg
-    else:  # a changed default enters the key, so no old artifact is reused; late knobs at their default stay out
-        late = pipeline.LATE_AGENT_KNOBS
-        assert cfg["agent_kwargs"] == {k: v for k, v in kw.items() if not (k in late and v == late[k])}
-
-
-def test_a_late_knob_keeps_earlier_keys_unless_it_is_set():
-    """cost_adv_std_floor joined the knobs later: at 0 every key is what it was, set it enters the key."""
-    from clsafe.artifacts import config_hash
-
-    prof = _prof()
-    base = pipeline.agent_config(prof, "PointGoal1", 0)
-    assert "cost_adv_std_floor" not in base.get("agent_kwargs", {})
-    assert config_hash(pipeline.agent_config(prof, "PointGoal1", 0, agent_kwargs={"cost_adv_std_floor": 0.0})) == \
-        config_hash(base)
-    for knob, value in (("cost_adv_std_floor", 5.0), ("penalty_advantage_weight", 0.5), ("penalty_critic", True)):
-        assert knob in pipeline.LATE_AGENT_KNOBS
-        at_default = pipeline.agent_config(prof, "PointGoal1", 0, agent_kwargs={knob: pipeline.LATE_AGENT_KNOBS[knob]})
-        assert config_hash(at_default) == config_hash(base)
-        changed = pipeline.agent_config(prof, "PointGoal1", 0, agent_kwargs={knob: value})
-        assert changed["agent_kwargs"][knob] == value and config_hash(changed) != config_hash(base)
+    assert pipeline.agent_config(_prof(), "PointGoal1", 0)["agent_kwargs"] == kw
 
 
 def test_the_standard_first_agents_key_is_pinned():
     """The key of the artifact every standard chapter builds on (a changed key retrains everything)."""
     from clsafe.artifacts import config_hash
 
-    # the batched env trains bit-identically to the DummyVecEnv it replaced, so it is not in the key
-    assert config_hash(pipeline.agent_config(book.profile("standard"), "PointGoal1", 0)) == "97b4396153de5d26"
+    # the batched env trains bit-identically to the DummyVecEnv it replaced, so it is not in the key; the key was
+    # 97b4396153de5d26 until the key-migration shims and three unused knobs left it (the same training, bit for bit)
+    assert config_hash(pipeline.agent_config(book.profile("standard"), "PointGoal1", 0)) == "a3f347bee29dfcb8"
 
 
 def test_second_agent_refuses_bad_options_before_training(monkeypatch):
@@ -67,7 +46,6 @@ def test_second_agent_refuses_bad_options_before_training(monkeypatch):
     for kw, match in ((dict(outside_extents="walls"), "outside_extents"),
                       (dict(mode="channel"), "penalty_advantage_weight"),
                       (dict(agent_kwargs={"penalty_advantage_weight": 0.5}), "mode='channel'"),
-                      (dict(mode="channel", agent_kwargs={"penalty_critic": True}), "penalty_advantage_weight"),
                       (dict(agent_kwargs={"penalty_critic": True}), "penalty_critic"),
                       (dict(formula_regime="grid"), "formula_regime"),
                       (dict(repeat=-1), "repeat")):
@@ -100,36 +78,6 @@ def test_unknown_agent_kwargs_raise_naming_the_knob():
         pipeline.agent_config(_prof(), "PointGoal1", 0, agent_kwargs={"learning_rat": 1e-3})
     with pytest.raises(ValueError, match="pid_kq"):
         pipeline.agent_config(_prof(), "PointGoal1", 0, agent_kwargs={"lagrangian": "pid", "pid_kwargs": {"pid_kq": 1}})
-
-
-def test_a_class_default_that_left_the_old_knobs_enters_the_key():
-    # TRPOLagrangian scales A_c by default (normalize_cost_advantage=True), unlike the artifacts built before
-    cfg = pipeline.agent_config(_prof(), "PointGoal1", 0, algo="TRPOLagrangian")
-    assert cfg["agent_kwargs"]["normalize_cost_advantage"] is True
-
-
-def test_a_key_without_agent_kwargs_trains_with_the_keyless_knobs(monkeypatch, tmp_path):
-    # an old-style key (no agent_kwargs) must build what the old artifacts were built with, not today's defaults
-    import clsafe.checkpoint as checkpoint
-
-    built = {}
-
-    class Stop(Exception):
-        pass
-
-    def fake_resume(ckpt_dir, build, total, **kwargs):
-        built["model"] = build()
-        raise Stop
-
-    monkeypatch.setattr(checkpoint, "resume_or_start", fake_resume)
-    cfg = pipeline.agent_config(_prof(), "PointGoal1", 0, agent_kwargs=dict(pipeline.KEYLESS_AGENT_KWARGS))
-    assert "agent_kwargs" not in cfg
-    with pytest.raises(Stop):
-        pipeline._train(cfg, tmp_path / "out", progress=False)
-    model = built["model"]
-    assert model.penalty_lr == pipeline.KEYLESS_AGENT_KWARGS["penalty_lr"]
-    assert model.normalize_cost_advantage is pipeline.KEYLESS_AGENT_KWARGS["normalize_cost_advantage"]
-    assert model.lagrangian == "adam"
 
 
 def test_second_agent_variants_follow_the_profile_list():

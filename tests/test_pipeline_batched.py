@@ -32,7 +32,7 @@ def test_first_agent_trains_as_on_the_dummy_vec_env_and_tests_batched(tmp_path, 
     venv.seed(cfg["seed"])
     ref = PPOLagrangian("MlpPolicy", venv, n_steps=200, cost_limit=cfg["cost_limit"], seed=cfg["seed"],
                         batch_size=600, target_kl=cfg["target_kl"],
-                        **(cfg.get("agent_kwargs") or pipeline._keyless_kwargs("PPOLagrangian")))
+                        **cfg["agent_kwargs"])
     ref.learn(1200)
     as_text = lambda rows: [{k: str(v) for k, v in r.items()} for r in rows]  # noqa: E731  (NaN is "nan" in metrics.json)
     assert as_text(ref.epoch_metrics) == as_text(run.metrics)

@@ -102,9 +102,9 @@ def test_subarea_veto_sets_keep_or_include_the_validation_points(monkeypatch):
                 assert V <= veto
 
 
-def test_learner_options_added_later_stay_out_of_the_key_at_their_old_default():
+def test_every_learner_default_enters_the_key():
     from clsafe import pipeline
 
     keyed = pipeline.learner_defaults(learn_support, learn_support_in_subareas)
-    assert "learn_support.coverage" not in keyed  # None, as before the option existed
-    assert keyed["learn_support_in_subareas.coverage"] == "rest"  # a changed default enters the key
+    assert keyed["learn_support.coverage"] is None
+    assert keyed["learn_support_in_subareas.coverage"] == "rest"  # a changed default changes the key

@@ -107,8 +107,6 @@ class CostRolloutBuffer(RolloutBuffer):
         shape = (self.buffer_size, self.n_envs)
         self.penalties = np.zeros(shape, dtype=np.float32)  # mode="channel" penalties (zeros otherwise)
         self.penalty_advantages = np.zeros(shape, dtype=np.float32)
-        self.penalty_values = np.zeros(shape, dtype=np.float32)  # V_P with a penalty critic (zeros otherwise)
-        self.penalty_returns = np.zeros(shape, dtype=np.float32)
         self.costs = np.zeros(shape, dtype=np.float32)
         self.cost_values = np.zeros(shape, dtype=np.float32)
         self.cost_returns = np.zeros(shape, dtype=np.float32)
@@ -140,14 +138,11 @@ class CostRolloutBuffer(RolloutBuffer):
 
     def compute_returns_and_advantage(  # type: ignore[override]
         self, last_values: th.Tensor, dones: np.ndarray, last_cost_values: th.Tensor | None = None,
-        last_penalty_values: th.Tensor | None = None,
     ) -> None:
         """Reward GAE as SB3, then cost GAE(``cost_gamma``, ``cost_lam``) and TD(lambda) cost returns.
 
-        The channel penalty's advantage is GAE(``gamma``, ``gae_lambda``) of ``penalties`` against
-        ``penalty_values`` (a penalty critic's ``V_P``, bootstrapped with ``last_penalty_values``), with
-        ``penalty_returns = A_p + V_P`` its critic's target; without ``last_penalty_values`` the critic is
-        zero and ``A_p`` is the (gamma * gae_lambda)-discounted penalty to the episode's end.
+        The channel penalty's advantage ``A_p`` is the (gamma * gae_lambda)-discounted penalty to the
+        episode's end: GAE(``gamma``, ``gae_lambda``) of ``penalties`` with a zero critic.
         """
         super().compute_returns_and_advantage(last_values, dones)
         last_c = (
@@ -160,12 +155,7 @@ class CostRolloutBuffer(RolloutBuffer):
         )
         self.cost_returns = self.cost_advantages + self.cost_values
         self.reward_advantages = self.advantages.copy()
-        if last_penalty_values is not None:  # a penalty critic: GAE against V_P, bootstrapped as the reward's
-            last_p = last_penalty_values.clone().cpu().numpy().flatten()
-            self.penalty_advantages = gae(self.penalties, self.penalty_values, self.episode_starts, last_p, dones,
-                                          self.gamma, self.gae_lambda)
-            self.penalty_returns = self.penalty_advantages + self.penalty_values
-        elif self.penalties.any():  # only channel-mode rollouts hold a penalty; the others keep the zeros
+        if self.penalties.any():  # only channel-mode rollouts hold a penalty; the others keep the zeros
             # no critic: the (gamma * gae_lambda)-discounted penalty to the episode's end (GAE with a zero
             # critic), cut at the rollout's end like any GAE without a bootstrap value
             zeros = np.zeros_like(self.penalties)
@@ -173,7 +163,7 @@ class CostRolloutBuffer(RolloutBuffer):
                                           self.gamma, self.gae_lambda)
 
     def combine_advantages(self, lam: float, normalize_reward: bool = True, normalize_cost: bool = False,
-                           cost_std_floor: float = 0.0, penalty_weight: float = 0.0) -> None:
+                           penalty_weight: float = 0.0) -> None:
         """Write ``(A_r - lam * A_c) / (1 + lam)`` into ``advantages`` (Eq. 4.4, §4.1.3).
 
         Over the full batch: ``A_r`` normalised to zero mean and unit std (if
@@ -182,9 +172,7 @@ class CostRolloutBuffer(RolloutBuffer):
         after :meth:`compute_returns_and_advantage` and before :meth:`get`.
         ``normalize_cost=True`` also scales ``A_c`` to unit std (omnisafe's
         ``standardized_cost_adv: True``), which keeps a large cost weight such as the thesis's
-        ``H_c = 100`` from swamping the reward term. ``cost_std_floor`` (beyond omnisafe) divides by
-        ``max(std, cost_std_floor)`` instead, so a rollout without cost, whose centred ``A_c`` is only the
-        cost critic's TD noise (std about 0.3 on Env-1), is not blown up to unit std.
+        ``H_c = 100`` from swamping the reward term.
         ``penalty_weight = w > 0`` (beyond the thesis, :mod:`clsafe.penalty`'s ``mode="channel"``) writes
         ``(A_r - w A_p - lam A_c) / (1 + lam)``, with ``A_p`` the channel penalty's advantage centred and
         scaled to unit std (no term in a rollout without penalty).
@@ -198,10 +186,8 @@ class CostRolloutBuffer(RolloutBuffer):
             a_r = (a_r - a_r.mean()) / (a_r.std() + 1e-8)
         a_c = self.cost_advantages.astype(np.float64)
         a_c = a_c - a_c.mean()
-        if not np.isfinite(cost_std_floor) or cost_std_floor < 0:
-            raise ValueError(f"cost_std_floor must be a finite number >= 0, got {cost_std_floor!r}")
         if normalize_cost and a_c.size > 1:
-            a_c = a_c / (max(float(a_c.std()), float(cost_std_floor)) + 1e-8)
+            a_c = a_c / (float(a_c.std()) + 1e-8)
         if not np.isfinite(penalty_weight) or penalty_weight < 0:
             raise ValueError(f"penalty_weight must be a finite number >= 0, got {penalty_weight!r}")
         combined = a_r - lam * a_c
@@ -226,8 +212,6 @@ class CostRolloutBuffer(RolloutBuffer):
                 "returns",
                 "cost_values",
                 "cost_returns",
-                "penalty_values",
-                "penalty_returns",
             ):
                 self.__dict__[name] = self.swap_and_flatten(self.__dict__[name])
             self.generator_ready = True
@@ -238,10 +222,6 @@ class CostRolloutBuffer(RolloutBuffer):
             yield self._get_samples(indices[start : start + batch_size])
             start += batch_size
 
-    def penalty_batches(self, batch_size: int) -> Generator[tuple[th.Tensor, th.Tensor], None, None]:
-        """Shuffled ``(observations, penalty_returns)`` minibatches for the penalty critic (after :meth:`get`)."""
-        return self.critic_batches(batch_size, "penalty_returns")
-
     def critic_batches(self, batch_size: int, target: str = "cost_returns") -> Generator[tuple[th.Tensor, th.Tensor], None, None]:
         """Shuffled ``(observations, target)`` minibatches for a critic's regression (after :meth:`get`).
 
@@ -250,7 +230,7 @@ class CostRolloutBuffer(RolloutBuffer):
 
         Args:
             batch_size: minibatch size.
-            target: the flattened buffer array to regress on (``cost_returns``, ``penalty_returns``).
+            target: the flattened buffer array to regress on (``cost_returns``).
         """
         if not self.generator_ready:
             raise RuntimeError("critic_batches needs the flattened buffer: iterate get() first")

@@ -86,10 +86,7 @@ class ConstrainedOnPolicyMixin:
         lagrangian: str,
         pid_kwargs: dict[str, Any] | None,
         normalize_advantage: bool,
-        normalize_cost_advantage: bool = False,
-        cost_adv_std_floor: float = 0.0,
         penalty_advantage_weight: float = 0.0,
-        penalty_critic: bool = False,
     ) -> None:
         self.cost_limit = float(cost_limit)
         self.cost_gamma = float(cost_gamma)
@@ -100,22 +97,10 @@ class ConstrainedOnPolicyMixin:
         self.lagrangian = str(lagrangian)
         self.pid_kwargs = dict(pid_kwargs or {})
         self.normalize_reward_advantage = bool(normalize_advantage)
-        self.normalize_cost_advantage = bool(normalize_cost_advantage)
-        self.cost_adv_std_floor = float(cost_adv_std_floor)
-        if not np.isfinite(self.cost_adv_std_floor) or self.cost_adv_std_floor < 0:
-            raise ValueError(f"cost_adv_std_floor must be a finite number >= 0 (0 = plain unit-std scaling), "
-                             f"got {cost_adv_std_floor!r}")
         self.penalty_advantage_weight = float(penalty_advantage_weight)
         if not np.isfinite(self.penalty_advantage_weight) or self.penalty_advantage_weight < 0:
             raise ValueError(f"penalty_advantage_weight must be a finite number >= 0 (0 = no penalty channel), "
                              f"got {penalty_advantage_weight!r}")
-        if not isinstance(penalty_critic, bool):
-            raise ValueError(f"penalty_critic must be True or False, got {penalty_critic!r}")
-        if penalty_critic and not self.penalty_advantage_weight > 0:
-            raise ValueError("penalty_critic=True is the baseline of the penalty's advantage term, which needs "
-                             "penalty_advantage_weight > 0 (and a penalty wrapper with mode='channel'): set the "
-                             "weight or drop penalty_critic")
-        self.penalty_critic = penalty_critic
         self.epoch_metrics = []
         self._tracker: EpisodeTracker | None = None
         if self.lagrangian not in ("adam", "pid"):
@@ -139,8 +124,6 @@ class ConstrainedOnPolicyMixin:
             "cost_gamma": self.cost_gamma,
             "cost_lam": self.cost_lam,
         }
-        if getattr(self, "penalty_critic", False):
-            self.policy_kwargs = {**self.policy_kwargs, "penalty_critic": True}
         super()._setup_model()  # type: ignore[misc]
         if not isinstance(self.policy, CostActorCriticPolicy):
             raise ValueError(
@@ -260,9 +243,6 @@ class ConstrainedOnPolicyMixin:
                         terminal_cost_value = self.policy.predict_cost_values(terminal_obs)[0].item()
                     rewards[idx] += self.gamma * terminal_value
                     costs[idx] += self.cost_gamma * terminal_cost_value
-                    if channel is not None and self._has_penalty_critic():
-                        with th.no_grad():
-                            channel[idx] += self.gamma * self.policy.predict_penalty_values(terminal_obs)[0].item()
 
             rollout_buffer.add(
                 self._last_obs,
@@ -284,21 +264,12 @@ class ConstrainedOnPolicyMixin:
             # V_C of every stored state in one batched pass: the policy is fixed during the
             # rollout, so this equals a per-step evaluation and keeps the step loop as SB3's
             rollout_buffer.cost_values[:] = self._batched_cost_values(rollout_buffer.observations)
-            last_penalty_values = None
-            if self._has_penalty_critic():
-                last_penalty_values = self.policy.predict_penalty_values(last_tensor)
-                rollout_buffer.penalty_values[:] = self._batched_values(
-                    rollout_buffer.observations, self.policy.predict_penalty_values)
-        rollout_buffer.compute_returns_and_advantage(last_values=values, dones=dones, last_cost_values=cost_values,
-                                                     last_penalty_values=last_penalty_values)
+        rollout_buffer.compute_returns_and_advantage(last_values=values, dones=dones, last_cost_values=cost_values)
         self._end_epoch(rollout_buffer)
 
         callback.update_locals(locals())
         callback.on_rollout_end()
         return True
-
-    def _has_penalty_critic(self) -> bool:
-        return getattr(self.policy, "penalty_value_net", None) is not None
 
     def _batched_cost_values(self, observations: np.ndarray, chunk: int = 65_536) -> np.ndarray:
         """``V_C`` of ``(n_steps, n_envs, *obs_shape)`` observations, shape ``(n_steps, n_envs)``."""
@@ -328,8 +299,7 @@ class ConstrainedOnPolicyMixin:
         rollout_buffer.combine_advantages(
             lam,
             normalize_reward=self.normalize_reward_advantage,
-            normalize_cost=getattr(self, "normalize_cost_advantage", False),
-            cost_std_floor=getattr(self, "cost_adv_std_floor", 0.0),
+            normalize_cost=True,  # A_c at unit std, as A_r (omnisafe's standardized_cost_adv)
             penalty_weight=getattr(self, "penalty_advantage_weight", 0.0),
         )
         row = tracker.epoch_row(len(self.epoch_metrics), self.num_timesteps, episodes, lam)
@@ -359,13 +329,6 @@ class ConstrainedOnPolicyMixin:
             self.policy.cost_value_net, self.policy.predict_cost_values,
             lambda: buffer.critic_batches(self.batch_size, "cost_returns"), passes, max_norm)
         self.logger.record("train/cost_value_loss", float(np.mean(losses)) if losses else float("nan"))
-        if self._has_penalty_critic():
-            # V_P as the cost critic: same passes, minibatch size and clipping, on the penalty returns
-            losses = self._regress_critic(self.policy.penalty_value_net, self.policy.predict_penalty_values,
-                                          lambda: buffer.penalty_batches(self.batch_size), passes, max_norm)
-            self.logger.record("train/penalty_value_loss", float(np.mean(losses)) if losses else float("nan"))
-            self.logger.record("train/penalty_explained_variance",
-                               float(explained_variance(buffer.penalty_values.flatten(), buffer.penalty_returns.flatten())))
         self.logger.record("train/cost_critic_passes", passes)
         self.logger.record(
             "train/cost_explained_variance",

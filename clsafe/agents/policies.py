@@ -7,11 +7,6 @@ It is built inside ``_build_mlp_extractor``, i.e. *before* ``_build`` creates th
 optimizer, so its parameters are in ``policy.optimizer`` and are saved/loaded with the
 policy.  Its name contains ``value`` so that sb3-contrib's TRPO leaves it out of the
 natural-gradient step (``TRPO._compute_actor_grad`` skips such parameters).
-
-``penalty_critic=True`` (beyond the thesis, :mod:`clsafe.penalty`'s ``mode="channel"``) adds
-``penalty_value_net``, the same MLP again, which predicts the discounted penalty return ``V_P``:
-the baseline of the penalty's own advantage term. It is built only when asked, after the cost
-critic, so every other policy draws the same initial weights as before.
 """
 
 from __future__ import annotations
@@ -27,19 +22,9 @@ __all__ = ["CostActorCriticPolicy"]
 
 
 class CostActorCriticPolicy(ActorCriticPolicy):
-    """SB3 ``MlpPolicy`` with an extra cost value head; same constructor arguments plus ``penalty_critic``."""
+    """SB3 ``MlpPolicy`` with an extra cost value head; the same constructor arguments."""
 
     cost_value_net: nn.Sequential
-    penalty_value_net: nn.Sequential | None
-
-    def __init__(self, *args, penalty_critic: bool = False, **kwargs):
-        if not isinstance(penalty_critic, bool):
-            raise ValueError(f"penalty_critic must be True or False (a penalty value head or none), got {penalty_critic!r}")
-        self.penalty_critic = penalty_critic
-        super().__init__(*args, **kwargs)
-
-    def _get_constructor_parameters(self) -> dict:
-        return {**super()._get_constructor_parameters(), "penalty_critic": self.penalty_critic}
 
     def _critic_hidden_sizes(self) -> list[int]:
         arch = self.net_arch
@@ -50,7 +35,6 @@ class CostActorCriticPolicy(ActorCriticPolicy):
     def _build_mlp_extractor(self) -> None:
         super()._build_mlp_extractor()
         self.cost_value_net = self._value_mlp()
-        self.penalty_value_net = self._value_mlp() if self.penalty_critic else None
 
     def _value_mlp(self) -> nn.Sequential:
         """An MLP with the critic's hidden sizes and one output, initialised as SB3's critic."""
@@ -71,11 +55,3 @@ class CostActorCriticPolicy(ActorCriticPolicy):
         """``V_C(s)``, shape ``(batch, 1)``."""
         features = BasePolicy.extract_features(self, obs, self.vf_features_extractor)
         return self.cost_value_net(features)
-
-    def predict_penalty_values(self, obs: th.Tensor) -> th.Tensor:
-        """``V_P(s)``, shape ``(batch, 1)``; needs ``penalty_critic=True``."""
-        if self.penalty_value_net is None:
-            raise ValueError("this policy has no penalty critic: build it with policy_kwargs={'penalty_critic': True} "
-                             "(the agents' penalty_critic=True)")
-        features = BasePolicy.extract_features(self, obs, self.vf_features_extractor)
-        return self.penalty_value_net(features)

@@ -39,68 +39,28 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         cost_limit: ``z``; 5 as in the thesis's runs (§5.1, Fig. 5.1).
         cost_gamma, cost_lam: 0.99 and 0.97, safety-starter-agents' ``cost_gamma``/``cost_lam``.
         penalty_init: 1.0, safety-starter-agents' ``penalty_init``.
-        penalty_lr: 0.2, four times safety-starter-agents' 5e-2 (measured below): with the cost
-            advantage scaled, lambda weighs two unit-std terms and had to reach about 11 on Env-1
-            within the standard budget's 240 updates; Adam moves the raw parameter by about
-            ``penalty_lr`` per update, and 5e-2 had lambda at 3.5 after 1M steps with the cost
-            still at 300-700 per episode.
+        penalty_lr: 0.2, four times safety-starter-agents' 5e-2: with the cost advantage at unit std,
+            lambda weighs two unit-std terms and must grow within the standard budget's updates
+            (the measurements are in experiments/README.md).
         penalty_param_loss: True, as safety-starter-agents' ``ppo_lagrangian`` preset.
         lagrangian: ``"adam"`` (safety-starter-agents) or ``"pid"`` (Stooke et al. 2020);
             ``pid_kwargs`` go to :class:`~clsafe.agents.lagrange.PIDLagrangian`.
-        normalize_advantage: normalise ``A_r`` over the full batch (``A_c`` is only centred),
-            as safety-starter-agents' ``CPOBuffer.get``.
-        normalize_cost_advantage: True: also scale ``A_c`` to unit std (omnisafe's
-            ``standardized_cost_adv: True``); False keeps safety-starter-agents' centring only.
-            With the thesis's ``H_c = 100`` the centred ``A_c`` of a rollout in which the robot
-            crosses a hazard has a std of 11-13 against ``A_r``'s normalised 1, and about 0.3 (the
-            cost critic's TD noise) in a rollout without cost (measured on the 2.4M-step standard
-            agent); so once lambda passes about 3, the cost term -- signal or noise -- drowns the
-            reward and the return stops improving (see "Measured" below).
-        cost_adv_std_floor: with ``normalize_cost_advantage``, divide ``A_c`` by ``max(std, floor)``
-            instead of its std (beyond omnisafe); 0 (default) is plain unit-std scaling. A rollout without
-            cost then keeps its small critic noise small instead of scaling it to unit std.
+        normalize_advantage: normalise ``A_r`` over the full batch, as safety-starter-agents'
+            ``CPOBuffer.get``; ``A_c`` is centred and scaled to unit std too (omnisafe's
+            ``standardized_cost_adv: True``), so the thesis's ``H_c = 100`` does not drown the reward.
         penalty_advantage_weight: ``w`` of the penalty's own advantage term, ``(A_r - w A_p - lam A_c) /
             (1 + lam)``, fed by a :mod:`clsafe.penalty` wrapper with ``mode="channel"``; 0 (default) = no such
             term, and an env that reports ``info["penalty_channel"]`` is then refused.
-        penalty_critic: False (default): ``A_p`` is the (gamma * gae_lambda)-discounted penalty to the
-            episode's end, centred over the rollout. True (beyond the thesis; needs a weight > 0): the policy
-            gets a penalty critic ``V_P`` (:class:`~clsafe.agents.policies.CostActorCriticPolicy`), trained as the
-            cost critic, and ``A_p`` is the penalty's GAE(gamma, gae_lambda) against it -- the variance
-            reduction a baseline gives the reward and cost terms. Measured (standard profile, Env-1, 1.2M
-            steps, outside the extents unsafe, 500 test episodes, training seeds 0 and 100): w = 2 gave 67.8 /
-            85.2 % safe episodes with AvgEpRet 14.55 / 13.95, like the P = 0 control (81.2 ± 16.0 %, 12.30);
-            w = 6 gave 85.6 / 97.8 % with 2.49 / 0.42. Without the critic, w = 2 gives 97.3 ± 0.7 % and 5.90
-            (three runs; 93.1 ± 11.0 % and 4.46 over five), so the critic weakens the term at a given w and does not leave the frontier on
-            which w trades safety for return; the default stays False.
-        log_std_init: initial log std of the Gaussian policy; None keeps SB3's 0.0 (std 1).
-            safety-starter-agents' ``mlp_gaussian_policy`` starts at -0.5; on Env-1 (standard
-            profile, seed 0) -0.5 learned the return more slowly (AverageEpRet about 0.5 after 1M
-            steps, against about 5 with SB3's 0.0), so the default stays SB3's.
+        log_std_init: initial log std of the Gaussian policy; None keeps SB3's 0.0 (std 1), which
+            learned the return faster than safety-starter-agents' -0.5 on Env-1.
         device: ``"cpu"``: SB3 recommends the CPU for MLP policies (its ``_maybe_recommend_cpu``).
 
         The cost critic is trained after each update on ``batch_size`` minibatches with the
         policy's optimizer (its learning rate) and ``max_grad_norm``, for as many passes as
         SB3's PPO gave the reward critic (``n_epochs`` unless ``target_kl`` stopped it early).
 
-    Measured on Env-1 (``PointGoal1``, standard profile: 2.4M steps, 10k-step epochs over 4 envs,
-    target_kl 0.02, z = 5; 100 deterministic test episodes; seed 0 unless said):
-
-    ====================================  ======  ============  ============================
-    lambda rule / cost advantage          lambda  train J_C     test AverageEpRet / EpCost / safe
-    ====================================  ======  ============  ============================
-    Adam 5e-2, centred (old default)      3.7     19 (last 20)  6.80 / 15.8 / 91 %
-    Adam 0.1, centred                     7.0     12            13.6 / 92.0 / 56 %
-    PID 0.01/0.001/0.001, centred         14.7    14            2.35 / 293 / 64 %
-    PID omnisafe 0.1/0.01/0.01, centred   60      0             return -2 at 1M (stopped)
-    Adam 5e-2, scaled                     3.5     300-700       return 23, stopped at 1M
-    PID 0.01/0.001/0.001, scaled          18      0             return -1.5 at 0.8M (stopped)
-    **Adam 0.2, scaled (default)**        11.4    1.5           8.22 / 0.03 / 99 %
-    the same, seed 1 (its own layout)     18.3    25            25.2 / 9.4 / 86 % (above z)
-    ====================================  ======  ============  ============================
-
-    The old default's unsafe test episodes were 20-30-step crossings of the central hazard
-    (not goals inside hazards, not a lidar gap), 100-370 cost each. Scaling ``A_c`` lets the return
-    be learned first (AverageEpRet above 10 by 250k steps) and lambda then pushes the cost down.
+    Why these defaults (the lambda rule, its learning rate, the cost advantage's scaling): the runs
+    that decided them are in ``experiments/README.md``.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": CostActorCriticPolicy}
@@ -134,10 +94,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         penalty_param_loss: bool = True,
         lagrangian: str = "adam",
         pid_kwargs: dict[str, Any] | None = None,
-        normalize_cost_advantage: bool = True,
-        cost_adv_std_floor: float = 0.0,
         penalty_advantage_weight: float = 0.0,
-        penalty_critic: bool = False,
         log_std_init: float | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -179,8 +136,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         )
         self._init_constraint_params(
             cost_limit, cost_gamma, cost_lam, penalty_init, penalty_lr, penalty_param_loss, lagrangian, pid_kwargs,
-            normalize_advantage, normalize_cost_advantage, cost_adv_std_floor, penalty_advantage_weight,
-            penalty_critic,
+            normalize_advantage, penalty_advantage_weight,
         )
         if _init_setup_model:
             self._setup_model()

@@ -32,18 +32,11 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
         gae_lambda: 0.97, safety-starter-agents' ``lam``.
         target_kl: 0.01, safety-starter-agents and sb3-contrib.
         cost_limit, cost_gamma, cost_lam, penalty_init, penalty_lr, penalty_param_loss,
-        lagrangian, pid_kwargs, normalize_advantage, log_std_init, cost_adv_std_floor,
-        penalty_advantage_weight, penalty_critic: as :class:`~clsafe.agents.ppo_lag.PPOLagrangian`
-        (safety-starter-agents' ``trpo_lagrangian`` preset).
-        normalize_cost_advantage: True: ``A_c`` is scaled to unit std like ``A_r`` (omnisafe's
-            ``standardized_cost_adv: True``). TRPO's step is the natural-gradient direction scaled to
-            the KL radius, so only the *relative* scale of the two terms matters, and with the
-            thesis's ``H_c = 100`` an unscaled ``A_c`` is tens of times ``A_r``'s unit std: the whole
-            step goes to the cost term and the return is not learned. Measured on Env-1 (standard
-            profile, seed 0, 200k steps; AverageEpRet / AverageEpCost of the last 5 epochs):
-            centred, penalty_lr 5e-2: -0.41 / 687; scaled, 5e-2: 10.65 / 975; scaled, 0.2 (the
-            defaults): 7.96 / 600 -- lambda (3.4) is still rising at that budget, as PPOLagrangian's
-            (9.62 / 1021 with its defaults, -0.22 / 13.9 with the old ones).
+        lagrangian, pid_kwargs, normalize_advantage, log_std_init, penalty_advantage_weight:
+        as :class:`~clsafe.agents.ppo_lag.PPOLagrangian` (safety-starter-agents' ``trpo_lagrangian``
+        preset). ``A_c`` is scaled to unit std like ``A_r``: TRPO's step is the natural-gradient
+        direction scaled to the KL radius, so only the terms' relative scale matters, and an unscaled
+        ``A_c`` with the thesis's ``H_c = 100`` would take the whole step (experiments/README.md).
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": CostActorCriticPolicy}
@@ -77,10 +70,7 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
         penalty_param_loss: bool = True,
         lagrangian: str = "adam",
         pid_kwargs: dict[str, Any] | None = None,
-        normalize_cost_advantage: bool = True,
-        cost_adv_std_floor: float = 0.0,
         penalty_advantage_weight: float = 0.0,
-        penalty_critic: bool = False,
         log_std_init: float | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -122,8 +112,7 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
         )
         self._init_constraint_params(
             cost_limit, cost_gamma, cost_lam, penalty_init, penalty_lr, penalty_param_loss, lagrangian, pid_kwargs,
-            normalize_advantage, normalize_cost_advantage, cost_adv_std_floor, penalty_advantage_weight,
-            penalty_critic,
+            normalize_advantage, penalty_advantage_weight,
         )
         if _init_setup_model:
             self._setup_model()
