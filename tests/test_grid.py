@@ -415,5 +415,6 @@ def test_the_cli_with_ray_and_no_address_runs_an_embedded_ray_with_a_token_in_no
     env.update(HOME=str(home), CLSAFE_ROOT=str(tiny_book), CLSAFE_ARTIFACTS_DIR=str(art), PYTHONPATH=str(ROOT))
     r = _cli(["run", "--profile", "tiny", "--executor", "ray", "--workers", "1", "--grid-only"], env)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-5000:]
-    assert "(ray)" in r.stdout and "whole_area PointGoal1 seed 0 S=40: built" in r.stdout
+    # the uniform whole-area run is always built (a trajectory one is skipped when the tiny data cannot fill its S)
+    assert "(ray)" in r.stdout and f"whole_area PointGoal1 seed 0 S={grid.CHAPTER04_UNIFORM_S} uniform: built" in r.stdout
     assert _artifacts(art / "tiny") == _artifacts(store) and not (home / ".ray").exists()
