@@ -262,10 +262,8 @@ def test_every_notebook_is_listed_in_book_toml():
 def test_importing_support_does_not_import_torch():
     code = textwrap.dedent("""
         import sys, clsafe, clsafe.book, clsafe.artifacts
-        try:
-            import clsafe.support
-        except ImportError:
-            pass
+        import clsafe.support  # must import (a broken import fails the test) ...
+        clsafe.support.Formula  # ... down to its public names
         assert 'torch' not in sys.modules, 'torch was imported'
     """)
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120, env=dict(os.environ, PYTHONPATH=str(ROOT)))

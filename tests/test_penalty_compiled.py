@@ -103,7 +103,7 @@ def test_formula_that_cannot_be_reproduced_is_called_as_it_is():
 
 
 def test_real_formula_compiles_and_wrapper_paths_agree():
-    support = pytest.importorskip("clsafe.support.formula")
+    import clsafe.support.formula as support  # the project's own module: a broken import must fail, not skip
     rng = np.random.default_rng(3)
     fake = random_formula(rng, n_parts=5)
     real = support.Formula(tuple(support.Part(p.area, p.halfspaces, p.clauses) for p in fake.parts))

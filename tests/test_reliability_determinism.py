@@ -58,7 +58,7 @@ def test_agent_test_episodes_and_trajectories_are_bit_identical(tmp_path, monkey
         assert z1.files == z2.files
         for k in z1.files:
             assert np.array_equal(z1[k], z2[k]), k
-    assert len(d1) > 0 or len(d2) == 0
+    assert len(d1) > 0 and len(d2) == len(d1), "the clean dataset must not be empty, or the comparison below is vacuous"
     for name in ("positions", "episode", "steps"):
         a, b = getattr(d1, name), getattr(d2, name)
         assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), name
@@ -82,7 +82,7 @@ def _no_timeouts(details, timeout):
 @pytest.mark.timeout(240)
 def test_formula_smtlib_is_identical_run_after_run(tmp_path, monkeypatch):
     texts = []
-    for store, workers in (("a", 2), ("b", 2)):
+    for store, workers in (("a", 1), ("b", 2)):
         monkeypatch.setenv(ARTIFACTS_ENV, str(tmp_path / store))
         prof = Profile("determinism", {**KNOBS, "support_workers": workers})
         f, info = pipeline.learn_formula_for(prof, "PointGoal1", 0, regime="uniform", progress=False)

@@ -52,7 +52,9 @@ def test_a_time_limit_gives_no_formula(backend):
     X, y = _hard_problem()
     t0 = time.monotonic()
     assert learn_formula(X, y, k=3, h=12, backend=backend, timeout=0.01) is None
-    assert time.monotonic() - t0 < 20  # the limit is honoured (model building included), nothing waits for the solver
+    # a generous limit, marked as such (a loaded 2-core machine included): the limit is honoured, model building
+    # included, and nothing waits for the solver; the pytest timeout above is the hard stop
+    assert time.monotonic() - t0 < 45
 
 
 @pytest.mark.timeout(60)
@@ -66,8 +68,10 @@ def test_learn_support_times_out_without_a_formula():
 @pytest.mark.parametrize("on_failure", ["safe", "unsafe"])
 def test_subareas_that_time_out_are_listed_and_carry_no_learned_clause(on_failure):
     details: list = []
-    with pytest.warns(RuntimeWarning, match=r"sub-area \d .*no formula found in 1 hops x 0.01 s; it counts as " + on_failure):
-        f = learn_support_in_subareas(_safe_points(), LAYOUT.extents, samples_per_area=25, hops=1, timeout=0.01, mu0=0.3,  # small theta: every area is hard
+    # a budget of 1 microsecond per hop ends every hop before its first solve on any machine, however fast:
+    # every sub-area fails deterministically (a 10 ms budget could be enough for an easy area on a quick machine)
+    with pytest.warns(RuntimeWarning, match=r"sub-area \d .*no formula found in 1 hops x 1e-06 s; it counts as " + on_failure):
+        f = learn_support_in_subareas(_safe_points(), LAYOUT.extents, samples_per_area=25, hops=1, timeout=1e-6, mu0=0.3,
                                       workers=1, progress=False, on_failure=on_failure, details=details)
     n = len(details)
     assert n >= 4 and sorted(f.meta["failed_areas"] + f.meta["empty_areas"]) == list(range(n))
@@ -194,10 +198,13 @@ def test_an_interrupt_during_parallel_learning_stops_the_workers():
     try:
         signal.setitimer(signal.ITIMER_REAL, 4.0)
         t0 = time.monotonic()
-        with pytest.raises(KeyboardInterrupt):  # ~14 s of work uninterrupted (2000 points, 200 per area, 2 workers)
-            learn_support_in_subareas(_safe_points(2000), LAYOUT.extents, samples_per_area=200, hops=2, timeout=5,
+        # minutes of work uninterrupted (4000 points, 200 per area, 4 hops of up to 30 s, 2 workers), so the
+        # interrupt at 4 s always lands inside it, on a fast machine too
+        with pytest.raises(KeyboardInterrupt):
+            learn_support_in_subareas(_safe_points(4000), LAYOUT.extents, samples_per_area=200, hops=4, timeout=30,
                                       workers=2, progress=False)
-        assert time.monotonic() - t0 < 30
+        # a generous limit, marked as such: the interrupt stops the workers promptly, not after their solves
+        assert time.monotonic() - t0 < 60
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old)

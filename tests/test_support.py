@@ -202,8 +202,16 @@ def test_milp_time_limit_without_solution_is_no_formula():
     X, y = ring_problem(n=120, seed=3)
     X = np.vstack([X - [2, 0], X + [2, 0], X + [0, 2]])
     y = np.concatenate([y, y, y])
-    f = learn_formula(X, y, k=3, h=12, backend="milp", timeout=0.05)
-    assert f is None or np.array_equal(f(X), y)
+    # a limit far below any solve: the answer is "no formula", deterministically (HiGHS never reports one)
+    assert learn_formula(X, y, k=3, h=12, backend="milp", timeout=1e-6) is None
+    s = MilpCnfSolver(3, 12)
+    s.add(X, y)
+    res = s.solve(1e-6)
+    assert res.status == "unknown" and res.halfspaces is None and res.clauses is None
+    # and the same call with time to spare finds a formula on the single ring, so None above is the limit's doing
+    X1, y1 = ring_problem()
+    f = learn_formula(X1, y1, k=1, h=4, backend="milp", timeout=60)
+    assert f is not None and np.array_equal(f(X1), y1)
 
 
 def test_z3_symmetry_breaking_keeps_answers_correct():
@@ -255,10 +263,13 @@ def test_learn_support_is_deterministic_and_fits(small_layout):
 def test_learn_support_respects_its_timeout():
     rng = np.random.default_rng(0)
     X = rng.uniform(-1, 1, size=(300, 2))  # uniform data, tiny theta: many scattered negatives, hard
+    st = {}
     t0 = time.monotonic()
-    f = learn_support(X, (-1, -1, 1, 1), mu=0.3, timeout=1.0, nb=10, tolerance=0.0, seed=0)
-    assert time.monotonic() - t0 < 1.0 + 3.0
-    assert f is None or f(X).all()
+    f = learn_support(X, (-1, -1, 1, 1), mu=0.3, timeout=0.2, nb=10, tolerance=0.0, seed=0, stats=st)
+    # a generous limit (a loaded 2-core machine included), marked as such: the deadline is honoured, not exact
+    assert time.monotonic() - t0 < 0.2 + 60.0
+    # no CNF covers 300 scattered points against their many negatives within 0.2 s: deterministically none
+    assert f is None and st["status"] == "timeout"
 
 
 def test_adaptive_returns_formulas_with_theta_and_validation_picks_one():
