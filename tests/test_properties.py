@@ -5,7 +5,11 @@
   the original on random points.
 * The numpy evaluation of a formula equals z3's evaluation of its SMT-LIB text (exact
   rational arithmetic), on every point that is not within float rounding (1e-9 relative)
-  of a boundary line: there the float64 and the exact answers may legitimately differ.
+  of a halfspace's boundary line: there the float64 and the exact answers may legitimately
+  differ. Area edges are comparisons of two floats, which the exact writer keeps exact, so
+  points ON an area's edges are tested too (issue 20: area (0, 0, 1.1, 1.1), point (1.1, 0.5)).
+
+Hypothesis runs derandomized under the fixed profile of ``tests/conftest.py``.
 * A random valid :class:`~clsafe.envs.EnvConfig` builds an env that passes gymnasium's
   ``check_env`` and whose layout equals :func:`~clsafe.envs.make_layout`'s.
 """
@@ -84,9 +88,18 @@ def _near_a_boundary(f: Formula, p: np.ndarray) -> bool:
     return False
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(formulas, st.integers(0, 2**16))
-def test_numpy_evaluation_equals_z3_on_the_smtlib_text(f, seed):
+def _on_area_edges(f: Formula) -> np.ndarray:
+    """Points exactly on the edges and corners of every part's area (float comparisons in numpy)."""
+    out = []
+    for part in f.parts:
+        if part.area is not None:
+            x0, y0, x1, y1 = part.area
+            xm, ym = (x0 + x1) / 2, (y0 + y1) / 2
+            out += [(x0, ym), (x1, ym), (xm, y0), (xm, y1), (x0, y0), (x1, y1)]
+    return np.array(out, dtype=np.float64).reshape(-1, 2)
+
+
+def _z3_values(f: Formula, pts) -> list[bool]:
     import z3
 
     ctx = z3.Context()  # private: nothing leaks between examples
@@ -94,16 +107,44 @@ def test_numpy_evaluation_equals_z3_on_the_smtlib_text(f, seed):
     assert len(assertions) == 1
     expr = assertions[0]
     x, y = z3.Real("x", ctx), z3.Real("y", ctx)
-    pts = [p for p in _points(seed, 30) if not _near_a_boundary(f, p)]
-    assume(pts)
-    pts = np.array(pts)
     got = []
     for px, py in pts:
         val = z3.simplify(z3.substitute(expr, (x, z3.RealVal(Fraction(float(px)), ctx)),
                                         (y, z3.RealVal(Fraction(float(py)), ctx))))
         assert z3.is_true(val) or z3.is_false(val), val
         got.append(z3.is_true(val))
-    assert got == f(pts).tolist()
+    return got
+
+
+def test_z3_reads_the_area_edge_numpy_uses():
+    """The issue's example: with the shortest decimal "1.1" z3 put x = 1.1 (the float) outside the area."""
+    f = Formula.cnf(np.zeros((0, 3)), [], area=(0.0, 0.0, 1.1, 1.1))
+    pts = np.array([[1.1, 0.5], [0.0, 1.1], [1.1, 1.1], [1.1000000000000003, 0.5], [0.5, -5e-324]])
+    assert f(pts).tolist() == [True, True, True, False, False]
+    assert _z3_values(f, pts) == f(pts).tolist()
+    # a halfspace constant is exact too: x <= 0.1 holds at x = 0.1 (the float) in both
+    g = Formula.cnf([[1.0, 0.0, 0.1]], [(0,)])
+    q = np.array([[0.1, 0.0], [0.30000000000000004, 0.0]])
+    assert _z3_values(g, q) == g(q).tolist() == [True, False]
+
+
+def test_old_shortest_decimal_files_still_read():
+    text = ("(set-logic QF_LRA)\n(declare-fun x () Real)\n(declare-fun y () Real)\n"
+            "(assert (and (and (>= x 0.0) (<= x 1.1) (>= y 0.0) (<= y 1.1)) (or (<= (+ (* 1.0 x) (* 0.0 y)) 0.7))))\n"
+            "(check-sat)\n")
+    f = Formula.from_smtlib(text)
+    assert f.parts[0].area == (0.0, 0.0, 1.1, 1.1)
+    assert f.parts[0].halfspaces.tolist() == [[1.0, 0.0, 0.7]]
+    assert f(np.array([[1.1, 0.5], [0.7, 0.5], [0.71, 0.5]])).tolist() == [False, True, False]
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(formulas, st.integers(0, 2**16))
+def test_numpy_evaluation_equals_z3_on_the_smtlib_text(f, seed):
+    pts = [p for p in np.vstack([_points(seed, 30), _on_area_edges(f)]) if not _near_a_boundary(f, p)]
+    assume(pts)
+    pts = np.array(pts)
+    assert _z3_values(f, pts) == f(pts).tolist()
 
 
 # ---------------------------------------------------------------------------- random env configs

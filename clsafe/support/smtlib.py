@@ -11,8 +11,13 @@ SMT-LIB 2 script::
     (check-sat)
 
 whose single ``assert`` is true exactly where the formula says *safe*, and reads such a
-script back. Numbers are written as the shortest decimal that round-trips the float64
-(``repr``), so ``from_smtlib(to_smtlib(f))`` evaluates bit-for-bit like ``f``.
+script back. Numbers are written as the *exact* decimal value of the float64 (every float
+is a dyadic rational, so its decimal expansion is finite: ``1.1`` is written
+``1.100000000000000088817841970012523233890533447265625``). An SMT solver reads that text as
+the same rational number numpy computes with, so z3 and numpy agree on every area edge,
+and ``from_smtlib(to_smtlib(f))`` evaluates bit-for-bit like ``f``. (Files written before
+this used the shortest round-tripping decimal, ``repr``, which reads back to the same
+float64 but which a solver takes as a slightly different rational; the reader reads both.)
 
 The reader accepts the normal form the writer produces and the obvious hand-written
 variants of it:
@@ -49,12 +54,13 @@ VARS = ("x", "y")
 
 
 def _num(v: float) -> str:
+    """The exact decimal value of the float64 ``v`` as an SMT-LIB real (``(- d)`` when negative)."""
     v = float(v)
     if not np.isfinite(v):
         raise ValueError(f"cannot write the non-finite number {v!r} to SMT-LIB")
     if v == 0:
         return "0.0"
-    s = format(Decimal(repr(abs(v))), "f")
+    s = format(Decimal(abs(v)), "f")  # Decimal(float) is exact: no rounding to the shortest repr
     if "." not in s:
         s += ".0"
     return f"(- {s})" if v < 0 else s
