@@ -442,6 +442,7 @@ def run_book(profile_name: str | None = None, chapters: Sequence[str] | None = N
     out_dir = Path(build) if build is not None else book.root / "build" / prof.name
     out_dir.mkdir(parents=True, exist_ok=True)
     install_mathjax(out_dir)
+    saved = {k: os.environ.get(k) for k in KERNEL_ENV}  # restored when the run ends, however it ends
     # the kernels inherit these: the chapters see the same profile, root and build folder
     os.environ[PROFILE_ENV] = prof.name
     os.environ[ROOT_ENV] = str(book.root)
@@ -452,6 +453,27 @@ def run_book(profile_name: str | None = None, chapters: Sequence[str] | None = N
     os.environ.setdefault("PYTHONWARNINGS", "ignore:IProgress not found")
     # MuJoCo's offscreen renderer for the episode videos where EGL exists; clsafe.viz falls back to top-down
     os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        return _run_chapters(book, prof, selected, out_dir, stream)
+    finally:
+        _restore_environ(saved)
+
+
+#: The environment variables :func:`run_book` sets for the chapter kernels (and restores afterwards).
+KERNEL_ENV = (PROFILE_ENV, ROOT_ENV, BUILD_ENV, "PYTHONPATH", "MPLBACKEND", "PYTHONWARNINGS", "MUJOCO_GL")
+
+
+def _restore_environ(saved: dict[str, str | None]) -> None:
+    """Put back the variables of ``saved``: their old values, or unset where they were unset."""
+    for key, value in saved.items():
+        if value is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = value
+
+
+def _run_chapters(book: Book, prof: Profile, selected, out_dir: Path, stream) -> list[ChapterResult]:
+    """The chapter loop of :func:`run_book`, in the environment it has set."""
     scale = float(prof.get("timeout_scale", 1.0))
     results: dict[str, ChapterResult] = {}
     t_all = time.perf_counter()

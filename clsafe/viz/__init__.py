@@ -28,7 +28,7 @@ _EXPORTS = {
     "live_scene": "scene", "prism_mesh": "scene",
     # video
     "record_episode": "video", "save_gif": "video", "show_gif": "video", "gif_html": "video", "gif_bytes": "video",
-    "mujoco_available": "video", "MujocoFrames": "video",
+    "mujoco_available": "video", "reset_mujoco_available": "video", "MujocoFrames": "video",
     # style
     "COLORS": "style", "SERIES": "style", "viz_style": "style",
 }

@@ -29,7 +29,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["record_episode", "save_gif", "show_gif", "gif_html", "gif_bytes", "mujoco_available", "MujocoFrames",
+__all__ = ["record_episode", "save_gif", "show_gif", "gif_html", "gif_bytes", "mujoco_available", "reset_mujoco_available", "MujocoFrames",
            "DEFAULT_MAX_STEPS"]
 
 DEFAULT_MAX_STEPS = 1000
@@ -122,13 +122,23 @@ class MujocoFrames:
         self.renderer.close()
 
 
+def _gl_key() -> tuple[str, str]:
+    """What decides whether an offscreen context can work: ``MUJOCO_GL`` and ``DISPLAY``."""
+    return os.environ.get("MUJOCO_GL", "").lower(), os.environ.get("DISPLAY", "")
+
+
 def mujoco_available() -> bool:
-    """True when MuJoCo can make an offscreen OpenGL context in this process (``MUJOCO_GL``)."""
-    global _MUJOCO_OK
-    if _MUJOCO_OK is None and sys.platform.startswith("linux") and not os.environ.get("DISPLAY") \
-            and os.environ.get("MUJOCO_GL", "").lower() not in ("egl", "osmesa"):
-        _MUJOCO_OK = False  # GLFW needs an X display: do not even try (it only warns)
-    if _MUJOCO_OK is None:
+    """True when MuJoCo can make an offscreen OpenGL context in this process (``MUJOCO_GL``).
+
+    The answer is cached per ``(MUJOCO_GL, DISPLAY)`` value, so a process (a test run) that
+    changes either gets a fresh answer instead of the first one it asked for;
+    :func:`reset_mujoco_available` forgets every cached answer.
+    """
+    key = _gl_key()
+    ok = _MUJOCO_OK.get(key)
+    if ok is None and sys.platform.startswith("linux") and not key[1] and key[0] not in ("egl", "osmesa"):
+        ok = False  # GLFW needs an X display: do not even try (it only warns)
+    if ok is None:
         try:
             import warnings
 
@@ -142,13 +152,19 @@ def mujoco_available() -> bool:
                     r.render()
                 finally:
                     r.close()
-            _MUJOCO_OK = True
+            ok = True
         except Exception:
-            _MUJOCO_OK = False
-    return _MUJOCO_OK
+            ok = False
+    _MUJOCO_OK[key] = ok
+    return ok
 
 
-_MUJOCO_OK: bool | None = None
+def reset_mujoco_available() -> None:
+    """Forget :func:`mujoco_available`'s cached answers (for tests, so results never depend on their order)."""
+    _MUJOCO_OK.clear()
+
+
+_MUJOCO_OK: dict[tuple[str, str], bool] = {}
 
 
 # ---------------------------------------------------------------------------- recording

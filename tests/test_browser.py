@@ -1,7 +1,9 @@
 """The HTML book in a real browser: headless Debian Chromium driven by selenium (issue 7).
 
-Named ``test_zz_*`` so it runs after ``test_chapters.py``, which builds ``build/smoke``;
-run alone, it builds the smoke book first. Two kinds of test:
+The built book comes from the session's ``smoke_book`` fixture (``tests/conftest.py``): a fresh
+temporary build of this session, never a stale ``build/smoke``. The ``browser`` marker makes
+conftest collect these tests last, so they find the chapters the chapter tests built; run
+alone, the fixture builds the smoke book first. Two kinds of test:
 
 * a small page made here the way the book makes its chapters (a notebook executed by
   nbclient, exported by nbconvert's lab template) holding a figure, a GIF and a meshcat
@@ -9,11 +11,11 @@ run alone, it builds the smoke book first. Two kinds of test:
   the "scene is not blank" measure against an empty scene;
 * the built smoke book: the index lists every chapter of book.toml, every chapter page
   loads with no JavaScript error and no network request, every ``<img>`` has loaded, and
-  every meshcat scene draws something. Screenshots go to ``build/smoke/screenshots/``.
+  every meshcat scene draws something. Screenshots go to ``screenshots/`` in that build folder.
 
 Everything has a hard time limit (page load, script, polling loops, the http server).
 Needs ``/usr/bin/chromium`` and ``/usr/bin/chromedriver`` (Debian ``chromium`` and
-``chromium-driver``; ``.ci/run`` installs them).
+``chromium-driver``; ``make test`` installs them where it can).
 """
 
 from __future__ import annotations
@@ -37,8 +39,6 @@ import pytest
 pytestmark = pytest.mark.browser
 
 ROOT = Path(__file__).resolve().parent.parent
-BUILD = ROOT / "build" / "smoke"
-SHOTS = BUILD / "screenshots"
 CHROMIUM = "/usr/bin/chromium"
 CHROMEDRIVER = "/usr/bin/chromedriver"
 
@@ -52,7 +52,7 @@ def _require_chromium() -> None:
     missing = [p for p in (CHROMIUM, CHROMEDRIVER) if not os.path.exists(p)]
     if missing:
         pytest.fail(f"missing {missing}: install Debian's browser with "
-                    "`apt-get install -y chromium chromium-driver` (.ci/run does this)", pytrace=False)
+                    "`apt-get install -y chromium chromium-driver` (make test does this as root)", pytrace=False)
 
 
 @pytest.fixture(scope="module")
@@ -318,27 +318,21 @@ BOOK = _book.load_book(ROOT / "book.toml")
 
 
 @pytest.fixture(scope="module")
-def smoke_book() -> Path:
-    if not (BUILD / "index.html").exists():
-        saved = {k: os.environ.get(k) for k in (_book.PROFILE_ENV, _book.ROOT_ENV, _book.BUILD_ENV, "PYTHONPATH")}
-        try:
-            _book.run_book("smoke", None, BUILD, book=BOOK)
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
-    return BUILD
+def built_book(smoke_book) -> Path:
+    """The session's smoke book, every chapter built (those the chapter tests ran are reused)."""
+    results = smoke_book.run_all()
+    failed = [name for name, r in results.items() if not r.ok]
+    assert not failed, f"chapters failed to build, see tests/test_chapters.py: {failed}"
+    return smoke_book.build
 
 
 @pytest.fixture(scope="module")
-def book_url(smoke_book) -> Iterator[str]:
-    with serve(smoke_book) as base:
+def book_url(built_book) -> Iterator[str]:
+    with serve(built_book) as base:
         yield base
 
 
-def test_index_lists_every_chapter(driver, book_url):
+def test_index_lists_every_chapter(driver, built_book, book_url):
     from selenium.webdriver.common.by import By
 
     driver.get_log("browser")
@@ -346,22 +340,22 @@ def test_index_lists_every_chapter(driver, book_url):
     links = {a.get_attribute("href").rsplit("/", 1)[-1] for a in driver.find_elements(By.CSS_SELECTOR, "#toc a")}
     missing = [c.file for c in BOOK.chapters if f"{c.stem}.html" not in links]
     assert not missing, f"index.html does not link these chapters of book.toml: {missing}"
-    SHOTS.mkdir(parents=True, exist_ok=True)
-    driver.save_screenshot(str(SHOTS / "index.png"))
+    (built_book / "screenshots").mkdir(parents=True, exist_ok=True)
+    driver.save_screenshot(str(built_book / "screenshots" / "index.png"))
     assert not severe_errors(driver)
 
 
 @pytest.mark.parametrize("chapter", [c.stem for c in BOOK.chapters])
-def test_chapter_page_in_browser(driver, book_url, chapter):
-    assert (BUILD / f"{chapter}.html").exists(), f"{chapter}.html was not built: run tests/test_chapters.py or `python -m clsafe.book run --profile smoke` first"
-    check_page(driver, f"{book_url}/{chapter}.html", SHOTS, chapter)
+def test_chapter_page_in_browser(driver, built_book, book_url, chapter):
+    assert (built_book / f"{chapter}.html").exists(), f"{chapter}.html was not built"
+    check_page(driver, f"{book_url}/{chapter}.html", built_book / "screenshots", chapter)
 
 
-def test_book_embeds_a_meshcat_scene(smoke_book):
-    built = [c.stem for c in BOOK.chapters if (smoke_book / f"{c.stem}.html").exists()]
+def test_book_embeds_a_meshcat_scene(built_book):
+    built = [c.stem for c in BOOK.chapters if (built_book / f"{c.stem}.html").exists()]
     missing = [c.stem for c in BOOK.chapters if c.stem not in built]
-    assert not missing, f"chapters not built: {missing}; run tests/test_chapters.py first"
+    assert not missing, f"chapters not built: {missing}"
     pages = [stem for stem in built
-             if 'class="clsafe-scene"' in (smoke_book / f"{stem}.html").read_text(encoding="utf-8", errors="replace")]
+             if 'class="clsafe-scene"' in (built_book / f"{stem}.html").read_text(encoding="utf-8", errors="replace")]
     assert pages, ("no chapter shows the 3D scene: end a cell with clsafe.viz.layout_scene(...) "
                    "(or its .iframe()) in the chapter on the learned support (issue 7)")
