@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: book test venv clean-build clean-artifacts
+.PHONY: book test mutation venv clean-build clean-artifacts
 
 venv: $(STAMP)
 
@@ -19,8 +19,19 @@ $(STAMP): requirements.txt pyproject.toml
 book: $(STAMP)
 	$(PY) -m clsafe.book run --profile $(PROFILE)
 
+# The browser tests need Debian's chromium + chromium-driver: installed when missing and possible (root + apt),
+# otherwise one line says what to install. PYTEST_ARGS='-m "not browser"' runs everything else without them.
+PYTEST_ARGS ?=
 test: $(STAMP)
-	$(PY) -m pytest
+ifeq ($(findstring not browser,$(PYTEST_ARGS)),)
+	@sh .ci/browser-deps
+endif
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+# Mutation testing (issue 20), not part of CI: mutmut on the core of each stage, score per module.
+# CPU-heavy: one worker, a hard limit (MUTATION_TIMEOUT seconds, default 5400).
+mutation: $(STAMP)
+	PY=$(PY) bash .ci/mutation
 
 clean-build:
 	rm -rf build
