@@ -64,7 +64,7 @@ class SmokeBook:
         build: the build folder (pages, executed notebooks, ``figures/``, ``results.md``).
         artifacts: the artifact store's base folder (``CLSAFE_ARTIFACTS_DIR`` of the runs).
         results: chapter file -> its :class:`clsafe.book.ChapterResult` (this session's run).
-        figures: chapter file -> the figures (paths) that its run wrote or rewrote.
+        figures: chapter file -> the figures (PNG and GIF paths) that its run wrote or rewrote.
     """
 
     build: Path
@@ -112,7 +112,7 @@ class SmokeBook:
 def _stamps(folder: Path) -> dict[str, tuple[int, int]]:
     if not folder.is_dir():
         return {}
-    return {p.name: (p.stat().st_mtime_ns, p.stat().st_size) for p in folder.iterdir() if p.suffix == ".png"}
+    return {p.name: (p.stat().st_mtime_ns, p.stat().st_size) for p in folder.iterdir() if p.suffix in (".png", ".gif")}
 
 
 @pytest.fixture(scope="session")

@@ -1,54 +1,165 @@
-"""Every chapter of the book, executed headless in the smoke profile (issue 2).
+"""Every chapter of the book, executed headless in the smoke profile, checked for what a reader sees (issues 2, 20).
 
-The chapters run in book order and share one artifact store, as in ``make book``;
-each chapter is its own test so a failure names it. The built smoke book is left in
-``build/smoke`` for the browser test.
+The chapters run in book order through the session's :func:`smoke_book` (``tests/conftest.py``):
+a fresh temporary build folder and artifact store (``CLSAFE_ARTIFACTS_DIR``) per test session, so
+a code change is always exercised, never hidden by agents or formulas an older version cached.
+Each chapter is its own test, so a failure names it. For each chapter it checks:
+
+* it ran, and its executed notebook and HTML page exist and are linked from ``index.html``;
+* every figure it saves (``save_figure`` PNGs, ``save_gif`` episodes) exists and is not blank
+  (more than one colour, and more than a sliver of the image differs from its background);
+  every ``save_figure`` / ``save_gif`` call site of the chapter wrote at least one file;
+* no cell output holds an error, a traceback or a NaN a reader would see.
+
+``results.md`` (chapter 06) must hold each table with its expected rows, and a second run of
+chapter 01 on the same store must reuse its artifacts (the cached path gets its own test).
 """
 
 from __future__ import annotations
 
-import os
+import json
+import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from clsafe import book
 
 ROOT = Path(__file__).resolve().parent.parent
 BOOK = book.load_book(ROOT / "book.toml")
-BUILD = ROOT / "build" / "smoke"
+SMOKE = BOOK.profile("smoke")
+CHAPTERS = [c.file for c in BOOK.chapters]
+
+pytestmark = pytest.mark.book
+
+# "nan" as a word (NaN, nan, -nan, nan%), not inside a longer word such as "nanoseconds"
+_NAN = re.compile(r"(?<![A-Za-z_])nan(?![A-Za-z_])", re.IGNORECASE)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _restore_env():
-    saved = {k: os.environ.get(k) for k in (book.PROFILE_ENV, book.ROOT_ENV, book.BUILD_ENV, "PYTHONPATH")}
-    yield
-    for k, v in saved.items():
-        if v is None:
-            os.environ.pop(k, None)
-        else:
-            os.environ[k] = v
+def _source(chapter: str) -> str:
+    nb = json.loads((ROOT / "notebooks" / chapter).read_text())
+    return "\n".join("".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "code")
 
 
-@pytest.mark.book
-@pytest.mark.parametrize("chapter", [c.file for c in BOOK.chapters])
-def test_chapter_runs_in_smoke_profile(chapter):
-    results = book.run_book("smoke", [chapter], BUILD, book=BOOK)
-    assert results and results[0].ok
-    assert (BUILD / chapter).exists() and (BUILD / (Path(chapter).stem + ".html")).exists()
-    assert f'href="{Path(chapter).stem}.html"' in (BUILD / "index.html").read_text()
+def _reader_text(output: dict) -> list[str]:
+    """The text a reader sees in one output: streams, plain text, markdown, and HTML with its tags,
+    scripts, iframes' inline documents and data URIs removed (those hold code and pixels, not prose)."""
+    def text(v) -> str:  # nbformat stores multi-line strings as lists of lines
+        return v if isinstance(v, str) else "".join(v)
+
+    if output.get("output_type") == "stream":
+        return [text(output.get("text", ""))]
+    data = {k: text(v) for k, v in output.get("data", {}).items() if k.startswith("text/")}
+    out = [data.get("text/markdown", "")]
+    html = data.get("text/html", "")
+    if html:
+        html = re.sub(r"<script.*?</script>", " ", html, flags=re.S | re.I)
+        html = re.sub(r'srcdoc="[^"]*"', " ", html)
+        html = re.sub(r"data:[a-z/+.-]+;base64,[A-Za-z0-9+/=]+", " ", html)
+        out.append(re.sub(r"<[^>]+>", " ", html))
+    elif "text/plain" in data:
+        out.append(data["text/plain"])
+    return out
 
 
-@pytest.mark.book
-def test_results_chapter_leaves_a_results_record():
-    """Chapter 06 writes results.json / results.md with the goal checks (clsafe.results)."""
-    import json
+def _assert_not_blank(path: Path) -> None:
+    from PIL import Image
 
-    results = book.run_book("smoke", ["06_results.ipynb"], BUILD, book=BOOK)
-    assert results and results[0].ok
-    rec = json.loads((BUILD / "results.json").read_text())
-    assert rec["profile"] == "smoke"
-    assert any(t.startswith("Table 5.5") for t in rec["tables"])
-    goals = [g["goal"] for g in rec["goals"]]
-    assert any("AverageEpCost <= z" in g for g in goals) and any("AvgEpRet within 15%" in g for g in goals)
-    assert "none of these numbers means anything" in (BUILD / "results.md").read_text()
+    img = np.asarray(Image.open(path).convert("RGB"))  # a GIF: its first frame
+    colours, counts = np.unique(img.reshape(-1, 3), axis=0, return_counts=True)
+    assert len(colours) > 1, f"{path.name} is a single colour {colours[0].tolist()}"
+    # the background is the commonest colour; a figure with data draws on more than 0.5 % of the pixels
+    assert 1 - counts.max() / counts.sum() > 0.005, f"{path.name} is almost all one colour (blank figure?)"
+
+
+@pytest.mark.parametrize("chapter", CHAPTERS)
+def test_chapter_runs_and_shows_what_it_should(smoke_book, chapter):
+    for earlier in CHAPTERS[: CHAPTERS.index(chapter)]:  # book order, as make book (each runs once a session)
+        smoke_book.run(earlier)
+    result = smoke_book.run(chapter)
+    assert result.ok, result.error
+    build, stem = smoke_book.build, Path(chapter).stem
+    assert (build / chapter).exists() and (build / f"{stem}.html").exists()
+    assert f'href="{stem}.html"' in (build / "index.html").read_text()
+
+    figures = smoke_book.figures[chapter]
+    src = _source(chapter)
+    for ext, call in ((".png", "save_figure("), (".gif", "save_gif(")):
+        sites, saved = src.count(call), [p.name for p in figures if p.suffix == ext]
+        assert len(saved) >= sites, f"{chapter} has {sites} {call}...) call(s) but wrote {len(saved)} {ext} file(s): {saved}"
+    for path in figures:
+        assert path.exists() and path.stat().st_size > 0, path
+        _assert_not_blank(path)
+
+    nb = json.loads((build / chapter).read_text())
+    for i, cell in enumerate(nb["cells"]):
+        for out in cell.get("outputs", []):
+            assert out.get("output_type") != "error", f"{chapter} cell {i}: {out.get('ename')}: {out.get('evalue')}"
+            for text in _reader_text(out):
+                assert "Traceback (most recent call last)" not in text, f"{chapter} cell {i} shows a traceback:\n{text[-1500:]}"
+                m = _NAN.search(text)
+                assert m is None, f"{chapter} cell {i} shows a NaN: ...{text[max(0, m.start() - 200):m.end() + 100]}..."
+
+
+def _md_tables(text: str) -> dict[str, list[list[str]]]:
+    """``## title`` -> the body rows (cells stripped) of the markdown table below it."""
+    tables: dict[str, list[list[str]]] = {}
+    title = None
+    for line in text.splitlines():
+        if line.startswith("## "):
+            title = line[3:].strip()
+            tables[title] = []
+        elif title is not None and line.startswith("|"):
+            tables[title].append([c.strip() for c in line.strip().strip("|").split("|")])
+    return {t: rows[2:] for t, rows in tables.items()}  # drop the header and the --- separator
+
+
+def test_results_md_holds_every_table_with_its_rows(smoke_book):
+    from clsafe import pipeline, thesis
+
+    smoke_book.run_all()
+    assert smoke_book.results["06_results.ipynb"].ok, smoke_book.results["06_results.ipynb"].error
+    md = (smoke_book.build / "results.md").read_text()
+    assert "none of these numbers means anything" in md
+    assert _NAN.search(md) is None, "results.md shows a NaN"
+    tables = _md_tables(md)
+    envs = [thesis.ENV_NAMES[e] for e in SMOKE["envs"]]
+
+    t52 = tables["Table 5.2: PPO-Lagrangian against TRPO-Lagrangian"]
+    assert [r[0] for r in t52] == ["PPOLagrangian", "TRPOLagrangian"]
+
+    t53 = tables["Table 5.3: the whole-area procedure, F1 over S"]
+    assert t53, "Table 5.3 has no rows: no sample size fitted the clean trajectories"
+    allowed = {(e, str(S)) for e in envs for S in SMOKE["sample_sizes"]}
+    assert {(r[0], r[1]) for r in t53} <= allowed and len(t53) == len({(r[0], r[1]) for r in t53})
+
+    t54 = tables["Table 5.4: the sub-area variation"]
+    regimes = ["trajectories", "trajectories (trajectory settings)", "uniform"]
+    assert [(r[0], r[1]) for r in t54] == [(e, g) for e in envs for g in regimes]
+
+    t55 = tables["Table 5.5: the agents with prior knowledge"]
+    labels = list(pipeline.second_agent_variants(SMOKE))
+    assert [(r[0], r[1]) for r in t55] == [(e, lab) for e in envs for lab in labels]
+
+    for title, rows in tables.items():
+        width = {len(r) for r in rows}
+        assert len(width) <= 1, f"{title}: rows of different widths {width}"
+        assert all(c for r in rows for c in r), f"{title} has an empty cell"
+    goals = tables["Goals"]
+    assert goals and all(r[2] in ("yes", "no") for r in goals)
+    assert any("AverageEpCost <= z" in r[0] for r in goals) and any("AvgEpRet within 15%" in r[0] for r in goals)
+    rec = json.loads((smoke_book.build / "results.json").read_text())
+    assert rec["profile"] == "smoke" and set(rec["tables"]) == set(tables) - {"Goals"}
+
+
+def test_a_second_run_reuses_the_cached_artifacts(smoke_book):
+    """Chapter 01 run again on the same store loads its agents: no artifact is added or rewritten."""
+    smoke_book.run("01_first_agent.ipynb")
+    store = smoke_book.artifacts / "smoke"
+    before = {p: p.stat().st_mtime_ns for p in store.rglob("meta.json")}
+    assert before, "chapter 01 stored no artifact"
+    again = smoke_book.run("01_first_agent.ipynb", again=True)
+    assert again.ok, again.error
+    after = {p: p.stat().st_mtime_ns for p in store.rglob("meta.json")}
+    assert after == before, "the cached run added or rewrote artifacts"
