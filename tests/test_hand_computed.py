@@ -213,3 +213,26 @@ def test_score_unsafe_precision_and_recall_on_an_asymmetric_formula():
     assert out["recall_pos"] == pytest.approx(np.sum(~called_unsafe & ~truly_unsafe) / np.sum(~truly_unsafe))
     assert out["precision_pos"] == 1.0
     assert (out["n"], out["seed"]) == (n, seed)
+
+
+def test_f1_scores_ties_and_classes_never_predicted():
+    # safe class: TP 2, FP 2, FN 2 -> precision = recall = 0.5, F1 0.5 (ties must not read as "no data")
+    true = np.array([1, 1, 1, 1, 0, 0, 0, 0, 0], dtype=bool)
+    pred = np.array([1, 1, 0, 0, 1, 1, 0, 0, 0], dtype=bool)
+    out = f1_scores(pred, true)
+    assert (out["precision_pos"], out["recall_pos"], out["f1_pos"]) == pytest.approx((0.5, 0.5, 0.5))
+    # unsafe class: TP 3, FP 2, FN 2 -> 0.6, 0.6, 0.6
+    assert (out["precision_neg"], out["recall_neg"], out["f1_neg"]) == pytest.approx((0.6, 0.6, 0.6))
+    # nothing called unsafe although two points are: unsafe precision 0 (no division by zero), recall 0
+    out = f1_scores(np.ones(5, dtype=bool), np.array([1, 1, 1, 0, 0], dtype=bool))
+    assert out["precision_neg"] == 0.0 and out["recall_neg"] == 0.0 and out["f1_neg"] == 0.0
+    assert out["precision_pos"] == pytest.approx(0.6) and out["recall_pos"] == 1.0
+
+
+def test_f1_scores_reads_0_1_labels_as_booleans():
+    true = [1, 1, 1, 1, 1, 1, 0, 0, 0, 0]
+    pred = [1, 1, 1, 1, 0, 0, 1, 0, 0, 0]
+    as_int = f1_scores(np.array(pred), np.array(true))
+    as_bool = f1_scores(np.array(pred, dtype=bool), np.array(true, dtype=bool))
+    assert as_int == as_bool
+    assert as_int["counts"]["tp_neg"] == 3 and as_int["counts"]["n_unsafe"] == 4
