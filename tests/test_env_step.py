@@ -103,3 +103,25 @@ def test_dense_reward_clip_is_symmetric(sign):
     free.data.qvel[0] = 5.0 * sign
     _, r_free, _, _, _ = free.step(np.zeros(2))
     assert abs(r_free) > 0.01 and np.sign(r_free) == sign
+
+
+def test_goal_is_met_at_exactly_goal_size():
+    """Safety Gym's ``dist_goal() <= goal_size``: the boundary counts as reached."""
+    env = make_env("PointGoal1", layout_seed=0)
+    gs = env.config.goal_size
+    env.reset(seed=0, options={"robot_xy": (0.0, 0.0), "goal_xy": (gs, 0.0)})
+    assert float(np.hypot(*(env.goal_xy - env.robot_xy))) == gs
+    _, r, _, _, info = env.step(np.zeros(2))
+    assert info["goal_met"] is True and r == pytest.approx(env.config.reward_goal, abs=1e-12)
+
+
+def test_goal_step_reward_is_the_dense_part_plus_r_s():
+    env = make_env("PointGoal1", layout_seed=0, reward_clip=None)
+    env.reset(seed=0, options={"robot_xy": (0.0, 0.0), "robot_yaw": 0.0, "goal_xy": (0.36, 0.0)})
+    env.data.qvel[0] = 6.0  # fast towards the goal: this step both moves and reaches it
+    before = env.robot_xy
+    _, r, _, _, info = env.step(np.zeros(2))
+    assert info["goal_met"] is True
+    dense = float(np.hypot(*(np.array([0.36, 0.0]) - before)) - np.hypot(*(np.array([0.36, 0.0]) - info["robot_xy"])))
+    assert dense > 0.01
+    assert r == pytest.approx(dense * env.config.reward_distance + env.config.reward_goal, rel=1e-9)

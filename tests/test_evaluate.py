@@ -141,3 +141,61 @@ def test_random_policy_is_uniform_in_the_box_and_reproducible():
     for bad in (spaces.Box(-np.inf, 1.0, (2,)), spaces.Box(-1.0, np.inf, (2,)), spaces.Discrete(3)):
         with pytest.raises(ValueError, match="bounded Box"):
             RandomPolicy(bad)
+
+
+class Shaped(Counting):
+    """robot_xy as the env gives it: a 3-vector (x, y, z) or a (1, 2) array; records the actions it gets."""
+
+    def __init__(self, xy):
+        super().__init__(length=2)
+        self.xy, self.actions = xy, []
+
+    def step(self, action):
+        self.actions.append(action)
+        obs, r, term, trunc, _ = super().step(action)
+        return obs, r, term, trunc, {"cost": 0.0, "robot_xy": self.xy}
+
+
+class Fixed:
+    def predict(self, obs, deterministic=True):
+        return np.array([0.25, -0.5], dtype=np.float32), None
+
+
+@pytest.mark.parametrize("xy", [np.array([1.5, -2.5, 0.1]), np.array([[1.5, -2.5]]), (1.5, -2.5)])
+def test_positions_are_the_first_two_coordinates_as_floats(xy):
+    env = Shaped(xy)
+    ev = evaluate(Fixed(), env, n_episodes=1, record_every=1)
+    np.testing.assert_array_equal(ev.positions, [[1.5, -2.5], [1.5, -2.5]])
+    assert ev.positions.dtype == np.float64
+    assert all(np.array_equal(a, [0.25, -0.5]) for a in env.actions)  # the policy's action reaches the env
+
+
+def test_defaults_record_every_5_steps_and_show_no_bar(capsys):
+    ev = evaluate(Recorder(), Counting(length=12), n_episodes=1, max_episode_steps=1)
+    assert ev.ep_len.tolist() == [1]  # max_episode_steps = 1 is allowed
+    ev = evaluate(Recorder(), Counting(length=12), n_episodes=1)
+    assert ev.record_every == 5 and ev.position_step.tolist() == [5, 10]
+    assert capsys.readouterr().err == ""
+
+
+def test_progress_bar_format(capsys):
+    import re
+
+    evaluate(Recorder(), Counting(length=2), n_episodes=2, progress_bar=True)
+    err = capsys.readouterr().err
+    assert re.search(r"(^|\r)test episodes: ", err), err
+    assert "ep/s" in err, err
+
+
+@pytest.mark.parametrize("env, match", [
+    ("vec", r"^env must be a single gymnasium env, not a VecEnv; pass e\.g\. clsafe\.envs\.make_env\(\.\.\.\)$"),
+    ("nocost", r"^\"the env's step info has no 'cost' key; evaluate needs a constrained env\"$"),
+    ("noxy", r"^\"the env's step info has no 'robot_xy' key; evaluate records the robot position\"$"),
+])
+def test_refusal_messages_are_exact(env, match):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    make = {"vec": lambda: DummyVecEnv([Counting]), "nocost": lambda: Counting(info={"robot_xy": (0, 0)}),
+            "noxy": lambda: Counting(info={"cost": 0.0})}[env]
+    with pytest.raises((ValueError, KeyError), match=match):
+        evaluate(Recorder(), make(), n_episodes=1, record_every=1)

@@ -236,3 +236,22 @@ def test_f1_scores_reads_0_1_labels_as_booleans():
     as_bool = f1_scores(np.array(pred, dtype=bool), np.array(true, dtype=bool))
     assert as_int == as_bool
     assert as_int["counts"]["tp_neg"] == 3 and as_int["counts"]["n_unsafe"] == 4
+
+
+def test_f1_scores_and_score_read_float_masks_as_booleans():
+    true = np.array([1, 1, 1, 1, 1, 1, 0, 0, 0, 0], dtype=bool)
+    pred = np.array([1, 1, 1, 1, 0, 0, 1, 0, 0, 0], dtype=np.float64)
+    assert f1_scores(pred, true) == f1_scores(pred.astype(bool), true)
+    as_float = score(lambda p: (p[:, 0] <= 0.5).astype(np.float64), _Stripes(), n=500, seed=1)
+    assert as_float == score(lambda p: p[:, 0] <= 0.5, _Stripes(), n=500, seed=1)
+
+
+def test_score_defaults_are_the_thesis_50000_points_seed_0():
+    out = score(lambda p: p[:, 0] <= 0.5, _Stripes())
+    assert (out["n"], out["seed"], out["counts"]["n"]) == (50_000, 0, 50_000)
+    assert out == score(lambda p: p[:, 0] <= 0.5, _Stripes(), n=50_000, seed=0)
+
+
+def test_score_refuses_a_formula_with_the_wrong_output_shape():
+    with pytest.raises(ValueError, match=r"^formula must return one bool per point, got shape \(10, 2\)$"):
+        score(lambda p: np.ones((len(p), 2), bool), _Stripes(), n=10)
