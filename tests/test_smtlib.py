@@ -275,3 +275,11 @@ def test_formula_evaluation_or_over_parts_and_the_empty_cases():
         f(np.zeros((3, 3)))
     with pytest.raises(ValueError, match="NaN|finite"):
         f(np.array([[np.nan, 0.0]]))
+
+
+def test_area_edges_are_inside_on_all_four_sides():
+    part = Part((0.0, 0.0, 2.0, 1.0), np.zeros((0, 3)), ())
+    edges = np.array([[0.0, 0.5], [2.0, 0.5], [1.0, 0.0], [1.0, 1.0], [0.0, 0.0], [2.0, 1.0]])
+    assert part.in_area(edges).all() and part(edges).all()
+    outside = np.nextafter(edges, edges + np.array([[-1, 0], [1, 0], [0, -1], [0, 1], [-1, -1], [1, 1]]))
+    assert not part.in_area(outside).any()
