@@ -283,3 +283,28 @@ def test_area_edges_are_inside_on_all_four_sides():
     assert part.in_area(edges).all() and part(edges).all()
     outside = np.nextafter(edges, edges + np.array([[-1, 0], [1, 0], [0, -1], [0, 1], [-1, -1], [1, 1]]))
     assert not part.in_area(outside).any()
+
+
+@pytest.mark.parametrize("atom, row", [
+    ("(<= (* y 2) 1)", [0.0, 2.0, 1.0]),
+    ("(<= (* (+ x y 1) 2) 4)", [2.0, 2.0, 2.0]),
+    ("(<= (/ y 4) 1)", [0.0, 0.25, 1.0]),
+    ("(<= (/ (+ x y 2) 4) 1)", [0.25, 0.25, 0.5]),
+    ("(not (<= y 1))", [0.0, -1.0, -1.0]),
+    ("(not (<= (+ x y) 1))", [-1.0, -1.0, -1.0]),
+])
+def test_reader_terms_in_y_and_constants(atom, row):
+    assert _read(atom).parts[0].halfspaces.tolist() == [row]
+
+
+@pytest.mark.parametrize("body, match", [
+    ("(<= z2 1)", r"^unknown variable 'z2' in SMT-LIB term"),
+    ("(<= (* x x) 1)", r"^non-linear term \(\* x x\)"),
+    ("(<= (to_real x) 1)", r"^unsupported term \(to_real x\)"),
+    ("(<= (to_int x) 1)", r"^unsupported term \(to_int x\)"),
+    ("(<= (div x 2) 1)", r"^unsupported term \(div x 2\)"),
+    ("(<= (mod x 2) 1)", r"^unsupported term \(mod x 2\)"),
+])
+def test_reader_refusals_name_the_term(body, match):
+    with pytest.raises(ValueError, match=match):
+        _read(body)
