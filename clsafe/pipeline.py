@@ -478,7 +478,7 @@ def data_ceiling(prof: Mapping[str, Any], env: str, seed: int) -> dict:
 
     What the first agent's data allow a positive-only learner (issue 4 regime (b)): the best macro F1
     of "safe iff within r of a recorded position" with the radius picked by the ground truth, on the
-    same ``score_n`` points (seed 0) that score the learned formula. Not cached (about a second).
+    same ``score_n`` points (seed 0) that score the learned formula. Not cached (it is cheap).
     """
     from clsafe.envs import make_layout
     from clsafe.support import coverage_ceiling
@@ -631,9 +631,10 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     so a robot that leaves the arena (there are no walls) is penalised on every neighbour.
     ``repeat`` (beyond the thesis): the ``k``-th independent training run of the same second agent,
     with training seed ``seed + REPEAT_SEED_STRIDE * k`` (the layout, the first agent and the formula
-    stay those of ``seed``); ``0`` is the thesis's single run, keyed as before. One run of 1.2M steps
-    says little on its own: two controls that differ only in the last bits of the reward (P = 0 and
-    P = 1e-9) tested at 64 % and 97 % safe episodes (standard, Env-1, seed 0).
+    stay those of ``seed``); ``0`` is the thesis's single run, keyed as before. One run says little on
+    its own: two controls that differ only in the last bits of the reward (P = 0 and P = 1e-9) tested
+    far apart (why: experiments/README.md, section "Earlier sessions' measurements, moved out of the
+    docstrings").
     """
     from clsafe.envs import make_layout
 

@@ -27,7 +27,7 @@ Layout randomness comes from ``numpy.random.default_rng([layout_seed, hazards_nu
 and nothing else, so a layout depends only on the seed and the placement fields
 (extents, keepouts, margin, ``hazards_num``, ``hazards_locations``) -- changing a cost or
 reward weight never moves a hazard. A config at the edge of what fits can take
-~20 s to be declared impossible (10000 restarts, as Safety Gym); clearly impossible
+a while to be declared impossible (10000 restarts, as Safety Gym); clearly impossible
 ones are refused at once by :class:`~clsafe.envs.config.EnvConfig`'s area bound.
 """
 

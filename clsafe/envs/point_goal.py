@@ -21,28 +21,14 @@ Integrator: ``implicitfast`` by default, Safety Gym's ``Euler`` as an option.
     The yaw servo's velocity gain acts as a damping ``kv * gear**2 = 0.09`` on a yaw
     inertia of ``1.84e-5`` (MuJoCo's computed ``body_inertia``), a rate of 4.9e3 /s,
     so explicit Euler at ``dt = 0.002`` (stable only below 2/dt = 1e3 /s) overshoots
-    every substep and the servo chatters between its force limits. Measured with
-    this model (``benchmarks/env_throughput.py``, key ``integrators``; steady-state
-    gyro z over steps 200-1000 under a constant yaw command, target ``ctrl/0.3``
-    less hinge damping):
-
-    ======  ==========================  ==========================
-    ctrl    Euler: mean ± std (rad/s)   implicitfast: mean ± std
-    ======  ==========================  ==========================
-    0.1     -0.44 ± 0.02  (wrong sign)   0.316 ± 0.000
-    0.3      0.79 ± 0.44                 0.947 ± 0.000
-    0.6      1.69 ± 0.36                 1.895 ± 0.000
-    1.0      3.00 ± 0.00  (saturated)    3.00 ± 0.000
-    ======  ==========================  ==========================
-
-    Under Euler the robot can turn the wrong way for small commands and the gyro
-    observation carries a numerical limit-cycle; ``implicitfast`` integrates the
-    actuator's velocity derivative implicitly and tracks the command smoothly.
-    Translation is unaffected (both reach the same 1.5 m/s top speed; xy paths under
-    the same uniform random actions are millimetres apart after 100 steps and 2-13 cm
-    after 1000, for two action seeds -- the gap comes only from the different turning), and the speed is the
-    same within the noise of these shared machines (raw ``mj_step`` x10: 29.8k vs 29.1k
-    and 40.7k vs 45.2k steps/s, Euler vs implicitfast, in two runs). We take
+    every substep and the servo chatters between its force limits.
+    ``benchmarks/env_throughput.py`` (key ``integrators``) measures the steady-state yaw
+    rate under a constant command for both integrators. Under Euler the robot can turn
+    the wrong way for small commands and the gyro observation carries a numerical
+    limit-cycle; ``implicitfast`` integrates the actuator's velocity derivative implicitly
+    and tracks the command smoothly. Translation and simulation speed are not what tells
+    them apart (the measurements: experiments/README.md, section "Earlier sessions'
+    measurements, moved out of the docstrings"). We take
     ``implicitfast``: it is the physics Safety Gym *meant* (a yaw velocity servo),
     and the thesis's results do not hinge on an integrator artefact. Set
     ``integrator="euler"`` to reproduce Safety Gym's numerics.

@@ -12,10 +12,9 @@ of the simplest positive-only support estimate, "safe iff within ``r`` of a reco
 position", with ``r`` picked by looking at the ground truth. No learner sees the truth, so
 this is a reference for how much of the safe region a dataset reveals -- where the agent
 never went, no positive-only method can tell safe from unsafe. It is not a strict bound: a
-learner with a shape prior (convex clauses) can beat it on well-spread data (Env-1 seed 0,
-1,800 uniform safe points: ceiling 0.894, the sub-area formula 0.935), but on trajectories
-that avoid the hazards' surroundings it is the better guide (500 test episodes of the standard
-first agent: ceiling 0.865, the sub-area formula 0.750).
+learner with a shape prior (convex clauses) can beat it on well-spread data, but on trajectories
+that avoid the hazards' surroundings it is the better guide (the measurements:
+experiments/README.md, section "Earlier sessions' measurements, moved out of the docstrings").
 """
 
 from __future__ import annotations

@@ -11,12 +11,10 @@ intervals, which gives 3 x 3 = 9 sub-areas for the 3 x 3 extents of Env-1/2 and
 l // dimension)`` gives when its points are taken as interval *edges* (``n`` edges make
 ``n - 1`` intervals). ``rule="alg4"`` (the default) is Algorithm 4 as written,
 ``max(1, l // dimension)`` intervals per axis; ``rule="thesis"`` reproduces the reported
-counts, ``max(1, l // dimension - 1)``. Measured with ``benchmarks/support_learning.py``
-(regime (a), 200 points per sub-area, 2 busy cores): PointGoal3 layout 0, 2 hops x 6 s,
-``alg4`` macro F1 0.849 in 98 s against ``thesis`` 0.759 in 61 s; PointGoal2 layouts 0/1
-(earlier settings) 0.79 / 0.90 against 0.74 / 0.74. With the same ``S_j = 200`` a smaller
+counts, ``max(1, l // dimension - 1)``. With the same ``S_j = 200`` a smaller
 sub-area holds denser data, so Eq. 4.5's ``d`` and ``theta`` shrink and the negatives
-reach closer to the hazard edges; the price is more sub-areas (time).
+reach closer to the hazard edges; the price is more sub-areas (time). (Why ``"alg4"`` is the
+default: experiments/README.md, section "Earlier sessions' measurements, moved out of the docstrings".)
 
 Parallelism (the thesis names it as future work): sub-areas are independent, so they
 are learned in worker processes (``multiprocessing`` ``spawn`` context, so z3 and cvxpy start
@@ -62,14 +60,10 @@ _CRASH_ENV = "CLSAFE_SUPPORT_CRASH_AREA"  # test hook: a worker learning this su
 #: search with Algorithm 3's validation keeps choosing the smallest theta, because the validation score
 #: rewards calling the unvisited area unsafe, and the hysteresis negatives (``low_factor``) and the
 #: boundary placed near the positives (``refine_position=0.3``) push the same way. These settings keep the
-#: thesis's mu0 = 1.5 as the only hop, the thesis's bootstrap and the max-margin boundary. Macro F1 on
-#: PointGoal1 (z3, one worker), defaults -> these settings: the standard first agent's 500 deterministic
-#: test episodes (layout 0) 0.750 -> 0.831, its 500 sampled-action episodes 0.776 -> 0.830, the earlier
-#: first agent's 100 episodes 0.771 -> 0.855. The first of these datasets was used to find the settings,
-#: the other two were held out. On uniform points they are much worse, so they are not the defaults:
-#: regime (a), 3 layouts each, mean macro F1 0.820 / 0.728 / 0.709 on PointGoal1/2/3 against the defaults'
-#: 0.954 / 0.930 / 0.925 (``benchmarks/support_learning.py --hops 1 --set low_factor=null --set
-#: refine_position=0.5``; dense uniform data need the small theta that trajectories do not support).
+#: thesis's mu0 = 1.5 as the only hop, the thesis's bootstrap and the max-margin boundary. They help on
+#: trajectories and hurt on uniform points (dense uniform data need the small theta that trajectories do not
+#: support), so they are not the defaults (why: experiments/README.md, section "Earlier sessions'
+#: measurements, moved out of the docstrings").
 TRAJECTORY_SETTINGS = {"hops": 1, "low_factor": None, "refine_position": 0.5}
 
 
@@ -227,9 +221,8 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
         mu0, mult: Eq. 4.7 (thesis 1.5 and 2).
         tolerance: alpha, or ``(alpha_pos, alpha_neg)`` (thesis 0.2 for both).
         nb: negatives bootstrap coefficient (thesis 1).
-        backend: ``"z3"`` (default) or ``"milp"``. With the defaults (decompose on, refinement),
-            regime (a), 3 layouts each, ``min_cluster=1``: milp macro F1 0.946 / 0.829 / 0.840 (PointGoal1/2/3, max
-            wall 56 / 57 / 117 s) against z3's 0.953 / 0.916 / 0.923 (separate runs, same machine).
+        backend: ``"z3"`` (default) or ``"milp"`` (HiGHS). Why z3 is the default: experiments/README.md,
+            section "Earlier sessions' measurements, moved out of the docstrings".
         refine, refine_position: max-margin refinement (:mod:`clsafe.support.refine`).
         low_factor: hysteresis negatives (:func:`~clsafe.support.incremental.bootstrap_negatives`);
             None is the thesis's bootstrap.
@@ -237,21 +230,11 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             (:func:`~clsafe.support.incremental.learn_support`); None is every level.
         decompose: learn one clause per cluster of bootstrapped negatives
             (:func:`~clsafe.support.incremental.learn_support`'s ``decompose``) instead of one
-            joint search (False: the thesis's). Measured (regime (a), z3 + refinement, 3 layouts
-            each, on and off in the same run, 2 shared cores): macro F1 mean (min) PointGoal1
-            0.953 (0.940) against 0.945 (0.913), PointGoal2 0.916 (0.888) against 0.810 (0.770),
-            PointGoal3 0.923 (0.913) against 0.897 (0.890); max wall 52 / 52 / 116 s against
-            50 / 45 / 112 s. The sub-areas with 2-3 touching hazards now get their 2-3 clauses.
+            joint search (False: the thesis's). The sub-areas with 2-3 touching hazards then get
+            their 2-3 clauses (why: experiments/README.md, same section).
         min_cluster: with ``decompose``, clusters of fewer bootstrapped negatives are left out
-            (within the tolerance): a few draws in a gap of the data, not a hazard. Regime (b)
-            (standard trajectories, ``thin="split"``, one worker): macro F1 0.824 with 8 (0.824
-            with 20) against 0.807 with 1 (every cluster). With both new defaults the benchmark's
-            ``--dataset`` run gives 0.821 (negative precision 0.535) against 0.784 (0.462) with
-            ``thin="reuse", min_cluster=1`` in the same run: the goal of 0.85 is not met -- the
-            agent's trajectories keep away from the hazards, and the unvisited band around them
-            stays 'unsafe' (positive-only data cannot tell it apart). Regime (a), z3, 3 layouts, mean (min): with 8
-            PointGoal1 0.954 (0.943), PointGoal2 0.930 (0.923), PointGoal3 0.925 (0.911); with 1
-            0.953 (0.940), 0.916 (0.888), 0.923 (0.913) (separate runs).
+            (within the tolerance): a few draws in a gap of the data, not a hazard. ``1`` keeps
+            every cluster (why 8: experiments/README.md, same section).
         rule: sub-area rule of :func:`create_subsets`.
         select: how ``S_j`` is drawn from a sub-area's points (:func:`select_sample`).
         validation_factor: ``|V_j| = validation_factor * |S_j|`` (thesis ``V = 2S``), disjoint from ``S_j``.
@@ -263,24 +246,16 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             ratio (``|S_j| = n / (1 + validation_factor)``, ``V_j`` the rest), so Algorithm 3
             still sees held-out points; ``"reuse"`` trains on up to ``samples_per_area`` of them
             and validates on the rest, or on ``S_j`` itself when none is left. Regime (a) never
-            has thin sub-areas (the benchmark draws ``3 S_j`` per sub-area), so only (b) changes:
-            standard PointGoal1 seed 0 trajectories (the centre column holds 48 and 107 points),
-            macro F1 0.807 against 0.784 with ``"reuse"`` (z3, same code otherwise).
+            has thin sub-areas (the benchmark draws ``3 S_j`` per sub-area), so only trajectory
+            data see the difference (why ``"split"``: experiments/README.md, same section).
         coverage: which of a sub-area's points veto its bootstrapped negatives
             (:func:`~clsafe.support.incremental.learn_support`'s ``coverage``): ``"sample"`` (the
             thesis: ``S_j`` only), ``"rest"`` (``S_j`` and the points in neither ``S_j`` nor ``V_j``,
             so ``V_j`` stays held out for Algorithm 3; the default) or ``"all"`` (every point of the
-            sub-area). Measured on the standard Env-1 seed 0 trajectories (500 deterministic test
-            episodes, z3, same run): macro F1 0.732 (``"sample"``), 0.750 (``"rest"``), 0.766
-            (``"all"``), negative precision 0.383 / 0.408 / 0.433. ``"all"`` costs regime (a): ``V_j``'s
-            boxes push the negatives deeper into the hazards (PointGoal2 layout 2: 0.885; the book's
-            uniform formula 0.914 against 0.939), while ``"rest"`` leaves the benchmark's regime (a)
-            as it was (it draws exactly ``S_j + V_j`` per sub-area). The book's uniform regime draws
-            ``3 S_j`` per sub-area on average over the whole layout, so some sub-areas keep a few spare
-            points: 0.935 there against 0.939. Over learner seeds the F1 differences between
-            ``"sample"`` and ``"rest"`` on trajectories are within noise (seed 1: 0.743 / 0.744;
-            ``benchmarks/support_learning.py --dataset``: 0.773 / 0.762), but ``"rest"`` is about 3x
-            faster there (50 s against 165 s, one worker): fewer stray negatives, fewer clauses.
+            sub-area). ``"all"`` lets ``V_j``'s boxes push the negatives deeper into the hazards on
+            uniform points; ``"rest"`` leaves a draw of exactly ``S_j + V_j`` per sub-area as it was and,
+            on trajectories, gives fewer stray negatives and fewer clauses (why ``"rest"``:
+            experiments/README.md, same section).
         theta_data: which points Eq. 4.5's ``d`` (and so ``theta = mu d``) is measured on:
             ``"sample"`` (the thesis: ``S_j``) or ``"veto"`` (``S_j`` and the points that veto
             negatives, ``coverage``), so the boxes that veto are sized for the density of the
@@ -294,10 +269,9 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
 
     The defaults that differ from the thesis (``tolerance``, ``nb``, ``refine``, ``low_factor``,
     ``clause_sides``, ``carry``, ``decompose``, ``select``, ``validation_theta``, ``rule``, the budget) are the
-    ones ``benchmarks/support_learning.py`` measured best within 120 s per preset on 2 cores
-    (regime (a), z3, 3 layouts each, macro F1 mean (min), max wall: PointGoal1 0.954 (0.943)
-    51 s, PointGoal2 0.930 (0.923) 55 s, PointGoal3 0.925 (0.911) 116 s; the thesis's Table
-    5.4: 0.848 / 0.771 / 0.769). Pass the thesis values (``tolerance=0.2,
+    ones ``benchmarks/support_learning.py`` scored best on uniform points within its per-preset
+    time goal (the numbers: experiments/README.md, section "Earlier sessions' measurements, moved out
+    of the docstrings"). Pass the thesis values (``tolerance=0.2,
     nb=1, refine=False, low_factor=None, clause_sides=None, carry=False, select="random",
     validation_theta=None, rule="thesis", decompose=False``) to reproduce §5.2.2.
     """
