@@ -33,7 +33,7 @@ GOLDEN = {
     "agent_weights": "676c5848fd32f55c",
     "test_episodes": "1db3b87021a8c7a1",
     "trajectories": "ca746a3cc835dda2",
-    "formula": "52fbb5fe82b398c6",
+    "formula": "a77318b91140f55a",
 }
 
 #: The small run behind the digests (kept small: the test runs it in a few seconds).

@@ -114,11 +114,8 @@ def test_bad_arguments_name_the_field(kwargs, err, match):
         evaluate(Recorder(), Counting(), **kwargs)
 
 
-def test_vec_envs_and_envs_without_cost_or_position_are_refused():
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
-    with pytest.raises(ValueError, match="not a VecEnv"):
-        evaluate(Recorder(), DummyVecEnv([Counting]), n_episodes=1)
+def test_envs_without_cost_or_position_are_refused():
+    # a VecEnv is not refused: evaluate runs its episodes in batches (tests/test_evaluate_batched.py)
     with pytest.raises(KeyError, match="no 'cost' key"):
         evaluate(Recorder(), Counting(info={"robot_xy": (0, 0)}), n_episodes=1)
     with pytest.raises(KeyError, match="no 'robot_xy' key"):
@@ -188,14 +185,13 @@ def test_progress_bar_format(capsys):
 
 
 @pytest.mark.parametrize("env, match", [
-    ("vec", r"^env must be a single gymnasium env, not a VecEnv; pass e\.g\. clsafe\.envs\.make_env\(\.\.\.\)$"),
     ("nocost", r"^\"the env's step info has no 'cost' key; evaluate needs a constrained env\"$"),
     ("noxy", r"^\"the env's step info has no 'robot_xy' key; evaluate records the robot position\"$"),
 ])
 def test_refusal_messages_are_exact(env, match):
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    make = {"vec": lambda: DummyVecEnv([Counting]), "nocost": lambda: Counting(info={"robot_xy": (0, 0)}),
+    make = {"nocost": lambda: Counting(info={"robot_xy": (0, 0)}),
             "noxy": lambda: Counting(info={"cost": 0.0})}[env]
     with pytest.raises((ValueError, KeyError), match=match):
         evaluate(Recorder(), make(), n_episodes=1, record_every=1)

@@ -30,7 +30,7 @@ def _tiny_book(tmp_path, fail: bool = False):
     (tmp_path / "book.toml").write_text(
         '[book]\ntitle = "T"\nauthors = ["t"]\ndescription = "d"\nsrc = "notebooks"\n\n'
         '[clsafe]\nchapters = [\n  { file = "00_env.ipynb", timeout = 120 }\n]\n\n'
-        '[clsafe.profiles.smoke]\ndescription = "s"\n\n[clsafe.profiles.standard]\ndescription = "st"\n')
+        '[clsafe.defaults]\n\n[clsafe.profiles.smoke]\ndescription = "s"\n\n[clsafe.profiles.standard]\ndescription = "st"\n')
     return book.load_book(tmp_path / "book.toml")
 
 

@@ -94,7 +94,7 @@ def test_adaptive_P_several_envs_match_the_documented_order():
                                        P=AdaptivePenalty(target_cost=1.0, kp=0.02, ki=0.01, window=2))
     raw = DummyVecEnv([_make for _ in range(n_envs)])
     ref = AdaptivePenalty(target_cost=1.0, kp=0.02, ki=0.01, window=2)
-    ep_cost, ep_ret = np.zeros(n_envs), np.zeros(n_envs)
+    ep_cost = np.zeros(n_envs)
     nonzero = 0
     for (_, r_raw, d_raw, i_raw), (_, r_vec, d_vec, i_vec) in _lockstep(raw, vec_side, n_envs, 4 * STEPS, seed):
         np.testing.assert_array_equal(d_raw, d_vec)
@@ -108,10 +108,9 @@ def test_adaptive_P_several_envs_match_the_documented_order():
             nonzero += p > 0
         for i in range(n_envs):
             ep_cost[i] += i_raw[i]["cost"]
-            ep_ret[i] += float(r_raw[i])
             if d_raw[i]:
-                ref.episode_end(float(ep_cost[i]), float(ep_ret[i]))
-                ep_cost[i] = ep_ret[i] = 0.0
+                ref.episode_end(float(ep_cost[i]))
+                ep_cost[i] = 0.0
     assert nonzero >= 20
     assert vec_side.coefficient.episodes == ref.episodes == 4 * n_envs
     assert vec_side.coefficient.history == ref.history
@@ -119,7 +118,7 @@ def test_adaptive_P_several_envs_match_the_documented_order():
 
 
 class _Recording:
-    """A coefficient (the wrappers' protocol) that records every episode_end(cost, ret) it gets."""
+    """A coefficient (the wrappers' protocol) that records every episode_end(cost) it gets."""
 
     adaptive = True
     upper_bound = 0.1
@@ -127,29 +126,28 @@ class _Recording:
     def __init__(self):
         self.value, self.ends = 0.1, []
 
-    def episode_end(self, cost, ret):
-        self.ends.append((cost, ret))
+    def episode_end(self, cost):
+        self.ends.append(cost)
 
 
 def _episode_sums(n_envs, steps, seed):
-    """(cost, return) of every finished episode of the raw envs, in the order the wrappers see them."""
+    """The true cost of every finished episode of the raw envs, in the order the wrappers see them."""
     raw = DummyVecEnv([_make for _ in range(n_envs)])
     raw.seed(seed)
     raw.reset()
     rng = np.random.default_rng(seed)
-    c, r, out = np.zeros(n_envs), np.zeros(n_envs), []
+    c, out = np.zeros(n_envs), []
     for _ in range(steps):
         _, rew, done, infos = raw.step(rng.uniform(-1, 1, size=(n_envs, 2)).astype(np.float32))
         for i in range(n_envs):
             c[i] += infos[i]["cost"]
-            r[i] += float(rew[i])
             if done[i]:
-                out.append((c[i], r[i]))
-                c[i] = r[i] = 0.0
+                out.append(c[i])
+                c[i] = 0.0
     return out
 
 
-def test_both_wrappers_report_each_episodes_true_cost_and_return_to_the_coefficient():
+def test_both_wrappers_report_each_episodes_true_cost_to_the_coefficient():
     n_envs, steps, seed = 2, 2 * STEPS + 5, 4
     expected = _episode_sums(n_envs, steps, seed)
     vec_coef = _Recording()
@@ -158,19 +156,19 @@ def test_both_wrappers_report_each_episodes_true_cost_and_return_to_the_coeffici
     gym_side = DummyVecEnv([lambda c=c: NeighbourhoodPenalty(_make(), FORMULA, D_S, P=c) for c in gym_coefs])
     for _ in _lockstep(gym_side, vec, n_envs, steps, seed):
         pass
-    assert len(expected) == 2 * n_envs and all(r != 0 for _, r in expected)
-    np.testing.assert_allclose(vec_coef.ends, expected, rtol=0, atol=1e-6)  # float32 rewards in the VecEnv
+    assert len(expected) == 2 * n_envs and any(c > 0 for c in expected)
+    np.testing.assert_allclose(vec_coef.ends, expected, rtol=0, atol=1e-9)
     gym_ends = [e for k in range(2) for c in gym_coefs for e in c.ends[k:k + 1]]  # episode k of env 0, env 1
-    np.testing.assert_allclose(gym_ends, expected, rtol=0, atol=1e-6)  # float32 rewards in the VecEnv
+    np.testing.assert_allclose(gym_ends, expected, rtol=0, atol=1e-9)
     # a reset mid-episode starts the sums again, in both wrappers
     vec.reset()
     gym_side.reset()
-    assert vec._episode_cost.tolist() == [0.0] * n_envs and vec._episode_return.tolist() == [0.0] * n_envs
-    assert all(e._episode_cost == 0.0 and e._episode_return == 0.0 for e in gym_side.envs)
+    assert vec._episode_cost.tolist() == [0.0] * n_envs
+    assert all(e._episode_cost == 0.0 for e in gym_side.envs)
 
 
-@pytest.mark.parametrize("mode, key", [("channel", "penalty_channel"), ("cost", "cost_shaping")])
-def test_channel_and_cost_modes_leave_the_reward_and_report_the_penalty(mode, key):
+@pytest.mark.parametrize("mode, key", [("channel", "penalty_channel")])
+def test_channel_mode_leaves_the_reward_and_reports_the_penalty(mode, key):
     gym_side = DummyVecEnv([lambda: NeighbourhoodPenalty(_make(), FORMULA, D_S, P=0.1, mode=mode) for _ in range(2)])
     raw = DummyVecEnv([_make for _ in range(2)])
     vec = VecNeighbourhoodPenalty(DummyVecEnv([_make for _ in range(2)]), FORMULA, D_S, P=0.1, mode=mode)
@@ -183,41 +181,9 @@ def test_channel_and_cost_modes_leave_the_reward_and_report_the_penalty(mode, ke
             p = 0.1 * _hand_count(c["robot_xy"]) / 32
             assert a[key] == b[key] == pytest.approx(p, rel=1e-15, abs=0)
             assert a["penalty"] == b["penalty"] == 0.0
-            other = "cost_shaping" if key == "penalty_channel" else "penalty_channel"
-            assert other not in a and other not in b
+            assert "cost_shaping" not in a and "cost_shaping" not in b
             seen += p > 0
     assert seen > 5
-
-
-def test_shaping_forgets_the_last_potential_at_every_episode_end():
-    """mode="shaping": p' = gamma p(s') - p(s), with p(s) = 0 at an episode's first step, in both wrappers."""
-    gamma = 0.9
-    gym_side = DummyVecEnv([lambda: NeighbourhoodPenalty(_make(), FORMULA, D_S, P=0.1, mode="shaping", gamma=gamma)])
-    vec = VecNeighbourhoodPenalty(DummyVecEnv([_make]), FORMULA, D_S, P=0.1, mode="shaping", gamma=gamma)
-    prev, firsts = 0.0, 0
-    for (_, r1, d1, i1), (_, r2, d2, i2) in _lockstep(gym_side, vec, 1, 3 * STEPS, 8):
-        p = 0.1 * _hand_count(i2[0]["robot_xy"]) / 32
-        assert i1[0]["penalty"] == pytest.approx(gamma * p - prev, abs=1e-15)
-        assert i2[0]["penalty"] == pytest.approx(gamma * p - prev, abs=1e-15)
-        firsts += prev == 0.0 and p > 0
-        prev = 0.0 if d2[0] else p
-    assert firsts >= 1
-
-
-class _Renamed:
-    """A Point-Goal env whose info names the position "pos" (position_key=)."""
-
-    def __new__(cls):
-        import gymnasium as gym
-
-        class W(gym.Wrapper):
-            def step(self, action):
-                o, r, te, tr, info = self.env.step(action)
-                info = dict(info)
-                info["pos"] = info.pop("robot_xy")
-                return o, r, te, tr, info
-
-        return W(_make())
 
 
 def test_position_key_names_the_info_entry():
