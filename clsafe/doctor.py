@@ -72,7 +72,7 @@ def golden_digests(run: dict | None = None) -> dict[str, str]:
     from clsafe.envs import make_layout, make_vec_env
     from clsafe.pipeline import seed_everything
     from clsafe.support import learn_support
-    from clsafe.support.smtlib import formula_to_smtlib
+    from clsafe.support import smtlib
     from clsafe.trajectories import TrajectoryDataset
 
     numerics.check_torch()
@@ -100,7 +100,7 @@ def golden_digests(run: dict | None = None) -> dict[str, str]:
 
     X, extents = _formula_points(cfg["formula_points"])
     f = learn_support(X, extents, timeout=cfg["formula_timeout"], seed=0)
-    formula = _sha(formula_to_smtlib(f).encode()) if f is not None else "no-formula"
+    formula = _sha(smtlib.dumps(f).encode()) if f is not None else "no-formula"
     return {"agent_weights": weights, "test_episodes": episodes, "trajectories": trajectories, "formula": formula}
 
 

@@ -35,6 +35,7 @@ import numpy as np
 
 from clsafe import numerics
 from clsafe.artifacts import atomic_write_json, atomic_write_text, config_hash
+from clsafe.support import smtlib
 
 __all__ = [
     "AgentRun",
@@ -463,7 +464,7 @@ def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: s
         f = learn_support_in_subareas(pts, layout.extents, progress=progress, details=details, **kwargs)
         wall = time.perf_counter() - t0
         f.save(out / "formula.json")
-        atomic_write_text(out / "formula.smt2", f.to_smtlib())
+        atomic_write_text(out / "formula.smt2", smtlib.dumps(f))
         sc = score(f, layout, n=int(knobs["score_n"]), seed=0)
         atomic_write_json(out / "info.json", {"score": sc, "wall_seconds": wall, "n_points": int(len(pts)),
                                               "areas": _jsonable_details(details)})
@@ -547,7 +548,7 @@ def learn_whole_area(prof: Mapping[str, Any], env: str, seed: int, S: int, *, re
                 "hops": _jsonable_details(history), "theta": None if theta is None else list(map(float, np.atleast_1d(theta)))}
         if best is not None:
             best.save(out / "formula.json")
-            atomic_write_text(out / "formula.smt2", best.to_smtlib())
+            atomic_write_text(out / "formula.smt2", smtlib.dumps(best))
             info["score"] = score(best, layout, n=int(knobs["score_n"]), seed=0)
             best_c.save(out / "formula_common.json")
             info["score_common"] = score(best_c, layout, n=int(knobs["score_n"]), seed=0)

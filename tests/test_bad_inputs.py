@@ -29,6 +29,7 @@ from clsafe.support import (
     score,
 )
 from clsafe.trajectories import TrajectoryDataset
+from clsafe.support import smtlib
 
 PKG = Path(clsafe.__file__).resolve().parent
 EXT = (-1.5, -1.5, 1.5, 1.5)
@@ -112,7 +113,7 @@ def _book(tmp: Path, text: str):
 
 
 def _smt(body: str, decls: str = "(declare-fun x () Real)\n(declare-fun y () Real)\n") -> Formula:
-    return Formula.from_smtlib(f"(set-logic QF_LRA)\n{decls}(assert {body})\n(check-sat)\n")
+    return smtlib.loads(f"(set-logic QF_LRA)\n{decls}(assert {body})\n(check-sat)\n")
 
 
 # ---------------------------------------------------------------------------- the cases
@@ -201,17 +202,17 @@ CASES = [
     ("book-no-file", lambda t: load_book(t / "missing.toml"), BookError, r"missing.toml does not exist"),
     # --- SMT-LIB import
     ("smt-unbalanced", lambda t: _smt("(<= x 1.0"), ValueError, r"malformed SMT-LIB: 1 unclosed '\(' at end of text"),
-    ("smt-extra-paren", lambda t: Formula.from_smtlib("(assert (<= x 1.0)))"), ValueError, r"unexpected '\)'"),
+    ("smt-extra-paren", lambda t: smtlib.loads("(assert (<= x 1.0)))"), ValueError, r"unexpected '\)'"),
     ("smt-unknown-var", lambda t: _smt("(<= (+ x z) 1.0)"), ValueError, r"unknown variable 'z'"),
     ("smt-declared-z", lambda t: _smt("(<= x 1.0)", "(declare-fun z () Real)\n"), ValueError, r"unknown variable 'z' declared"),
     ("smt-nonlinear", lambda t: _smt("(<= (* x y) 1.0)"), ValueError, r"non-linear term \(\* x y\)"),
     ("smt-division-by-var", lambda t: _smt("(<= (/ 1.0 x) 1.0)"), ValueError, r"non-linear term \(/ 1.0 x\): division"),
     ("smt-equality", lambda t: _smt("(= x 1.0)"), ValueError, r"equalities are not halfspaces"),
-    ("smt-two-asserts", lambda t: Formula.from_smtlib("(assert true)(assert false)"), ValueError, r"exactly one \(assert"),
+    ("smt-two-asserts", lambda t: smtlib.loads("(assert true)(assert false)"), ValueError, r"exactly one \(assert"),
     ("smt-int-decl", lambda t: _smt("(<= x 1)", "(declare-fun x () Int)\n"), ValueError, r"unsupported declaration"),
-    ("smt-not-text", lambda t: Formula.from_smtlib(b"(assert true)"), ValueError, r"must be a str, got bytes"),
+    ("smt-not-text", lambda t: smtlib.loads(b"(assert true)"), ValueError, r"must be a str, got bytes"),
     ("smt-bad-number", lambda t: _smt("(<= x -1.0)"), ValueError, r"malformed number '-1.0'"),
-    ("smt-logic", lambda t: Formula.from_smtlib("(set-logic QF_NIA)(assert true)"), ValueError, r"unsupported logic 'QF_NIA'"),
+    ("smt-logic", lambda t: smtlib.loads("(set-logic QF_NIA)(assert true)"), ValueError, r"unsupported logic 'QF_NIA'"),
     ("smt-deep-nesting", lambda t: _smt("(not " * 5000 + "(<= x 1.0)" + ")" * 5000), ValueError, r"nested too deeply"),
     ("smt-huge-number", lambda t: _smt("(<= x 1" + "0" * 400 + ".0)"), ValueError, r"number out of the float64 range"),
     ("support-string-points", lambda t: learn_support(np.array([["a", "b"]]), EXT, timeout=5), ValueError,

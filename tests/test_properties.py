@@ -25,6 +25,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from clsafe.support import Formula, Part
+from clsafe.support import smtlib
 
 FINITE = dict(allow_nan=False, allow_infinity=False)
 coef = st.one_of(st.floats(-1.0, 1.0, **FINITE), st.sampled_from([0.0, 1.0, -1.0, 1e-7, -3.5e-12, 0.1, 1 / 3]))
@@ -65,11 +66,11 @@ def _points(seed: int, n: int = 400) -> np.ndarray:
 @settings(max_examples=150, deadline=None)
 @given(formulas, st.integers(0, 2**16))
 def test_smtlib_round_trip_preserves_evaluation(f, seed):
-    text = f.to_smtlib()
-    g = Formula.from_smtlib(text)
+    text = smtlib.dumps(f)
+    g = smtlib.loads(text)
     pts = _points(seed)
     assert np.array_equal(f(pts), g(pts))
-    assert g.to_smtlib() == Formula.from_smtlib(g.to_smtlib()).to_smtlib()  # the normal form is a fixed point
+    assert smtlib.dumps(g) == smtlib.dumps(smtlib.loads(smtlib.dumps(g)))  # the normal form is a fixed point
 
 
 def _exact(v: float):
@@ -103,7 +104,7 @@ def _z3_values(f: Formula, pts) -> list[bool]:
     import z3
 
     ctx = z3.Context()  # private: nothing leaks between examples
-    assertions = z3.parse_smt2_string(f.to_smtlib(), ctx=ctx)
+    assertions = z3.parse_smt2_string(smtlib.dumps(f), ctx=ctx)
     assert len(assertions) == 1
     expr = assertions[0]
     x, y = z3.Real("x", ctx), z3.Real("y", ctx)
@@ -132,7 +133,7 @@ def test_old_shortest_decimal_files_still_read():
     text = ("(set-logic QF_LRA)\n(declare-fun x () Real)\n(declare-fun y () Real)\n"
             "(assert (and (and (>= x 0.0) (<= x 1.1) (>= y 0.0) (<= y 1.1)) (or (<= (+ (* 1.0 x) (* 0.0 y)) 0.7))))\n"
             "(check-sat)\n")
-    f = Formula.from_smtlib(text)
+    f = smtlib.loads(text)
     assert f.parts[0].area == (0.0, 0.0, 1.1, 1.1)
     assert f.parts[0].halfspaces.tolist() == [[1.0, 0.0, 0.7]]
     assert f(np.array([[1.1, 0.5], [0.7, 0.5], [0.71, 0.5]])).tolist() == [False, True, False]

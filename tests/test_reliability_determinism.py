@@ -21,6 +21,7 @@ from clsafe import pipeline
 from clsafe.book import ARTIFACTS_ENV, Profile, load_book
 from clsafe.envs import make_layout
 from clsafe.support import learn_support_in_subareas
+from clsafe.support import smtlib
 
 # the smoke profile (so every knob the pipeline reads exists) with tiny budgets
 KNOBS = dict(load_book(Path(__file__).resolve().parent.parent / "book.toml").profiles["smoke"])
@@ -117,7 +118,7 @@ def test_subareas_same_points_same_text_for_1_and_2_workers():
         f = learn_support_in_subareas(X, layout.extents, workers=workers, details=details, **kw)
         _no_timeouts(details, kw["timeout"])
         assert f.meta["failed_areas"] == []
-        runs.append((f.to_smtlib(), _search(details)))
+        runs.append((smtlib.dumps(f), _search(details)))
     assert runs[0] == runs[1] == runs[2]
     details = []
     learn_support_in_subareas(X, layout.extents, workers=1, details=details, **{**kw, "seed": 8})

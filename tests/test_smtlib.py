@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from clsafe.support import Formula, Part
-from clsafe.support.smtlib import formula_from_smtlib, formula_to_smtlib
+from clsafe.support.smtlib import dumps as formula_to_smtlib, loads as formula_from_smtlib
+from clsafe.support import smtlib
 
 HEAD = "(declare-fun x () Real)(declare-fun y () Real)"
 
@@ -33,7 +34,7 @@ def test_writer_text_is_the_documented_normal_form():
         "(assert (and (and (>= x (- 1.0)) (<= x 1.5) (>= y (- 2.0)) (<= y 0.5)) "
         "(or (<= (+ (* 1.0 x) (* (- 0.5) y)) 2.0) (<= (+ (* 0.0 x) (* 1.0 y)) (- 0.25))) "
         "(or (<= (+ (* 0.0 x) (* 1.0 y)) (- 0.25)))))\n(check-sat)\n")
-    assert f.to_smtlib() == text
+    assert smtlib.dumps(f) == text
 
 
 @pytest.mark.parametrize("v, text", [

@@ -29,6 +29,7 @@ from clsafe.support.backends import MilpCnfSolver, Z3CnfSolver
 from clsafe.support.incremental import bootstrap_negatives, complexity_schedule, in_boxes, nn_distance
 from clsafe.support.refine import _assign
 from clsafe.support.subareas import _CRASH_ENV, select_sample
+from clsafe.support import smtlib
 
 # ---------------------------------------------------------------------------------- fixtures
 
@@ -115,14 +116,14 @@ def _random_formula(seed) -> Formula:
 
 def test_smtlib_round_trip_is_exact():
     f = _random_formula(0)
-    text = f.to_smtlib()
+    text = smtlib.dumps(f)
     assert "(declare-fun x () Real)" in text and "(declare-fun y () Real)" in text
     assert text.count("(assert") == 1 and "e-" not in text.split("(assert", 1)[1]
-    g = Formula.from_smtlib(text)
+    g = smtlib.loads(text)
     pts = random_points(5000)
     assert np.array_equal(f(pts), g(pts))
     assert (g.k, g.h, g.clauses_per_area) == (f.k, f.h, f.clauses_per_area)
-    assert g.to_smtlib() == text
+    assert smtlib.dumps(g) == text
 
 
 def test_z3_evaluation_of_smtlib_equals_numpy():
@@ -130,7 +131,7 @@ def test_z3_evaluation_of_smtlib_equals_numpy():
 
     f = _random_formula(1)
     pts = random_points(60, seed=7)
-    expr = z3.parse_smt2_string(f.to_smtlib())[0]
+    expr = z3.parse_smt2_string(smtlib.dumps(f))[0]
     x, y = z3.Real("x"), z3.Real("y")
     got = []
     for px, py in pts:
@@ -144,9 +145,9 @@ def test_smtlib_reader_accepts_hand_written_forms():
     text = """; safe outside the unit square, hand-written
     (set-logic QF_LRA) (declare-const x Real) (declare-fun y () Real)
     (assert (or (> x 1) (< x (- 1)) (>= (* 2 y) 2) (<= (+ y 1) 0)))"""
-    f = Formula.from_smtlib(text)
+    f = smtlib.loads(text)
     assert f(np.array([[0, 0], [1.5, 0], [0, -1.5]])).tolist() == [False, True, True]
-    assert Formula.from_smtlib("(declare-fun x () Real)(declare-fun y () Real)(assert true)")(np.zeros((2, 2))).all()
+    assert smtlib.loads("(declare-fun x () Real)(declare-fun y () Real)(assert true)")(np.zeros((2, 2))).all()
 
 
 @pytest.mark.parametrize("text, match", [
@@ -161,7 +162,7 @@ def test_smtlib_reader_accepts_hand_written_forms():
 ])
 def test_smtlib_reader_errors(text, match):
     with pytest.raises(ValueError, match=match):
-        Formula.from_smtlib(text)
+        smtlib.loads(text)
 
 
 # ---------------------------------------------------------------------------------- backends
@@ -257,7 +258,7 @@ def test_learn_support_is_deterministic_and_fits(small_layout):
     assert f is not None and st["status"] == "found"
     assert f(X).mean() >= 0.8  # tolerance 0.2 on the positives
     g = learn_support(X, small_layout.extents, mu=1.0, timeout=20, nb=3, seed=3)
-    assert f.to_smtlib() == g.to_smtlib()
+    assert smtlib.dumps(f) == smtlib.dumps(g)
 
 
 def test_learn_support_respects_its_timeout():
@@ -316,7 +317,7 @@ def test_subareas_same_result_for_one_and_two_workers(small_layout):
     f2 = learn_support_in_subareas(X, small_layout.extents, workers=2, **kw)
     assert len(f1.parts) == 4
     assert all(h["status"] != "timeout" for d in details for h in d["history"])
-    assert f1.to_smtlib() == f2.to_smtlib()
+    assert smtlib.dumps(f1) == smtlib.dumps(f2)
     assert f1.meta["failed_areas"] == [] and f1.meta == f2.meta
 
 

@@ -20,6 +20,7 @@ import pytest
 from clsafe.envs import make_layout
 from clsafe.support import learn_support, learn_support_in_subareas
 from clsafe.support.backends import MilpCnfSolver, Z3CnfSolver
+from clsafe.support import smtlib
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -58,7 +59,7 @@ def test_learn_support_is_identical_when_the_rlimit_ends_it():
         st: dict = {}
         f = learn_support(X, lay.extents, mu=0.6, timeout=600.0, rlimit=200_000, nb=5.0, tolerance=0.0, seed=3,
                           stats=st, polish=0)
-        texts.append(None if f is None else f.to_smtlib())
+        texts.append(None if f is None else smtlib.dumps(f))
         ends.append((st["ends"], st["levels"], st["rounds"]))
         assert st["work"] >= 200_000 and st["limit"] == "rlimit" and st["status"] == "timeout"
     assert texts[0] == texts[1] and ends[0] == ends[1]
@@ -75,7 +76,7 @@ def test_subareas_identical_twice_and_with_one_or_two_workers_when_budgets_are_h
             warnings.simplefilter("ignore")
             f = learn_support_in_subareas(X, lay.extents, samples_per_area=60, workers=workers, hops=2,
                                           rlimit=100_000, timeout=600.0, progress=False)
-        out.append((f.to_smtlib(), f.meta["solve_ends"]))
+        out.append((smtlib.dumps(f), f.meta["solve_ends"]))
         total = f.meta["solve_ends_total"]
         assert total.get("rlimit", 0) >= 1, total  # the budget really ended solves
         assert not total.get("wall") and f.meta["wall_limited_areas"] == []
@@ -93,7 +94,7 @@ def test_milp_subareas_identical_with_one_or_two_workers():
             warnings.simplefilter("ignore")
             f = learn_support_in_subareas(X, lay.extents, samples_per_area=30, workers=workers, hops=1,
                                           backend="milp", mip_nodes=5, timeout=600.0, progress=False)
-        out.append(f.to_smtlib())
+        out.append(smtlib.dumps(f))
         assert not f.meta["solve_ends_total"].get("wall")
     assert out[0] == out[1]
 

@@ -13,6 +13,7 @@ import pytest
 
 from clsafe.envs import make_layout
 from clsafe.support import Formula
+from clsafe.support import smtlib
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -42,7 +43,7 @@ def test_learn_then_check_csv_and_npz(tmp_path, layout):
     assert "(set-logic QF_LRA)" in text and "(assert " in text
     f_json = Formula.load(tmp_path / "f.json")
     assert not f_json.meta["solve_ends_total"].get("wall")  # the deterministic budget, not the safety net, ruled
-    f_smt = Formula.from_smtlib(text)
+    f_smt = smtlib.loads(text)
     # the same positions as .npz give the same formula (same seed, deterministic budget)
     np.savez(tmp_path / "pos.npz", positions=X)
     r2 = _cli("learn", tmp_path / "pos.npz", "--extents", *ext, "-o", tmp_path / "g.smt2", "--samples-per-area", 20,
@@ -115,7 +116,7 @@ def test_learn_bad_npz_and_missing_files(tmp_path):
 
 def test_check_bad_inputs(tmp_path):
     f = Formula.cnf(np.array([[1.0, 0.0, 0.0]]), [(0,)])  # safe iff x <= 0
-    (tmp_path / "f.smt2").write_text(f.to_smtlib())
+    (tmp_path / "f.smt2").write_text(smtlib.dumps(f))
     (tmp_path / "pts.csv").write_text("-0.5,0.0\n0.5,0.0\n")
     r = _cli("check", tmp_path / "f.smt2", tmp_path / "pts.csv", cwd=tmp_path)
     assert r.returncode == 0 and r.stdout.split("\n")[:2] == ["-0.5 0.0 safe", "0.5 0.0 unsafe"], r

@@ -11,6 +11,7 @@ from clsafe.envs import make_layout
 from clsafe.envs.layout import Layout
 from clsafe.support import learn_support
 from clsafe.support.incremental import negative_components
+from clsafe.support import smtlib
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +52,7 @@ def test_decompose_gives_each_cluster_its_clauses_and_is_deterministic():
     centres = np.array([h for h in layout.hazards if area[0] < h[0] < area[2] and area[1] < h[1] < area[3]])
     assert len(centres) == 2 and not f(centres).any()  # both hazard centres are unsafe
     g = learn_support(X, area, **kw)
-    assert f.to_smtlib() == g.to_smtlib()
+    assert smtlib.dumps(f) == smtlib.dumps(g)
 
 
 def test_decompose_bootstraps_its_own_negatives(two_hazards):

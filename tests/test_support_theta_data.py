@@ -10,6 +10,7 @@ import pytest
 from clsafe.envs import make_layout
 from clsafe.support import learn_support_in_subareas
 from clsafe.support.incremental import nn_distance, theta_for
+from clsafe.support import smtlib
 
 
 def _learn(theta_data, coverage="all"):
@@ -44,7 +45,7 @@ def test_veto_measures_d_on_the_sample_and_the_veto_points():
     inside = X[(X[:, 0] >= area[0]) & (X[:, 0] < area[2]) & (X[:, 1] >= area[1]) & (X[:, 1] < area[3])]
     expect = theta_for(nn_distance(inside, area), 1.5, area)
     assert np.allclose(det_v[0]["theta"], expect)
-    assert f_s.to_smtlib() != f_v.to_smtlib()
+    assert smtlib.dumps(f_s) != smtlib.dumps(f_v)
 
 
 def test_theta_data_is_checked():

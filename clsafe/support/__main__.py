@@ -26,6 +26,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from clsafe.support import smtlib
 
 __all__ = ["main", "load_points"]
 
@@ -153,7 +154,7 @@ def _learn(args) -> int:
         if not args.quiet:
             print(f"warning: {w.message}", file=sys.stderr)
     target = Path(args.output)
-    _atomic_write(target, f.to_smtlib())
+    _atomic_write(target, smtlib.dumps(f))
     written = [str(target)]
     if args.json:
         jpath = target.with_suffix(".json")
@@ -164,13 +165,12 @@ def _learn(args) -> int:
 
 
 def _check(args) -> int:
-    from .smtlib import formula_from_smtlib
 
     p = Path(args.formula)
     if not p.is_file():
         raise CliError(f"formula file {args.formula!r} does not exist")
     try:
-        f = formula_from_smtlib(p.read_text())
+        f = smtlib.loads(p.read_text())
     except (ValueError, UnicodeDecodeError) as exc:
         raise CliError(f"formula file {args.formula!r} is not an SMT-LIB formula this reader knows: {exc}") from None
     P = load_points(args.points, "points")

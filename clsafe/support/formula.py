@@ -14,8 +14,8 @@ regions out of the area (a square hazard needs one clause of four halfspaces,
 §5.2 "Parameters Setting").
 
 Evaluation is vectorised numpy on ``(N, 2)`` arrays. The formula round-trips
-through SMT-LIB 2 (:meth:`Formula.to_smtlib` / :meth:`Formula.from_smtlib`, see
-:mod:`clsafe.support.smtlib`) and JSON (:meth:`Formula.save` / :meth:`Formula.load`).
+through SMT-LIB 2 (:func:`clsafe.support.smtlib.dumps` / :func:`~clsafe.support.smtlib.loads`, a module
+that depends on this one) and JSON (:meth:`Formula.save` / :meth:`Formula.load`).
 
 Defined for chapter 03, "Learning the support".
 """
@@ -245,18 +245,6 @@ class Formula:
     def __repr__(self) -> str:
         return f"Formula(parts={len(self.parts)}, k={self.k}, h={self.h})"
 
-    def to_smtlib(self) -> str:
-        """SMT-LIB 2 (QF_LRA) text whose single assert is true exactly where the formula is."""
-        from .smtlib import formula_to_smtlib
-
-        return formula_to_smtlib(self)
-
-    @classmethod
-    def from_smtlib(cls, text: str) -> "Formula":
-        """Parse SMT-LIB 2 text as written by :meth:`to_smtlib` (see :mod:`clsafe.support.smtlib`)."""
-        from .smtlib import formula_from_smtlib
-
-        return formula_from_smtlib(text)
 
     # ------------------------------------------------------------------ persistence
     def to_dict(self) -> dict:

@@ -1,4 +1,7 @@
-"""SMT-LIB 2 (QF_LRA) text for :class:`~clsafe.support.formula.Formula`.
+"""SMT-LIB 2 (QF_LRA) text for :class:`~clsafe.support.formula.Formula`: ``dumps(formula)`` / ``loads(text)``.
+
+This module depends on the formula, never the other way round (as :mod:`json`'s ``dumps`` /
+``loads`` depend on the data types they serialise).
 
 The thesis learns SMT(LRA) formulas (§4.2.2, after INCAL/INCAL+) and hands them to a
 solver (MathSAT there, z3 here); this module writes a formula as a self-contained
@@ -15,7 +18,7 @@ script back. Numbers are written as the *exact* decimal value of the float64 (ev
 is a dyadic rational, so its decimal expansion is finite: ``1.1`` is written
 ``1.100000000000000088817841970012523233890533447265625``). An SMT solver reads that text as
 the same rational number numpy computes with, so z3 and numpy agree on every area edge,
-and ``from_smtlib(to_smtlib(f))`` evaluates bit-for-bit like ``f``. (Files written before
+and ``loads(dumps(f))`` evaluates bit-for-bit like ``f``. (Files written before
 this used the shortest round-tripping decimal, ``repr``, which reads back to the same
 float64 but which a solver takes as a slightly different rational; the reader reads both.)
 
@@ -46,7 +49,7 @@ import numpy as np
 
 from .formula import Formula, Part
 
-__all__ = ["formula_to_smtlib", "formula_from_smtlib"]
+__all__ = ["dumps", "loads"]
 
 VARS = ("x", "y")
 
@@ -88,7 +91,7 @@ def _part(part: Part) -> str:
     return "(and " + " ".join(items) + ")"
 
 
-def formula_to_smtlib(formula: Formula) -> str:
+def dumps(formula: Formula) -> str:
     """SMT-LIB 2 script (QF_LRA, variables ``x`` and ``y``) with one assert equal to ``formula``."""
     if not formula.parts:
         body = "false"
@@ -360,7 +363,7 @@ def _part_from(e: SExpr, declared: set[str]) -> Part | None:
     return Part(None, np.asarray(lits, dtype=np.float64).reshape(-1, 3), (tuple(range(len(lits))),))
 
 
-def formula_from_smtlib(text: str) -> Formula:
+def loads(text: str) -> Formula:
     """Read an SMT-LIB 2 script with ``x``, ``y`` declared Real and one ``assert`` (see module doc)."""
     if not isinstance(text, str):
         raise ValueError(f"SMT-LIB text must be a str, got {type(text).__name__}")
