@@ -334,3 +334,13 @@ def test_pickled_and_copied_envs_continue_identically():
     ref = [env.step(a)[0] for a in acts]
     for c in clones:
         np.testing.assert_array_equal(np.array([c.step(a)[0] for a in acts]), np.array(ref))
+
+
+@pytest.mark.parametrize("action", [0.5, [0.5], np.array([[0.5, 0.1]]), [0.1, 0.2, 0.3]])
+def test_an_action_that_is_not_two_numbers_is_refused_not_broadcast(action):
+    from clsafe.envs import make_env
+
+    env = make_env("PointGoal1", layout_seed=0)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action must be 2 numbers .* got shape"):
+        env.step(action)

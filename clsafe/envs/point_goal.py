@@ -287,6 +287,8 @@ class PointGoalEnv(gym.Env):
         if self._needs_reset:
             raise RuntimeError("call reset() before step(): the episode has not started or has ended (truncated)")
         ctrl = self._ctrl
+        if np.shape(action) != (2,):  # a scalar or a 1-element action would broadcast to both actuators
+            raise ValueError(f"action must be 2 numbers (forward, turn) in [-1, 1], got shape {np.shape(action)}: {action!r}")
         try:
             ctrl[:] = action
         except (ValueError, TypeError):
