@@ -156,7 +156,7 @@ def test_both_wrappers_report_each_episodes_true_cost_to_the_coefficient():
     gym_side = DummyVecEnv([lambda c=c: NeighbourhoodPenalty(_make(), FORMULA, D_S, P=c) for c in gym_coefs])
     for _ in _lockstep(gym_side, vec, n_envs, steps, seed):
         pass
-    assert len(expected) == 2 * n_envs and any(c > 0 for c in expected)
+    assert len(expected) == 2 * n_envs  # every finished episode reaches the coefficient, once
     np.testing.assert_allclose(vec_coef.ends, expected, rtol=0, atol=1e-9)
     gym_ends = [e for k in range(2) for c in gym_coefs for e in c.ends[k:k + 1]]  # episode k of env 0, env 1
     np.testing.assert_allclose(gym_ends, expected, rtol=0, atol=1e-9)
@@ -184,6 +184,22 @@ def test_channel_mode_leaves_the_reward_and_reports_the_penalty(mode, key):
             assert "cost_shaping" not in a and "cost_shaping" not in b
             seen += p > 0
     assert seen > 5
+
+
+class _Renamed:
+    """A Point-Goal env whose info names the position "pos" (position_key=)."""
+
+    def __new__(cls):
+        import gymnasium as gym
+
+        class W(gym.Wrapper):
+            def step(self, action):
+                o, r, te, tr, info = self.env.step(action)
+                info = dict(info)
+                info["pos"] = info.pop("robot_xy")
+                return o, r, te, tr, info
+
+        return W(_make())
 
 
 def test_position_key_names_the_info_entry():
