@@ -12,7 +12,7 @@ Prints one JSON object:
 * ``agreement`` -- how the episode results agree: the number of episodes whose EpRet, EpCost and
   EpLen are bit-identical in the two runs, whether the recorded positions are, the largest EpRet
   difference, and both runs' AverageEpRet / AverageEpCost / PercentageSafe. (B = 1 is
-  bit-identical by construction, ``tests/test_evaluate_batched.py``; a larger B may round its
+  bit-identical by construction, ``tests/agents/test_evaluate_batched.py``; a larger B may round its
   batched matmul differently in the last bits, which a deterministic closed loop can amplify.)
 
 The agent is SB3's default ``MlpPolicy`` PPO-Lagrangian, trained ``--train-steps`` on the batched env

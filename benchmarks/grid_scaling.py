@@ -28,7 +28,7 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
-sys.path.insert(0, os.path.join(HERE, "..", "tests"))
+sys.path.insert(0, os.path.join(HERE, "..", "tests", "book"))
 
 
 def _run(kind: str, workers: int) -> dict:
@@ -65,7 +65,7 @@ def main() -> None:
         for kind in args.executors.split(","):
             runs.append(_run(kind, n))
             print(json.dumps(runs[-1]), file=sys.stderr, flush=True)
-    out = {"benchmark": "grid_scaling", "grid": "tests/grid_tiny.py (2 envs x 2 seeds, tiny budgets)", "runs": runs,
+    out = {"benchmark": "grid_scaling", "grid": "tests/book/grid_tiny.py (2 envs x 2 seeds, tiny budgets)", "runs": runs,
            "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
                        "note": "shared machine: other processes ran beside this benchmark"}}
     by = {(r["executor"], r["workers"]): r for r in runs}

@@ -46,7 +46,7 @@ uninterrupted run had at that rollout start -- network weights, optimizer moment
 lambda, env physics and every random generator the training loop draws from (torch for
 the actions, NumPy for PPO's minibatch order, each env's ``np_random`` for resets and
 goals) -- so on the CPU it reaches bit-identical parameters and metrics (tested in
-``tests/test_reliability_resume.py``, in-process and with a SIGKILL). Two things are not
+``tests/book/test_reliability_resume.py``, in-process and with a SIGKILL). Two things are not
 carried and do not change the result: SB3's logger (wall-clock fps, ``iteration``
 counter of ``dump_logs``) and the ``Progress`` bar. When the VecEnv cannot be pickled,
 the resumed run resets the env (SB3 does so when ``_last_obs`` is None): the episodes in

@@ -5,7 +5,7 @@ PPO-Lagrangian training run on the batched env (thesis §4.1.3), its determinist
 run as one batch (§4.2.1), the trajectory dataset they record (§5.2) and a
 learned support formula (Algorithm 2) -- and hashes what each produced. :data:`GOLDEN` holds the
 digests of the pinned numerics (:mod:`clsafe.numerics`); a machine whose kernels give other
-numbers gives other digests, and ``tests/test_golden.py`` fails there.
+numbers gives other digests, and ``tests/book/test_golden.py`` fails there.
 
 When the code changes what a stage computes, the digests change on purpose: run
 ``python -m clsafe.book doctor --json`` and copy the new values into :data:`GOLDEN` in the same

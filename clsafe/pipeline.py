@@ -206,7 +206,7 @@ def _train(config: dict, out: Path, *, formula=None, d_s: float | None = None, p
         seed_everything(config["seed"])
         n_envs = config["n_envs"]
         # the batched env (issue 15) steps bit for bit as the DummyVecEnv of make_env envs it replaced
-        # (tests/test_vec_env.py), so the agents' keys need no entry for it
+        # (tests/envs/test_vec_env.py), so the agents' keys need no entry for it
         venv = make_vec_env(config["env"], n_envs, seed=config["seed"], layout_seed=config["layout_seed"])
         if pen:
             from clsafe.penalty.vec_wrapper import from_config

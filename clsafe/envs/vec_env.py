@@ -7,7 +7,7 @@ gym env); the pseudo-lidar, the reward (Eq. 4.1), the cost (Eq. 4.2), the goal t
 observation assembly are numpy operations over all robots at once.
 
 Semantics: those of SB3's ``DummyVecEnv`` over ``n_envs`` ``gym.make("clsafe/PointGoalK-v0")`` envs,
-step for step and bit for bit (``tests/test_vec_env.py`` checks it):
+step for step and bit for bit (``tests/envs/test_vec_env.py`` checks it):
 
 * auto-reset, with ``infos[i]["terminal_observation"]`` and ``infos[i]["TimeLimit.truncated"]``;
 * the same info keys (``cost``, ``goal_met``, ``robot_xy``, ``goal_xy``, ``goal_resample_failed``) and
@@ -74,7 +74,7 @@ def exact_hypot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
     Lossless scaling by a power of two, error-free squares and sums, one square root and one
     differential correction: the same operations in the same order as CPython, so each element
-    is the float ``math.hypot`` returns (``tests/test_vec_env.py`` compares them on random inputs).
+    is the float ``math.hypot`` returns (``tests/envs/test_vec_env.py`` compares them on random inputs).
 
     Args:
         x, y: float64 arrays of the same shape (finite; the env never passes anything else).

@@ -9,7 +9,7 @@ import pytest
 
 from clsafe import book, pipeline
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _prof():

@@ -38,7 +38,7 @@ import pytest
 
 pytestmark = pytest.mark.browser
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 CHROMIUM = "/usr/bin/chromium"
 CHROMEDRIVER = "/usr/bin/chromedriver"
 
@@ -322,7 +322,7 @@ def built_book(smoke_book) -> Path:
     """The session's smoke book, every chapter built (those the chapter tests ran are reused)."""
     results = smoke_book.run_all()
     failed = [name for name, r in results.items() if not r.ok]
-    assert not failed, f"chapters failed to build, see tests/test_chapters.py: {failed}"
+    assert not failed, f"chapters failed to build, see tests/book/test_chapters.py: {failed}"
     return smoke_book.build
 
 

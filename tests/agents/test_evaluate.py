@@ -115,7 +115,7 @@ def test_bad_arguments_name_the_field(kwargs, err, match):
 
 
 def test_envs_without_cost_or_position_are_refused():
-    # a VecEnv is not refused: evaluate runs its episodes in batches (tests/test_evaluate_batched.py)
+    # a VecEnv is not refused: evaluate runs its episodes in batches (tests/agents/test_evaluate_batched.py)
     with pytest.raises(KeyError, match="no 'cost' key"):
         evaluate(Recorder(), Counting(info={"robot_xy": (0, 0)}), n_episodes=1)
     with pytest.raises(KeyError, match="no 'robot_xy' key"):

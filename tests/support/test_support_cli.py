@@ -15,7 +15,7 @@ from clsafe.envs import make_layout
 from clsafe.support import Formula
 from clsafe.support import smtlib
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _cli(*args, cwd) -> subprocess.CompletedProcess:

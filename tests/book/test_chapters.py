@@ -26,7 +26,7 @@ import pytest
 
 from clsafe import book
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 BOOK = book.load_book(ROOT / "book.toml")
 SMOKE = BOOK.profile("smoke")
 CHAPTERS = [c.file for c in BOOK.chapters]

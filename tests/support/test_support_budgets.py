@@ -22,7 +22,7 @@ from clsafe.support import learn_support, learn_support_in_subareas
 from clsafe.support.backends import MilpCnfSolver, Z3CnfSolver
 from clsafe.support import smtlib
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _circle(n=120, seed=0, inside=True):

@@ -274,7 +274,7 @@ def test_evaluate_reports_the_thesis_metrics_and_positions():
         evaluate(model, env, n_episodes=1, record_every=0)
     with pytest.raises(ValueError, match="batch_size and env_kwargs are for a VecEnv"):  # a VecEnv runs batched
         evaluate(model, env, n_episodes=1, batch_size=2)
-    batched = evaluate(model, tiny_vec(), n_episodes=3, record_every=5, seed=0)  # tests/test_evaluate_batched.py
+    batched = evaluate(model, tiny_vec(), n_episodes=3, record_every=5, seed=0)  # tests/agents/test_evaluate_batched.py
     assert batched.ep_len.tolist() == [10, 10, 10] and batched.position_step.tolist() == [5, 10] * 3
 
 

@@ -26,7 +26,7 @@ from clsafe.artifacts import ArtifactStore
 from clsafe.executors import LocalExecutor, RayExecutor, make_executor
 from grid_tiny import TINY, tiny_profile
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 LOOPBACK = {"127.0.0.1", "::ffff:127.0.0.1", "::1"}
 
 

@@ -24,7 +24,7 @@ from clsafe.support import learn_support_in_subareas
 from clsafe.support import smtlib
 
 # the smoke profile (so every knob the pipeline reads exists) with tiny budgets
-KNOBS = dict(load_book(Path(__file__).resolve().parent.parent / "book.toml").profiles["smoke"])
+KNOBS = dict(load_book(Path(__file__).resolve().parents[2] / "book.toml").profiles["smoke"])
 KNOBS.update(
     algo="PPOLagrangian", total_timesteps=2000, steps_per_epoch=1000, n_envs=1, cost_limit=5.0,
     test_episodes=6, record_every=5,

@@ -14,7 +14,7 @@ import pytest
 from clsafe import numerics
 from clsafe.artifacts import ArtifactStore
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _python(code: str, **env: str) -> str:

@@ -14,7 +14,7 @@ from clsafe.agents import PPOLagrangian, evaluate
 from clsafe.book import ARTIFACTS_ENV, Profile, load_book
 from clsafe.envs import make_env
 
-KNOBS = dict(load_book(Path(__file__).resolve().parent.parent / "book.toml").profiles["smoke"])
+KNOBS = dict(load_book(Path(__file__).resolve().parents[2] / "book.toml").profiles["smoke"])
 KNOBS.update(algo="PPOLagrangian", total_timesteps=1200, steps_per_epoch=600, n_envs=3, test_episodes=5)
 
 

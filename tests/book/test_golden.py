@@ -13,7 +13,7 @@ import pytest
 
 from clsafe import doctor, numerics
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _doctor_json(**env: str) -> dict:

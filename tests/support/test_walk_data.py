@@ -11,7 +11,7 @@ import pytest
 from clsafe.envs import make_layout
 
 _spec = importlib.util.spec_from_file_location(
-    "walk_data", Path(__file__).resolve().parent.parent / "benchmarks" / "walk_data.py")
+    "walk_data", Path(__file__).resolve().parents[2] / "benchmarks" / "walk_data.py")
 walk_data = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(walk_data)
 

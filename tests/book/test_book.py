@@ -16,7 +16,7 @@ import pytest
 from clsafe import book
 from clsafe.artifacts import ArtifactStore, atomic_write_bytes, config_hash
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 # ---------------------------------------------------------------------------- helpers

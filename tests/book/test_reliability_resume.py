@@ -40,7 +40,7 @@ from clsafe.checkpoint import (
 )
 from clsafe.envs import make_env
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 TOTAL = 1400  # 7 epochs of 2 envs x 100 steps
 
 
