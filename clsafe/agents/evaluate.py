@@ -88,6 +88,22 @@ class Evaluation:
         return table[name]
 
 
+
+def _step_cost(info: dict) -> float:
+    """A step's true cost ``info["cost"]`` (Eq. 4.2), or a clear ``KeyError``."""
+    try:
+        return float(info["cost"])
+    except KeyError:
+        raise KeyError("the env's step info has no 'cost' key; evaluate needs a constrained env") from None
+
+
+def _step_xy(info: dict) -> np.ndarray:
+    """The robot position ``info["robot_xy"]`` as a float64 ``(2,)`` array, or a clear ``KeyError``."""
+    try:
+        return np.asarray(info["robot_xy"], dtype=np.float64).reshape(-1)[:2]
+    except KeyError:
+        raise KeyError("the env's step info has no 'robot_xy' key; evaluate records the robot position") from None
+
 def evaluate(
     model,
     env,
@@ -186,16 +202,9 @@ def evaluate(
             obs, reward, terminated, truncated, info = env.step(action)
             t += 1
             ret += float(reward)
-            try:
-                cost += float(info["cost"])
-            except KeyError:
-                raise KeyError("the env's step info has no 'cost' key; evaluate needs a constrained env") from None
+            cost += _step_cost(info)
             if t % record_every == 0:
-                try:
-                    xy = np.asarray(info["robot_xy"], dtype=np.float64).reshape(-1)[:2]
-                except KeyError:
-                    raise KeyError("the env's step info has no 'robot_xy' key; evaluate records the robot position") from None
-                pos.append(xy)
+                pos.append(_step_xy(info))
                 pos_ep.append(ep)
                 pos_step.append(t)
             if terminated or truncated or (max_episode_steps is not None and t >= int(max_episode_steps)):
@@ -351,17 +360,9 @@ def _evaluate_batched(model, env, n_episodes: int, deterministic: bool, record_e
                 slot_t[j] += 1
                 t = slot_t[j]
                 slot_ret[j] += float(rewards[j])
-                try:
-                    slot_cost[j] += float(info["cost"])
-                except KeyError:
-                    raise KeyError("the env's step info has no 'cost' key; evaluate needs a constrained env") from None
+                slot_cost[j] += _step_cost(info)
                 if t % record_every == 0:
-                    try:
-                        xy = np.asarray(info["robot_xy"], dtype=np.float64).reshape(-1)[:2]
-                    except KeyError:
-                        raise KeyError("the env's step info has no 'robot_xy' key; evaluate records the robot "
-                                       "position") from None
-                    records[ep].append((xy, t))
+                    records[ep].append((_step_xy(info), t))
                 if dones[j] or (max_steps is not None and t >= max_steps):
                     ep_ret[ep], ep_cost[ep], ep_len[ep] = slot_ret[j], slot_cost[j], t
                     if bar is not None:
