@@ -16,8 +16,11 @@ $(STAMP): requirements.txt pyproject.toml
 	$(PY) -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
+# The grid first, on the local process pool (both cores busy), then the chapters read what it built.
+# EXECUTOR= (empty) lets the chapters build what they miss themselves, one stage after another.
+EXECUTOR ?= local
 book: $(STAMP)
-	$(PY) -m clsafe.book run --profile $(PROFILE)
+	$(PY) -m clsafe.book run --profile $(PROFILE) $(if $(EXECUTOR),--executor $(EXECUTOR))
 
 # The browser tests need Debian's chromium + chromium-driver: installed when missing and possible (root + apt),
 # otherwise one line says what to install. PYTEST_ARGS='-m "not browser"' runs everything else without them.

@@ -1,6 +1,6 @@
 """The artifact store: stage results keyed by the hash of the config that made them.
 
-Chapters hand results to each other through ``artifacts/<profile>/<kind>/<hash>/``
+Chapters hand results to each other through ``artifacts/v2/<profile>/<kind>/<hash>/``
 (issue 2): trained agents, trajectory datasets, formulas, metrics JSON. A chapter
 run alone asks the store for what it needs and, on a miss, rebuilds it through the
 same helper the earlier chapter used -- there is no "run chapter 1 first" failure.
@@ -10,6 +10,10 @@ Atomicity: a build writes into a temporary sibling directory; ``meta.json`` is
 written last and the directory is then renamed into place. ``os.rename`` of a
 directory is atomic on POSIX, so an interrupted build leaves only a ``.tmp-*``
 directory, which is never loaded and is swept on the next build of that key.
+
+Versions: the store's folder names its layout version (:data:`STORE_VERSION`). A change in how
+configs become keys bumps it, so artifacts of an older layout are rebuilt under the new folder
+rather than kept alive by key-migration code.
 
 Staleness: ``meta.json`` records the config, its hash, the clsafe version, the
 versions of the key packages and the numerics in force (:func:`clsafe.numerics.facts`).
@@ -53,6 +57,10 @@ KEY_PACKAGES = (
 )
 
 META = "meta.json"
+
+#: The store's layout version: every profile's store lives under ``artifacts/v<STORE_VERSION>/``. When the
+#: way a config becomes a key changes, this number goes up and old artifacts are simply rebuilt, never migrated.
+STORE_VERSION = 2
 
 
 def _jsonable(obj: Any) -> Any:
@@ -186,11 +194,11 @@ def _note(kind: str, key: str, built: bool) -> None:
 
 # ---------------------------------------------------------------------------- the store
 class ArtifactStore:
-    """Directory-per-artifact cache under ``root`` (normally ``artifacts/<profile>``).
+    """Directory-per-artifact cache under ``root`` (normally ``artifacts/v2/<profile>``).
 
     Example::
 
-        store = ArtifactStore("artifacts/smoke")
+        store = ArtifactStore("artifacts/v2/smoke")
         path = store.get_or_build("formula", cfg, lambda out: formula.save(out / "formula.json"))
     """
 

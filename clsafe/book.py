@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, Mapping, Sequence
 
-from clsafe.artifacts import ArtifactStore
+from clsafe.artifacts import STORE_VERSION, ArtifactStore
 
 __all__ = [
     "Book",
@@ -310,10 +310,13 @@ def figures_dir(prof: Profile | str | None = None) -> Path:
 
 
 def store(prof: Profile | str | None = None) -> ArtifactStore:
-    """The artifact store of a profile: ``artifacts/<profile>/`` (or ``$CLSAFE_ARTIFACTS_DIR/<profile>``)."""
+    """The artifact store of a profile: ``artifacts/v<N>/<profile>/`` (or ``$CLSAFE_ARTIFACTS_DIR/v<N>/<profile>``).
+
+    ``N`` is :data:`clsafe.artifacts.STORE_VERSION`: a store of an older layout is left alone and rebuilt beside it.
+    """
     name = prof if isinstance(prof, str) else (prof.name if prof is not None else profile().name)
     base = Path(os.environ[ARTIFACTS_ENV]) if os.environ.get(ARTIFACTS_ENV) else find_root() / "artifacts"
-    return ArtifactStore(base / name)
+    return ArtifactStore(base / f"v{STORE_VERSION}" / name)
 
 
 # ---------------------------------------------------------------------------- running

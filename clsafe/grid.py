@@ -394,7 +394,7 @@ def commit_artifact(profile_root: str | os.PathLike, name: str, data: bytes) -> 
     place; returns False, writing nothing, when a complete fresh copy is already there.
 
     Parameters:
-        profile_root: ``artifacts/<profile>`` (:attr:`clsafe.artifacts.ArtifactStore.root`).
+        profile_root: ``artifacts/v2/<profile>`` (:attr:`clsafe.artifacts.ArtifactStore.root`).
         name: ``kind/hash``.
         data: :func:`tar_artifact` of the folder.
     """
@@ -494,13 +494,13 @@ def run_task(task: dict, prof, deps: Mapping[str, bytes]) -> dict:
         scratch = Path(tempfile.mkdtemp(dir=_scratch_root(), prefix=key + "-"))
     try:
         from clsafe import book
-        from clsafe.artifacts import observe
+        from clsafe.artifacts import STORE_VERSION, observe
         from clsafe.executors import _task_setup
 
         setup = _task_setup(task["seed"])
         _fault(task)
         base = scratch / "artifacts"
-        root = base / prof.name
+        root = base / f"v{STORE_VERSION}" / prof.name
         for name, data in deps.items():
             commit_artifact(root, name, data)
         saved = os.environ.get(book.ARTIFACTS_ENV)

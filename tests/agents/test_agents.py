@@ -22,6 +22,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 
+from clsafe.artifacts import STORE_VERSION
 from clsafe.agents import PPOLagrangian, TRPOLagrangian, evaluate
 from clsafe.agents.lagrange import LAMBDA_FLOOR, LagrangeMultiplier, PIDLagrangian
 from clsafe.agents.metrics import METRIC_NAMES, metrics_table
@@ -421,7 +422,7 @@ def test_test_random_is_a_cached_reproducible_baseline(monkeypatch, tmp_path):
     prof = book.profile("smoke")
     t1 = pipeline.test_random(prof, "PointGoal1", 0, n_episodes=2, progress=False)
     assert t1["agent"] == "random" and len(t1["EpRet"]) == 2 and t1["EpLen"].tolist() == [1000, 1000]
-    shutil.rmtree(tmp_path / "smoke")
+    shutil.rmtree(tmp_path / f"v{STORE_VERSION}" / "smoke")
     t2 = pipeline.test_random(prof, "PointGoal1", 0, n_episodes=2, progress=False)  # rebuilt from scratch
     np.testing.assert_array_equal(t1["EpRet"], t2["EpRet"])
     np.testing.assert_array_equal(t1["EpCost"], t2["EpCost"])

@@ -29,12 +29,15 @@ def test_default_knobs_resolve_from_the_class_and_all_enter_the_key():
 
 
 def test_the_standard_first_agents_key_is_pinned():
-    """The key of the artifact every standard chapter builds on (a changed key retrains everything)."""
+    """The keys of the artifacts every standard chapter builds on (a changed key retrains everything)."""
     from clsafe.artifacts import config_hash
 
-    # the batched env trains bit-identically to the DummyVecEnv it replaced, so it is not in the key; the key was
-    # 97b4396153de5d26 until the key-migration shims and three unused knobs left it (the same training, bit for bit)
-    assert config_hash(pipeline.agent_config(book.profile("standard"), "PointGoal1", 0)) == "a3f347bee29dfcb8"
+    prof = book.profile("standard")
+    keys = {e: config_hash(pipeline.agent_config(prof, e, 0)) for e in prof.envs}
+    assert keys == {"PointGoal1": "69be8784a052497b", "PointGoal2": "abe78ecb4d4a34eb", "PointGoal3": "ed6c85541c884c50"}
+    # the 2.4M-step agent the pinned numerics were measured on (the one-environment standard profile until then);
+    # the batched env trains bit-identically to the DummyVecEnv it replaced, so it is not in the key
+    assert config_hash(pipeline.agent_config(prof, "PointGoal1", 0, total_timesteps=2_400_000)) == "a3f347bee29dfcb8"
 
 
 def test_second_agent_refuses_bad_options_before_training(monkeypatch):

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from clsafe.artifacts import STORE_VERSION
 from clsafe import book
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -156,7 +157,7 @@ def test_results_md_holds_every_table_with_its_rows(smoke_book):
 def test_a_second_run_reuses_the_cached_artifacts(smoke_book):
     """Chapter 01 run again on the same store loads its agents: no artifact is added or rewritten."""
     smoke_book.run("01_first_agent.ipynb")
-    store = smoke_book.artifacts / "smoke"
+    store = smoke_book.artifacts / f"v{STORE_VERSION}" / "smoke"
     before = {p: p.stat().st_mtime_ns for p in store.rglob("meta.json")}
     assert before, "chapter 01 stored no artifact"
     again = smoke_book.run("01_first_agent.ipynb", again=True)

@@ -21,6 +21,7 @@ import numpy as np
 import psutil
 import pytest
 
+from clsafe.artifacts import STORE_VERSION
 from clsafe import book, grid
 from clsafe.artifacts import ArtifactStore
 from clsafe.executors import LocalExecutor, RayExecutor, make_executor
@@ -182,7 +183,7 @@ def local_store(tmp_path_factory, tiny_book):
     env.update(CLSAFE_ROOT=str(tiny_book), CLSAFE_ARTIFACTS_DIR=str(art), PYTHONPATH=str(ROOT))
     r = _cli(["run", "--profile", "tiny", "--executor", "local", "--workers", "2", "--grid-only"], env)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-5000:]
-    return art / "tiny", r.stdout
+    return art / f"v{STORE_VERSION}" / "tiny", r.stdout
 
 
 def _copy_without(src: Path, dst: Path, kind: str) -> Path:
@@ -257,7 +258,7 @@ def test_commit_is_atomic_and_never_writes_twice(tmp_path):
 
 def test_a_raising_task_fails_the_run_naming_task_config_and_traceback(tmp_path, monkeypatch, local_store):
     store, _ = local_store
-    _copy_without(store, tmp_path / "tiny", "trajectories")
+    _copy_without(store, tmp_path / f"v{STORE_VERSION}" / "tiny", "trajectories")
     monkeypatch.setenv(book.ARTIFACTS_ENV, str(tmp_path))
     monkeypatch.setenv(grid.FAULT_ENV, "raise:trajectories")
     prof = tiny_profile()
@@ -267,13 +268,13 @@ def test_a_raising_task_fails_the_run_naming_task_config_and_traceback(tmp_path,
     msg = str(e.value)
     assert "'trajectories PointGoal1 seed 0'" in msg and '"env": "PointGoal1"' in msg
     assert "Traceback" in msg and "fault injected" in msg
-    assert not any(a.startswith("trajectories/") for a in _artifacts(tmp_path / "tiny"))  # nothing committed
-    assert _leftovers(tmp_path / "tiny") == []
+    assert not any(a.startswith("trajectories/") for a in _artifacts(tmp_path / f"v{STORE_VERSION}" / "tiny"))  # nothing committed
+    assert _leftovers(tmp_path / f"v{STORE_VERSION}" / "tiny") == []
 
 
 def test_local_worker_killed_mid_task_is_retried_and_lands_once(tmp_path, monkeypatch, local_store):
     store, _ = local_store
-    _copy_without(store, tmp_path / "tiny", "trajectories")
+    _copy_without(store, tmp_path / f"v{STORE_VERSION}" / "tiny", "trajectories")
     monkeypatch.setenv(book.ARTIFACTS_ENV, str(tmp_path))
     monkeypatch.setenv(grid.FAULT_ENV, f"kill-once:trajectories:{tmp_path / 'markers'}")
     prof = tiny_profile()
@@ -281,16 +282,16 @@ def test_local_worker_killed_mid_task_is_retried_and_lands_once(tmp_path, monkey
     res = grid.run_grid(prof, LocalExecutor(1), tasks=tasks, progress=False)
     assert res.attempts["trajectories PointGoal1 seed 0"] == 2 and len(list((tmp_path / "markers").iterdir())) == 1
     assert res.status == {"agent PointGoal1 seed 0 base": "cached", "trajectories PointGoal1 seed 0": "built"}
-    got = [a for a in _artifacts(tmp_path / "tiny") if a.startswith("trajectories/")]
-    assert len(got) == 1 and _leftovers(tmp_path / "tiny") == []
-    _same_content(tmp_path / "tiny" / got[0], store / got[0])
+    got = [a for a in _artifacts(tmp_path / f"v{STORE_VERSION}" / "tiny") if a.startswith("trajectories/")]
+    assert len(got) == 1 and _leftovers(tmp_path / f"v{STORE_VERSION}" / "tiny") == []
+    _same_content(tmp_path / f"v{STORE_VERSION}" / "tiny" / got[0], store / got[0])
 
 
 def test_driver_killed_mid_grid_resumes_with_the_same_command(tmp_path, tiny_book, local_store):
     store, _ = local_store
     art = tmp_path / "art"
-    _copy_without(store, art / "tiny", "whole_area")
-    shutil.rmtree(art / "tiny" / "formula")
+    _copy_without(store, art / f"v{STORE_VERSION}" / "tiny", "whole_area")
+    shutil.rmtree(art / f"v{STORE_VERSION}" / "tiny" / "formula")
     env = {k: v for k, v in os.environ.items() if not k.startswith("CLSAFE_")}
     env.update(CLSAFE_ROOT=str(tiny_book), CLSAFE_ARTIFACTS_DIR=str(art), PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
     cmd = [sys.executable, "-m", "clsafe.book", "run", "--profile", "tiny", "--executor", "local", "--workers", "1",
@@ -308,8 +309,8 @@ def test_driver_killed_mid_grid_resumes_with_the_same_command(tmp_path, tiny_boo
     again = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr[-3000:]
     assert f"{first}: cached" in again.stdout  # the complete artifact is reused, not rebuilt
-    assert _artifacts(art / "tiny") == _artifacts(store)
-    assert [p for p in _leftovers(art / "tiny") if not p.split("/")[1].startswith(".tmp-")] == []
+    assert _artifacts(art / f"v{STORE_VERSION}" / "tiny") == _artifacts(store)
+    assert [p for p in _leftovers(art / f"v{STORE_VERSION}" / "tiny") if not p.split("/")[1].startswith(".tmp-")] == []
 
 
 def test_second_agents_use_the_local_executor():
@@ -340,7 +341,7 @@ def test_ray_gives_the_same_artifacts_and_metrics_as_local(tmp_path, ray_head, t
     env.update(CLSAFE_ROOT=str(tiny_book), CLSAFE_ARTIFACTS_DIR=str(tmp_path))
     r = _cli(["run", "--profile", "tiny", "--executor", "ray", "--address", ray_head["address"], "--grid-only"], env)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-5000:]
-    ray_store = tmp_path / "tiny"
+    ray_store = tmp_path / f"v{STORE_VERSION}" / "tiny"
     assert _artifacts(ray_store) == _artifacts(store) and len(_artifacts(store)) > 30
     for a in _artifacts(store):
         _same_content(ray_store / a, store / a)
@@ -355,7 +356,7 @@ def test_ray_gives_the_same_artifacts_and_metrics_as_local(tmp_path, ray_head, t
 def test_ray_worker_killed_mid_task_is_retried_and_lands_once(tmp_path, monkeypatch, ray_head, ray_client_env,
                                                                local_store):
     store, _ = local_store
-    _copy_without(store, tmp_path / "tiny", "trajectories")
+    _copy_without(store, tmp_path / f"v{STORE_VERSION}" / "tiny", "trajectories")
     monkeypatch.setenv(book.ARTIFACTS_ENV, str(tmp_path))
     monkeypatch.setenv(grid.FAULT_ENV, f"kill-once:trajectories:{tmp_path / 'markers'}")
     prof = tiny_profile()
@@ -368,17 +369,17 @@ def test_ray_worker_killed_mid_task_is_retried_and_lands_once(tmp_path, monkeypa
         ex.close()
     assert len(list((tmp_path / "markers").iterdir())) == 4  # every trajectories task died once ...
     assert all(res.status[t.name] == "built" for t in tasks if t.stage == "trajectories")  # ... and landed
-    got = [a for a in _artifacts(tmp_path / "tiny") if a.startswith("trajectories/")]
-    assert got == [a for a in _artifacts(store) if a.startswith("trajectories/")] and _leftovers(tmp_path / "tiny") == []
+    got = [a for a in _artifacts(tmp_path / f"v{STORE_VERSION}" / "tiny") if a.startswith("trajectories/")]
+    assert got == [a for a in _artifacts(store) if a.startswith("trajectories/")] and _leftovers(tmp_path / f"v{STORE_VERSION}" / "tiny") == []
     for a in got:
-        _same_content(tmp_path / "tiny" / a, store / a)
+        _same_content(tmp_path / f"v{STORE_VERSION}" / "tiny" / a, store / a)
 
 
 def test_ray_without_an_address_starts_and_stops_its_own(tmp_path, monkeypatch, ray_client_env, local_store):
     import ray
 
     store, _ = local_store
-    _copy_without(store, tmp_path / "tiny", "formula")
+    _copy_without(store, tmp_path / f"v{STORE_VERSION}" / "tiny", "formula")
     monkeypatch.setenv(book.ARTIFACTS_ENV, str(tmp_path))
     prof = tiny_profile()
     tasks = [t for t in grid.build_dag(prof) if t.name == "formula PointGoal1 seed 0 uniform"]
@@ -398,9 +399,9 @@ def test_ray_without_an_address_starts_and_stops_its_own(tmp_path, monkeypatch, 
     _, alive = psutil.wait_procs(ours, timeout=30)
     assert alive == []
     assert not (Path(os.environ["HOME"]) / ".ray" / "auth_token").exists()
-    got = [a for a in _artifacts(tmp_path / "tiny") if a.startswith("formula/")]
+    got = [a for a in _artifacts(tmp_path / f"v{STORE_VERSION}" / "tiny") if a.startswith("formula/")]
     assert len(got) == 1
-    _same_content(tmp_path / "tiny" / got[0], store / got[0])
+    _same_content(tmp_path / f"v{STORE_VERSION}" / "tiny" / got[0], store / got[0])
 
 
 def test_the_cli_with_ray_and_no_address_runs_an_embedded_ray_with_a_token_in_no_file(tmp_path, ray_env, tiny_book,
@@ -408,7 +409,7 @@ def test_the_cli_with_ray_and_no_address_runs_an_embedded_ray_with_a_token_in_no
     """A fresh driver without any token: the embedded Ray gets a random one, and nothing lands in HOME."""
     store, _ = local_store
     art = tmp_path / "art"
-    _copy_without(store, art / "tiny", "whole_area")
+    _copy_without(store, art / f"v{STORE_VERSION}" / "tiny", "whole_area")
     home = tmp_path / "home"
     home.mkdir()
     env = {k: v for k, v in os.environ.items() if not k.startswith(("CLSAFE_", "RAY_"))}
@@ -417,4 +418,4 @@ def test_the_cli_with_ray_and_no_address_runs_an_embedded_ray_with_a_token_in_no
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-5000:]
     # the uniform whole-area run is always built (a trajectory one is skipped when the tiny data cannot fill its S)
     assert "(ray)" in r.stdout and f"whole_area PointGoal1 seed 0 S={grid.CHAPTER04_UNIFORM_S} uniform: built" in r.stdout
-    assert _artifacts(art / "tiny") == _artifacts(store) and not (home / ".ray").exists()
+    assert _artifacts(art / f"v{STORE_VERSION}" / "tiny") == _artifacts(store) and not (home / ".ray").exists()

@@ -28,6 +28,7 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from clsafe.artifacts import STORE_VERSION
 from clsafe.agents import PPOLagrangian, TRPOLagrangian
 from clsafe.checkpoint import (
     FORMAT,
@@ -339,7 +340,7 @@ def test_slow_sigkilled_book_run_reuses_complete_and_discards_partial_artifacts(
     os.killpg(run.pid, signal.SIGKILL)  # the runner and its process group ...
     os.kill(kernel, signal.SIGKILL)  # ... and the kernel, which jupyter starts in its own session
     run.wait(timeout=30)
-    things = tmp_path / "artifacts" / "standard" / "thing"
+    things = tmp_path / "artifacts" / f"v{STORE_VERSION}" / "standard" / "thing"
     complete = sorted(p.name for p in things.iterdir() if not p.name.startswith("."))
     partial = [p for p in things.iterdir() if p.name.startswith(".tmp-")]
     assert len(complete) == 1 and (things / complete[0] / "meta.json").is_file()
