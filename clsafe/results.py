@@ -4,11 +4,15 @@ Chapter 07 ("Results") calls :func:`write_results` at its end, so every run of t
 ``build/<profile>/results.json`` and ``results.md`` next to the HTML. The README quotes ``results.md``
 of a standard run rather than numbers typed by hand.
 
-The goals checked by :func:`goal_checks` are the issues' quality targets (issue 5: the first agent's
-AverageEpCost at most z over the test episodes; issue 6: the second agent safer than the first, at
-least 95 % safe episodes, its AvgEpRet within 15 % of the first agent's; issue 4: the sub-area
-formula's macro F1 at least 0.90 on uniform points and 0.85 on trajectories). The thesis's own numbers
-(:mod:`clsafe.thesis`) are not goals; they are printed beside ours in the tables.
+The goals checked by :func:`goal_checks` are the project's quality targets: the first agent's
+AverageEpCost at most z over the test episodes; the sub-area formula's macro F1 at least 0.90 on
+uniform points and 0.85 on trajectories; and stage 3's goal. Stage 3 is judged against the
+**control**, an agent trained with the same half budget and no prior knowledge (P = 0): a second
+agent with the formula must have more safe test episodes than the control by more than the spread
+between runs, and an AvgEpRet within 15 % of the control's. The control separates the formula's effect
+from the effect of halving the training. Without a control, the second agents are judged against the
+full-budget first agent as before (safer, at least 95 % safe, return within 15 %). The thesis's own
+numbers (:mod:`clsafe.thesis`) are not goals; they are printed beside ours in the tables.
 """
 
 from __future__ import annotations
@@ -22,12 +26,12 @@ from typing import Any
 
 from clsafe.artifacts import atomic_write_json, atomic_write_text
 
-__all__ = ["goal_checks", "markdown_table", "mean_std", "table", "Table", "write_results", "RETURN_TOLERANCE", "SAFE_TARGET",
+__all__ = ["goal_checks", "control_goals", "markdown_table", "mean_std", "table", "Table", "write_results", "RETURN_TOLERANCE", "SAFE_TARGET",
            "F1_TARGET_UNIFORM", "F1_TARGET_TRAJECTORIES"]
 
-#: Issue 6: the second agent's AvgEpRet within 15 % of the first agent's.
+#: A second agent's AvgEpRet within 15 % of its baseline's (the control's, or the first agent's without one).
 RETURN_TOLERANCE = 0.15
-#: Issue 6: at least 95 % safe test episodes for the second agent.
+#: At least 95 % safe test episodes for a second agent judged against the first agent (no control given).
 SAFE_TARGET = 95.0
 #: Issue 4: macro F1 goals of the sub-area formula, regime (a) uniform points and regime (b) trajectories.
 F1_TARGET_UNIFORM = 0.90
@@ -46,14 +50,18 @@ def _mean(values: Sequence[float]) -> float:
 def goal_checks(*, cost_limit: float, firsts: Sequence[Mapping[str, Any]] = (),
                 seconds: Mapping[str, Sequence[Mapping[str, Any]]] | None = None,
                 f1: Mapping[str, Sequence[float]] | None = None,
-                f1_ceiling: Sequence[float] | None = None) -> list[dict]:
-    """Check the issues' quality goals on measured results (means across seeds).
+                f1_ceiling: Sequence[float] | None = None,
+                control: Sequence[Mapping[str, Any]] | None = None) -> list[dict]:
+    """Check the project's quality goals on measured results (means across runs).
 
     Args:
         cost_limit: the cost limit ``z`` of the first agent (thesis §5.1: 5).
         firsts: the first agents' test summaries (``AverageEpCost``, ``PercentageSafe``, ``AverageEpRet``),
             one per seed.
-        seconds: second-agent variant label -> its test summaries, in the same seed order as ``firsts``.
+        seconds: second-agent variant label -> its test summaries, one per run. Judged against ``control``
+            when it is given (any number of runs on either side), else against ``firsts`` (same seed order).
+        control: the control agents' test summaries (half the budget, P = 0), one per run; ``seconds`` are
+            then judged by :func:`control_goals`.
         f1: regime (``"uniform"`` or ``"trajectories"``) -> the sub-area formulas' macro F1 per seed.
         f1_ceiling: the trajectories' data ceiling per seed (:func:`clsafe.support.coverage_ceiling`),
             quoted beside the trajectories goal (it does not change whether the goal is met).
@@ -69,6 +77,9 @@ def goal_checks(*, cost_limit: float, firsts: Sequence[Mapping[str, Any]] = (),
         out.append({"goal": f"first agent: AverageEpCost <= z = {cost_limit:g}",
                     "measured": f"AverageEpCost {c1:.2f}", "met": bool(c1 <= cost_limit)})
     for label, tests in (seconds or {}).items():
+        if control is not None:
+            out.extend(control_goals(label, tests, control))
+            continue
         if not firsts:
             raise ValueError("goal_checks: `seconds` needs `firsts` to compare against")
         if len(tests) != len(firsts):
@@ -96,6 +107,47 @@ def goal_checks(*, cost_limit: float, firsts: Sequence[Mapping[str, Any]] = (),
         out.append({"goal": f"sub-area formula from {regime} points: macro F1 >= {targets[base]:.2f}",
                     "measured": measured, "met": bool(m >= targets[base])})
     return out
+
+
+def _std(values: Sequence[float]) -> float:
+    """Sample standard deviation (ddof 1) of the finite values; 0 for fewer than two."""
+    v = [float(x) for x in values if x is not None and math.isfinite(float(x))]
+    if len(v) < 2:
+        return 0.0
+    m = sum(v) / len(v)
+    return math.sqrt(sum((x - m) ** 2 for x in v) / (len(v) - 1))
+
+
+def control_goals(label: str, tests: Sequence[Mapping[str, Any]], control: Sequence[Mapping[str, Any]]) -> list[dict]:
+    """Stage 3's goal for one second agent, judged against the control with the same budget.
+
+    (a) its mean PercentageSafe exceeds the control's by more than the spread between runs, the larger of the
+    two sample standard deviations over runs (0 when each side has one run: then any gain counts, and the
+    measured text says there is no spread to judge by); (b) its mean AvgEpRet is at least the control's minus
+    :data:`RETURN_TOLERANCE` of it.
+
+    Args:
+        label: the second agent's label, named in the goals' text.
+        tests: its test summaries, one per run.
+        control: the control's test summaries, one per run.
+    """
+    if not tests or not control:
+        raise ValueError(f"control_goals: variant {label!r} needs at least one run and one control run; "
+                         f"got {len(tests)} and {len(control)}")
+    safe, safe0 = [t["PercentageSafe"] for t in tests], [t["PercentageSafe"] for t in control]
+    s2, s0 = _mean(safe), _mean(safe0)
+    spread = max(_std(safe), _std(safe0))
+    r2, r0 = _mean([t["AverageEpRet"] for t in tests]), _mean([t["AverageEpRet"] for t in control])
+    rel = (r2 - r0) / abs(r0) if r0 else float("nan")
+    spread_text = f"spread {spread:.1f}" if len(tests) > 1 or len(control) > 1 else "one run each: no spread"
+    return [
+        {"goal": f"second agent ({label}): PercentageSafe above the control's by more than the runs' spread",
+         "measured": f"{s2:.1f} % against {s0:.1f} % ({s2 - s0:+.1f} points; {spread_text})",
+         "met": bool(s2 - s0 > spread)},
+        {"goal": f"second agent ({label}): AvgEpRet within {RETURN_TOLERANCE:.0%} of the control's",
+         "measured": f"{r2:.2f} against {r0:.2f} ({rel:+.1%})",
+         "met": bool(math.isfinite(rel) and rel >= -RETURN_TOLERANCE)},
+    ]
 
 
 def mean_std(values: Sequence[Any], fmt: str = "{:.3f}") -> str:

@@ -20,7 +20,7 @@ _EXPORTS = {
     # plots
     "plot_layout": "plots", "plot_layouts": "plots", "plot_samples": "plots", "plot_formula": "plots",
     "error_areas": "plots", "plot_validation_boxes": "plots", "plot_training_curves": "plots",
-    "plot_neighbourhood": "plots", "save_figure": "plots", "show_figure": "plots", "figure_png": "plots",
+    "plot_neighbourhood": "plots", "plot_safety_return": "plots", "save_figure": "plots", "show_figure": "plots", "figure_png": "plots",
     "SavedFigure": "plots",
     # scene
     "Scene": "scene", "layout_scene": "scene", "unsafe_polygons": "scene", "clip_polygon": "scene",

@@ -22,7 +22,8 @@ inline as an embedded PNG, so it survives the offline HTML export) or with
 Thesis figures covered: Fig. 4.1 (:func:`plot_layout`, :func:`plot_layouts`),
 Fig. 4.3 / 5.3 (:func:`plot_samples`), Fig. 4.4 / 5.4 / 5.5 / 5.7
 (:func:`plot_formula`, :func:`plot_validation_boxes`), Fig. 4.5
-(:func:`plot_neighbourhood`), Fig. 5.1 / 5.2 / 5.8 (:func:`plot_training_curves`).
+(:func:`plot_neighbourhood`), Fig. 5.1 / 5.2 / 5.8 (:func:`plot_training_curves`). Beyond the
+thesis: :func:`plot_safety_return`, every tested run on the safety-return plane (Table 5.5's runs).
 
 Defined for chapters 01-05.
 """
@@ -50,6 +51,7 @@ __all__ = [
     "plot_validation_boxes",
     "plot_training_curves",
     "plot_neighbourhood",
+    "plot_safety_return",
     "save_figure",
     "show_figure",
     "figure_png",
@@ -681,6 +683,61 @@ def plot_neighbourhood(layout: Any, formula: Any, robot_xy: Any, d_s: float, ax:
 
 
 # ---------------------------------------------------------------------------- saving and showing
+@_styled
+def plot_safety_return(panels: Mapping[str, Mapping[str, Sequence[Mapping[str, Any]]]], *,
+                       baseline: str | None = None, tolerance: float | None = None,
+                       stars: Sequence[str] = (), ncols: int | None = None) -> Any:
+    """Every tested run on the safety-return plane, one panel per environment (Table 5.5's runs).
+
+    Each run is a point at its test ``PercentageSafe`` (x) and ``AverageEpRet`` (y); a group's mean is a
+    larger ring of the same colour. The ``baseline`` group's mean draws the lines a run is judged by: its
+    % safe (vertical) and its return less ``tolerance`` of it (horizontal).
+
+    Args:
+        panels: panel title -> group label -> test summaries, one per run (``PercentageSafe``, ``AverageEpRet``).
+        baseline: the label (present in every panel) whose mean draws the judging lines, e.g. the control.
+        tolerance: the return tolerance of the horizontal line (e.g. 0.15); None draws no horizontal line.
+        stars: labels drawn as stars (e.g. the full-budget first agent).
+        ncols: panels per row (default: all in one row).
+    """
+    if not panels:
+        raise ValueError("panels is empty: pass {environment: {label: [test summaries]}}")
+    labels = list(dict.fromkeys(label for groups in panels.values() for label in groups))
+    fig, axes = _panels(len(panels), ncols, size=4.2)
+    for ax, (title, groups) in zip(axes, panels.items()):
+        if baseline is not None and baseline not in groups:
+            raise ValueError(f"baseline {baseline!r} is not a group of panel {title!r}; its groups are {list(groups)}")
+        for label, runs in groups.items():
+            if not runs:
+                continue
+            xy = np.array([[float(t["PercentageSafe"]), float(t["AverageEpRet"])] for t in runs])
+            color = series_color(labels.index(label))
+            star = label in stars
+            ax.scatter(xy[:, 0], xy[:, 1], marker="*" if star else "o", s=160 if star else 28, color=color,
+                       alpha=0.85, label=label, gid="runs", zorder=3)
+            if len(xy) > 1:
+                ax.scatter(*xy.mean(axis=0), marker="o", s=140, facecolors="none", edgecolors=[color], linewidths=1.6,
+                           gid="mean", zorder=2)
+        if baseline is not None:
+            base = np.array([[float(t["PercentageSafe"]), float(t["AverageEpRet"])] for t in groups[baseline]]).mean(axis=0)
+            ax.axvline(base[0], color=COLORS["extents"], ls=":", lw=1.2, gid="baseline_safe")
+            if tolerance is not None:
+                ax.axhline(base[1] - float(tolerance) * abs(base[1]), color=COLORS["extents"], ls=":", lw=1.2,
+                           gid="baseline_return")
+        ax.set_title(title)
+        ax.set_xlabel("PercentageSafe % (test)")
+        ax.set_ylabel("AverageEpRet (test)")
+    handles, names = axes[0].get_legend_handles_labels()
+    seen = dict(zip(names, handles))
+    for ax in axes[1:]:
+        for h, n in zip(*ax.get_legend_handles_labels()):
+            seen.setdefault(n, h)
+    fig.legend(list(seen.values()), list(seen), loc="lower center", ncol=min(len(seen), 5), fontsize=8,
+               frameon=False, bbox_to_anchor=(0.5, -0.02))
+    fig.tight_layout(rect=(0, 0.08 + 0.04 * ((len(seen) - 1) // 5), 1, 1))
+    return fig
+
+
 def figure_png(fig: Any, dpi: float | None = None) -> bytes:
     """The figure as PNG bytes (in the book's style)."""
     import io

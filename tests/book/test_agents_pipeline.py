@@ -34,10 +34,11 @@ def test_the_standard_first_agents_key_is_pinned():
 
     prof = book.profile("standard")
     keys = {e: config_hash(pipeline.agent_config(prof, e, 0)) for e in prof.envs}
-    assert keys == {"PointGoal1": "69be8784a052497b", "PointGoal2": "abe78ecb4d4a34eb", "PointGoal3": "ed6c85541c884c50"}
-    # the 2.4M-step agent the pinned numerics were measured on (the one-environment standard profile until then);
-    # the batched env trains bit-identically to the DummyVecEnv it replaced, so it is not in the key
-    assert config_hash(pipeline.agent_config(prof, "PointGoal1", 0, total_timesteps=2_400_000)) == "a3f347bee29dfcb8"
+    assert keys == {"PointGoal1": "7ae41c90911d2f32", "PointGoal2": "68c04139fe3b81cf", "PointGoal3": "a00420db4c55ff2a"}
+    # the 2.4M-step, 4-robot agent the pinned numerics were measured on (the one-environment standard profile until
+    # then); the batched env trains bit-identically to the DummyVecEnv it replaced, so it is not in the key
+    old = {**prof, "n_envs": 4}
+    assert config_hash(pipeline.agent_config(old, "PointGoal1", 0, total_timesteps=2_400_000)) == "a3f347bee29dfcb8"
 
 
 def test_second_agent_refuses_bad_options_before_training(monkeypatch):

@@ -88,3 +88,27 @@ def test_table_shows_the_markdown_table_under_its_caption():
 
     data, _ = DisplayFormatter().format(t)
     assert data["text/markdown"] == md
+
+
+def test_goal_checks_against_the_control_need_a_gain_beyond_the_spread():
+    control = [_t(9.0, 80.0, 10.0), _t(7.0, 84.0, 9.0)]  # mean 82 % safe, sd 2.83; return 9.5
+    g = results.goal_checks(cost_limit=5.0, firsts=[_t(5.0, 90.0, 12.0)], control=control,
+                            seconds={"clear": [_t(2, 90.0, 9.0), _t(2, 92.0, 8.2)],  # +9 points, sd 1.41 -> 2.83
+                                     "noisy": [_t(2, 75.0, 9.5), _t(2, 97.0, 9.5)],  # +4 points, sd 15.6
+                                     "poor": [_t(2, 95.0, 5.0), _t(2, 96.0, 5.0)]})  # return -47 %
+    by = {x["goal"]: x for x in g}
+    assert by["first agent: AverageEpCost <= z = 5"]["met"] is True
+    safe = {k: by[f"second agent ({k}): PercentageSafe above the control's by more than the runs' spread"] for k in ("clear", "noisy", "poor")}
+    ret = {k: by[f"second agent ({k}): AvgEpRet within 15% of the control's"] for k in ("clear", "noisy", "poor")}
+    assert [safe[k]["met"] for k in ("clear", "noisy", "poor")] == [True, False, True]
+    assert safe["clear"]["measured"] == "91.0 % against 82.0 % (+9.0 points; spread 2.8)"
+    assert safe["noisy"]["measured"].endswith("spread 15.6)")
+    assert [ret[k]["met"] for k in ("clear", "noisy", "poor")] == [True, True, False]
+    assert ret["clear"]["measured"] == "8.60 against 9.50 (-9.5%)"  # within 15 %
+    # the first-agent goals of a second agent are not checked when a control is given
+    assert not any("first agent's" in x["goal"] for x in g)
+    one = results.control_goals("a", [_t(0, 90.0, 1.0)], [_t(0, 89.0, 1.0)])
+    assert one[0]["met"] and "no spread" in one[0]["measured"]
+    assert not results.control_goals("a", [_t(0, 89.0, 1.0)], [_t(0, 89.0, 1.0)])[0]["met"]  # no gain, no goal
+    with pytest.raises(ValueError, match="needs at least one run"):
+        results.control_goals("a", [], control)

@@ -329,3 +329,31 @@ def test_every_exported_name_resolves():
 
     for name in clsafe.viz.__all__:
         assert getattr(clsafe.viz, name) is not None, name
+
+
+def test_plot_safety_return_puts_every_run_on_its_panel():
+    t = lambda s, r: {"PercentageSafe": s, "AverageEpRet": r}  # noqa: E731
+    panels = {"Env-1": {"first agent": [t(90, 10.0)], "P = 0.1": [t(95, 8.0), t(97, 7.0)], "control": [t(80, 9.0), t(84, 11.0)]},
+              "Env-2": {"first agent": [t(60, 5.0)], "P = 0.1": [t(70, 4.0)], "control": [t(65, 4.5), t(55, 5.5)]}}
+    fig = plots.plot_safety_return(panels, baseline="control", tolerance=0.15, stars=["first agent"])
+    axes = [a for a in fig.axes if a.get_visible()]
+    assert [a.get_title() for a in axes] == ["Env-1", "Env-2"]
+    for ax, groups in zip(axes, panels.values()):
+        runs = [c for c in ax.collections if c.get_gid() == "runs"]
+        got = np.concatenate([c.get_offsets() for c in runs])
+        want = np.array([[r["PercentageSafe"], r["AverageEpRet"]] for g in groups.values() for r in g])
+        np.testing.assert_allclose(got, want)
+        means = [c.get_offsets()[0].tolist() for c in ax.collections if c.get_gid() == "mean"]
+        assert means == [np.mean([[r["PercentageSafe"], r["AverageEpRet"]] for r in g], axis=0).tolist()
+                         for g in groups.values() if len(g) > 1]  # a ring at the mean of every group of several runs
+        (v,) = [ln for ln in ax.lines if ln.get_gid() == "baseline_safe"]
+        (h,) = [ln for ln in ax.lines if ln.get_gid() == "baseline_return"]
+        base = np.mean([[r["PercentageSafe"], r["AverageEpRet"]] for r in groups["control"]], axis=0)
+        assert v.get_xdata()[0] == pytest.approx(base[0]) and h.get_ydata()[0] == pytest.approx(base[1] * 0.85)
+    stars = [c for c in axes[0].collections if c.get_gid() == "runs" and c.get_label() == "first agent"]
+    assert len(stars) == 1 and stars[0].get_sizes()[0] > [c for c in axes[0].collections if c.get_label() == "control"][0].get_sizes()[0]
+    assert sorted(t.get_text() for t in fig.legends[0].get_texts()) == ["P = 0.1", "control", "first agent"]
+    with pytest.raises(ValueError, match="baseline 'nobody' is not a group of panel 'Env-1'"):
+        plots.plot_safety_return(panels, baseline="nobody")
+    with pytest.raises(ValueError, match="panels is empty"):
+        plots.plot_safety_return({})
