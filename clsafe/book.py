@@ -491,9 +491,39 @@ def _write_timings(out_dir: Path, prof: Profile, results: dict[str, ChapterResul
     chapters = dict(old.get("chapters", {}))
     for name, r in results.items():
         chapters[name] = {"seconds": round(r.seconds, 1), "ok": r.ok}
-    atomic_write_json(path, {"profile": prof.name, "chapters": chapters,
-                             "total_seconds": round(sum(c["seconds"] for c in chapters.values()), 1),
-                             "last_run_seconds": round(total, 1)})
+    record = {"profile": prof.name, "chapters": chapters,
+              "total_seconds": round(sum(c["seconds"] for c in chapters.values()), 1),
+              "last_run_seconds": round(total, 1)}
+    if old.get("profile") == prof.name and "grid" in old:  # the grid step of `run --executor` (build_grid)
+        record["grid"] = old["grid"]
+    atomic_write_json(path, record)
+
+
+def _write_grid_timings(out_dir: Path, prof: Profile, result, executor: str, workers: int | None) -> None:
+    """``timings.json``'s ``grid`` entry: the grid step's wall seconds and the seconds of the tasks it built, per stage."""
+    import json
+
+    from clsafe.artifacts import atomic_write_json
+
+    path = out_dir / "timings.json"
+    try:
+        old = json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        old = {}
+    if old.get("profile") != prof.name:
+        old = {"profile": prof.name, "chapters": {}}
+    by_stage: dict[str, dict] = {}
+    for name, status in result.status.items():
+        if status != "built":
+            continue
+        stage = by_stage.setdefault(name.split(" ", 1)[0], {"tasks": 0, "task_seconds": 0.0})
+        stage["tasks"] += 1
+        stage["task_seconds"] = round(stage["task_seconds"] + float(result.seconds.get(name, 0.0)), 1)
+    old["grid"] = {"executor": executor, "workers": workers, "wall_seconds": round(result.wall_seconds, 1),
+                   "built": sum(s["tasks"] for s in by_stage.values()),
+                   "cached": sum(1 for st in result.status.values() if st != "built"), "stages": by_stage}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(path, old)
 
 
 def run_book(profile_name: str | None = None, chapters: Sequence[str] | None = None, build: str | os.PathLike | None = None,
@@ -558,7 +588,7 @@ def _run_chapters(book: Book, prof: Profile, selected, out_dir: Path, stream) ->
 
 
 def build_grid(prof: Profile, executor: str = "local", *, address: str | None = None, workers: int | None = None,
-               stream=None):
+               stream=None, build: str | os.PathLike | None = None):
     """Build every artifact the chapters of ``prof`` need through an executor (:mod:`clsafe.grid`, issue 16).
 
     Parameters:
@@ -566,6 +596,7 @@ def build_grid(prof: Profile, executor: str = "local", *, address: str | None = 
         executor: ``local`` (embedded process pool) or ``ray``.
         address: Ray only: None (embedded Ray), ``auto`` or ``HOST:PORT``.
         workers: local: processes (default the profile's ``agent_workers``); ray: most tasks in flight.
+        build: the build folder whose ``timings.json`` records the grid step (default ``build/<profile>/``).
     """
     from clsafe import grid
     from clsafe.executors import make_executor
@@ -584,6 +615,8 @@ def build_grid(prof: Profile, executor: str = "local", *, address: str | None = 
         raise ChapterFailed(str(e)) from None
     finally:
         ex.close()
+    _write_grid_timings(Path(build) if build is not None else find_root() / "build" / prof.name, prof, result, executor,
+                        workers)
     return result
 
 
@@ -632,7 +665,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             if args.executor is None and (args.address or args.workers or args.grid_only):
                 raise BookError("--address, --workers and --grid-only need --executor local or --executor ray")
             if args.executor is not None:
-                build_grid(book.profile(args.profile), args.executor, address=args.address, workers=args.workers)
+                build_grid(book.profile(args.profile), args.executor, address=args.address, workers=args.workers,
+                           build=args.build_dir)
             if not args.grid_only:
                 run_book(args.profile, args.chapters.split(",") if args.chapters else None, args.build_dir, book=book)
     except (BookError, ChapterFailed) as e:

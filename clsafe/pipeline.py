@@ -188,8 +188,15 @@ class AgentRun:
         return make_vec_env(self.config["env"], n_envs, seed=None, layout_seed=self.config["layout_seed"], **kwargs)
 
 
+#: How the store writes non-finite floats (:func:`clsafe.artifacts.atomic_write_json`), read back as floats.
+_NON_FINITE = {"nan": float("nan"), "inf": float("inf"), "-inf": float("-inf")}
+
+
 def _load_run(path: Path, config: dict) -> AgentRun:
-    return AgentRun(path, config, json.loads((path / "metrics.json").read_text()))
+    """The run at ``path``; an epoch in which no episode ended holds NaN averages (stored as ``"nan"``, read as NaN)."""
+    rows = json.loads((path / "metrics.json").read_text())
+    metrics = [{k: _NON_FINITE.get(v, v) if isinstance(v, str) else v for k, v in row.items()} for row in rows]
+    return AgentRun(path, config, metrics)
 
 
 def _train(config: dict, out: Path, *, formula=None, d_s: float | None = None, progress: bool = True) -> None:

@@ -256,6 +256,19 @@ def test_commit_is_atomic_and_never_writes_twice(tmp_path):
     assert _leftovers(dst) == []
 
 
+def test_the_grid_step_records_its_time_per_stage_in_timings_json(tiny_book, local_store):
+    """`run --executor` leaves the grid's wall time and its built tasks' seconds per stage in timings.json."""
+    from clsafe import grid
+
+    rec = json.loads((tiny_book / "build" / "tiny" / "timings.json").read_text())
+    g = rec["grid"]
+    assert rec["profile"] == "tiny" and g["executor"] == "local" and g["workers"] == 2
+    n_tasks = len(grid.build_dag(book.load_book(tiny_book / "book.toml").profile("tiny")))
+    assert g["built"] + g["cached"] == n_tasks and g["built"] > 0 and g["wall_seconds"] > 0
+    assert set(g["stages"]) <= set(grid.STAGES) and sum(s["tasks"] for s in g["stages"].values()) == g["built"]
+    assert all(s["task_seconds"] > 0 for s in g["stages"].values())
+
+
 def test_a_raising_task_fails_the_run_naming_task_config_and_traceback(tmp_path, monkeypatch, local_store):
     store, _ = local_store
     _copy_without(store, tmp_path / f"v{STORE_VERSION}" / "tiny", "trajectories")
