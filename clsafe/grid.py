@@ -250,11 +250,17 @@ def load_costs(path: str | os.PathLike | None = None) -> dict:
     return json.loads(Path(path or COSTS_FILE).read_text())
 
 
-def _train_rate(costs, algo: str, n_envs: int) -> float:
-    rates = costs["train_steps_per_s"][algo]
+def _by_n_envs(rates, n_envs: int) -> float:
+    """A rate measured per robot count: the measured setting at or below ``n_envs`` (a plain number: for all)."""
+    if not isinstance(rates, Mapping):
+        return float(rates)
     keys = sorted(int(k) for k in rates)
-    k = max([x for x in keys if x <= n_envs] or keys[:1])  # the measured setting at or below n_envs
+    k = max([x for x in keys if x <= n_envs] or keys[:1])
     return float(rates[str(k)])
+
+
+def _train_rate(costs, algo: str, n_envs: int) -> float:
+    return _by_n_envs(costs["train_steps_per_s"][algo], n_envs)
 
 
 def task_core_seconds(stage: str, params: Mapping[str, Any], prof: Mapping[str, Any], costs: Mapping[str, Any]) -> float:
@@ -268,7 +274,8 @@ def task_core_seconds(stage: str, params: Mapping[str, Any], prof: Mapping[str, 
     """
     over = float(costs["task_overhead_s"])
     test_steps = int(prof["test_episodes"]) * int(costs["episode_steps"])
-    test = test_steps / float(costs["test_steps_per_s"])
+    batched = int(prof.get("test_batch", 1)) > 1 and "batched_test_steps_per_s" in costs
+    test = test_steps / float(costs["batched_test_steps_per_s" if batched else "test_steps_per_s"])
     if stage == "agent":
         o = params["overrides"]
         algo = o.get("algo", prof["algo"])
@@ -277,7 +284,8 @@ def task_core_seconds(stage: str, params: Mapping[str, Any], prof: Mapping[str, 
         return over + steps / _train_rate(costs, algo, int(prof["n_envs"])) + test + random_test
     if stage == "second_agent":
         steps = int(prof["total_timesteps"]) // 2
-        rate = _train_rate(costs, prof["algo"], int(prof["n_envs"])) * float(costs["penalty_rate_factor"])
+        n_envs = int(prof["n_envs"])
+        rate = _train_rate(costs, prof["algo"], n_envs) * _by_n_envs(costs["penalty_rate_factor"], n_envs)
         return over + steps / rate + test
     if stage == "trajectories":
         return over + float(costs["trajectories_s"])

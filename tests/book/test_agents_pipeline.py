@@ -133,3 +133,20 @@ def test_book_toml_with_a_bad_second_agents_entry_is_a_book_error(tmp_path):
     (tmp_path / "notebooks").symlink_to(ROOT / "notebooks")
     with pytest.raises(book.BookError, match=r"profile 'smoke': second_agents entry 'adaptive P': unknown key\(s\) \['adaptiv'\]"):
         book.load_book(tmp_path / "book.toml")
+
+
+def test_an_epoch_without_a_finished_episode_reads_back_as_nan(tmp_path):
+    """With many robots an epoch can end before any episode does; its averages are NaN, stored as "nan" strings."""
+    import math
+
+    import numpy as np
+
+    from clsafe.artifacts import atomic_write_json
+
+    atomic_write_json(tmp_path / "metrics.json", [{"epoch": 0, "AverageEpRet": float("nan"), "Episodes": 0, "algo": "x"},
+                                                  {"epoch": 1, "AverageEpRet": 2.5, "Episodes": 16, "algo": "x"}])
+    assert '"nan"' in (tmp_path / "metrics.json").read_text()
+    rows = pipeline._load_run(tmp_path, {}).metrics
+    assert math.isnan(rows[0]["AverageEpRet"]) and rows[1]["AverageEpRet"] == 2.5
+    assert rows[0]["algo"] == "x" and rows[0]["Episodes"] == 0  # other strings and numbers are kept as they are
+    assert np.nanmean([r["AverageEpRet"] for r in rows]) == 2.5
