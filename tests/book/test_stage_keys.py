@@ -1,0 +1,129 @@
+"""The artifact key of every stage in the standard profile, pinned without training (issue 18).
+
+A changed key rebuilds the artifact and everything made from it, so a refactor of the pipeline must leave
+every key as it is. The stages run for real against a stand-in for the artifact store that records what
+each one asks for: it writes the few files a stage's loader reads (an agent's metrics, fixed test episodes,
+an empty formula) and builds only the trajectories for real, which are cheap. The keys that hold data (the
+trajectories' metadata, ``d_s``) are those of the fixed test episodes below.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from clsafe import book, pipeline
+from clsafe.artifacts import config_hash
+
+ENV, SEED = "PointGoal1", 0
+
+#: The key of one artifact of every stage of the standard profile (Env-1, seed 0). Those of the agent, its test
+#: episodes, the random baseline's, the trajectories and the uniform formula and whole-area run are the book's own;
+#: the rest hold the data of the fixed test episodes below (the trajectories' metadata and ``d_s``).
+STANDARD_KEYS = {
+    "agent": "7ae41c90911d2f32",
+    "test": "ce29665b46eab9db",
+    "test random": "a8e2f7a87e97fa2a",
+    "trajectories": "68457805c974645b",
+    "formula trajectories": "3d92832ba3bc5584",
+    "formula uniform": "f3635956eddc5565",
+    "formula trajectories TRAJECTORY_SETTINGS": "7a09e608822d88fa",
+    "whole_area trajectories S=100": "d3386a9b125db2fb",
+    "whole_area uniform S=200": "65a27afaeea88610",
+    "second_agent 'P = 0.1' run 0": "1ed22353fac6c701",
+    "second_agent 'P = 0.1' run 1": "675d31e5836e48e6",
+    "second_agent 'adaptive P' run 0": "16305cceb7f025f9",
+    "second_agent 'adaptive P' run 1": "87bd2e8c4956c139",
+    "second_agent 'channel w = 2, outside unsafe' run 0": "d0b3ffde38c6fdc6",
+    "second_agent 'channel w = 2, outside unsafe' run 1": "5edb4b7b3b1508d6",
+    "second_agent 'P = 0 (control)' run 0": "7c15a6bced023a8b",
+    "second_agent 'P = 0 (control)' run 1": "0c9e7163e2b77104",
+}
+
+
+def _test_episodes(out: Path, record_every: int) -> None:
+    """Three fixed test episodes (the second one unsafe) in the files a test artifact holds."""
+    steps = np.arange(1, 21) * record_every
+    t = np.linspace(0.0, 3.0, len(steps))
+    positions = np.concatenate([np.column_stack([t / 3 - 0.5, np.sin(t) / 2]) * (k + 1) / 3 for k in range(3)])
+    episode = np.repeat(np.arange(3), len(steps))
+    np.savez(out / "evaluation.npz", ep_ret=np.array([10.0, 5.0, 8.0]), ep_cost=np.array([0.0, 3.0, 0.0]),
+             ep_len=np.array([1000, 1000, 1000]), positions=positions, position_episode=episode,
+             position_step=np.tile(steps, 3), record_every=np.array(record_every))
+    (out / "summary.json").write_text(json.dumps({"AverageEpRet": 23 / 3, "AverageEpCost": 1.0, "PercentageSafe": 2 / 3}))
+
+
+class _KeyStore:
+    """Stands in for :class:`clsafe.artifacts.ArtifactStore`: records the key of each artifact asked for."""
+
+    def __init__(self, root: Path, record_every: int):
+        self.root, self.record_every, self.asked = root, record_every, []
+
+    def get_or_build(self, kind, config, build, *, rebuild=False):
+        from clsafe.support import Formula
+
+        path = self.root / kind / config_hash(config)
+        self.asked.append((kind, path.name, config))
+        if not path.exists():
+            path.mkdir(parents=True)
+            if kind == "agent":
+                (path / "metrics.json").write_text("[]")
+            elif kind == "test":
+                _test_episodes(path, self.record_every)
+            elif kind == "trajectories":
+                build(path)  # the real build, from the test episodes above
+            elif kind in ("formula", "whole_area"):
+                Formula.cnf(np.zeros((0, 3)), [], area=(-1.0, -1.0, 1.0, 1.0)).save(path / "formula.json")
+                (path / "info.json").write_text("{}")
+                np.savez(path / "samples.npz", X=np.zeros((1, 2)), V=np.zeros((2, 2)))
+            else:
+                raise AssertionError(f"a stage asked for an artifact of kind {kind!r}")
+        return path
+
+
+@pytest.fixture
+def keys(tmp_path, monkeypatch):
+    """``ask(label, call)``: run ``call()`` and return the key of the last artifact it asked for."""
+    prof = book.profile("standard")
+    store = _KeyStore(tmp_path, int(prof["record_every"]))
+    monkeypatch.setattr(book, "store", lambda p=None: store)
+
+    def ask(call):
+        n = len(store.asked)
+        call()
+        assert len(store.asked) > n, "the stage asked the store for nothing"
+        return store.asked[-1]
+
+    return prof, ask
+
+
+def test_every_stage_keeps_its_standard_key(keys):
+    from clsafe.grid import CHAPTER04_UNIFORM_S
+    from clsafe.support import TRAJECTORY_SETTINGS
+
+    prof, ask = keys
+    got = {}
+    kind, got["agent"], agent = ask(lambda: pipeline.first_agent(prof, ENV, SEED))
+    assert kind == "agent" and agent == pipeline.agent_config(prof, ENV, SEED)
+    run = pipeline.first_agent(prof, ENV, SEED)
+    _, got["test"], _ = ask(lambda: pipeline.test_agent(prof, run, progress=False))
+    _, got["test random"], _ = ask(lambda: pipeline.test_random(prof, ENV, SEED, progress=False))
+    _, got["trajectories"], _ = ask(lambda: pipeline.trajectories(prof, ENV, SEED))
+    for regime, settings, name in (("trajectories", None, ""), ("uniform", None, ""),
+                                   ("trajectories", TRAJECTORY_SETTINGS, " TRAJECTORY_SETTINGS")):
+        _, got[f"formula {regime}{name}"], _ = ask(
+            lambda: pipeline.learn_formula_for(prof, ENV, SEED, regime=regime, settings=settings, progress=False))
+    for regime, S in (("trajectories", int(prof["sample_sizes"][0])), ("uniform", CHAPTER04_UNIFORM_S)):
+        _, got[f"whole_area {regime} S={S}"], _ = ask(
+            lambda: pipeline.learn_whole_area(prof, ENV, SEED, S, regime=regime, progress=False))
+    variants = pipeline.second_agent_variants(prof)
+    assert list(variants) == [e["label"] for e in prof["second_agents"]]
+    for label, kw in variants.items():
+        for k in range(int(prof["second_agent_repeats"])):
+            kind, got[f"second_agent {label!r} run {k}"], config = ask(
+                lambda: pipeline.second_agent(prof, ENV, SEED, repeat=k, **kw))
+            assert kind == "agent" and config["seed"] == SEED + pipeline.REPEAT_SEED_STRIDE * k
+    assert got == STANDARD_KEYS
