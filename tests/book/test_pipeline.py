@@ -1,5 +1,10 @@
 """clsafe.pipeline helpers that are not exercised by the chapters alone."""
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 
 from clsafe.envs import make_layout
@@ -27,3 +32,11 @@ def test_learner_defaults_change_with_a_default():
         pass
 
     assert learner_defaults(other) == {"other.rule": "thesis"}
+
+
+def test_importing_the_pipeline_does_not_import_torch():
+    """book.toml's second_agents are checked through the pipeline, so loading the book stays light."""
+    code = ("import sys, clsafe.pipeline as p; p.second_agent_variants, p.first_agent, p.trajectories; "
+            "assert 'torch' not in sys.modules and 'stable_baselines3' not in sys.modules, 'torch was imported'")
+    root = Path(__file__).resolve().parents[2]
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120, env=dict(os.environ, PYTHONPATH=str(root)))
