@@ -505,15 +505,15 @@ def run_task(task: dict, prof, deps: Mapping[str, bytes]) -> dict:
             commit_artifact(root, name, data)
         saved = os.environ.get(book.ARTIFACTS_ENV)
         os.environ[book.ARTIFACTS_ENV] = str(base)
-        from clsafe import pipeline
+        from clsafe.pipeline import _common
 
-        bars = pipeline._Progress
-        pipeline._Progress = lambda total, desc: None  # no training bars under the driver's grid bar
+        bars = _common.training_progress
+        _common.training_progress = lambda total, desc: None  # no training bars under the driver's grid bar
         try:
             with observe(allow=tuple(task["builds"])) as uses:
                 _STAGE_FN[task["stage"]](prof, **task["params"])
         finally:
-            pipeline._Progress = bars
+            _common.training_progress = bars
             if saved is None:
                 os.environ.pop(book.ARTIFACTS_ENV, None)
             else:

@@ -45,7 +45,10 @@ def test_second_agent_refuses_bad_options_before_training(monkeypatch):
     def no_training(*a, **k):
         raise AssertionError("an option check came after the first agent")
 
-    monkeypatch.setattr(pipeline, "first_agent", no_training)
+    from clsafe.pipeline import formulas, prior_knowledge
+
+    for module in (prior_knowledge, formulas):  # where second_agent and the formula's stages look it up
+        monkeypatch.setattr(module, "first_agent", no_training)
     prof = _prof()
     for kw, match in ((dict(outside_extents="walls"), "outside_extents"),
                       (dict(mode="channel"), "penalty_advantage_weight"),

@@ -390,6 +390,7 @@ STAGE_SCRIPT = textwrap.dedent('''
     from stable_baselines3.common.callbacks import BaseCallback
     from clsafe import pipeline
     from clsafe.book import Profile, load_book
+    from clsafe.pipeline import _common
 
     pause = float(sys.argv[1])
 
@@ -397,7 +398,7 @@ STAGE_SCRIPT = textwrap.dedent('''
         def _on_step(self): return True
         def _on_rollout_end(self): time.sleep(pause)
 
-    pipeline._Progress = lambda total, desc: Pause()
+    _common.training_progress = lambda total, desc: Pause()
     prof = Profile("resume", {**load_book(sys.argv[2]).profiles["smoke"], **dict(
         algo="PPOLagrangian", total_timesteps=1200, steps_per_epoch=100, n_envs=1, cost_limit=5.0)})
     run = pipeline.first_agent(prof, "PointGoal1", 0)

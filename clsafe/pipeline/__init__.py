@@ -1,0 +1,52 @@
+"""The book's stages as cached functions: env -> agent -> trajectories -> formula -> second agent.
+
+Every chapter calls these helpers with the active :func:`clsafe.book.profile`. Each
+stage's artifact is keyed by the hash of the config that made it (including the
+hashes of the artifacts it was made from), so a chapter run alone reuses what an
+earlier chapter built, or rebuilds it through the very same function -- there is no
+"run chapter 1 first" failure (issue 2).
+
+========================  =====================================  ===============  ==============================
+stage                     helper                                 thesis           module
+========================  =====================================  ===============  ==============================
+first agent               :func:`first_agent`                    §4.1, §5.1       :mod:`~clsafe.pipeline.agents`
+test episodes             :func:`test_agent`                     §4.2.1           :mod:`~clsafe.pipeline.episodes`
+clean trajectories        :func:`trajectories`                   §4.2.1, §5.2     :mod:`~clsafe.pipeline.formulas`
+formula (sub-areas)       :func:`learn_formula_for`              §5.2.1, Alg. 4   :mod:`~clsafe.pipeline.formulas`
+formula (whole area)      :func:`learn_whole_area`               §4.2.2, Alg. 1-3 :mod:`~clsafe.pipeline.formulas`
+second agent              :func:`second_agent`                   §4.3, §5.3       :mod:`~clsafe.pipeline.prior_knowledge`
+========================  =====================================  ===============  ==============================
+
+The names below are the chapters' API (``pipeline.first_agent(...)``); the modules hold them by stage.
+"""
+
+from clsafe.pipeline.agents import AGENT_KNOBS, AgentRun, agent_config, agent_kwargs, first_agent, seed_everything
+from clsafe.pipeline.episodes import TEST_DETERMINISTIC, TEST_SEED_OFFSET, test_agent, test_random
+from clsafe.pipeline.formulas import (data_ceiling, learn_formula_for, learn_whole_area, learner_defaults,
+                                      outside_is_safe, trajectories)
+from clsafe.pipeline.prior_knowledge import (CONTROL_LABEL, REPEAT_SEED_STRIDE, second_agent, second_agent_variants,
+                                             second_agents)
+
+__all__ = [
+    "AgentRun",
+    "agent_config",
+    "agent_kwargs",
+    "AGENT_KNOBS",
+    "first_agent",
+    "second_agent",
+    "second_agents",
+    "second_agent_variants",
+    "CONTROL_LABEL",
+    "test_agent",
+    "test_random",
+    "trajectories",
+    "learn_formula_for",
+    "learn_whole_area",
+    "learner_defaults",
+    "data_ceiling",
+    "outside_is_safe",
+    "seed_everything",
+    "TEST_SEED_OFFSET",
+    "REPEAT_SEED_STRIDE",
+    "TEST_DETERMINISTIC",
+]

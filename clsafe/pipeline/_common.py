@@ -1,0 +1,91 @@
+"""What every stage of :mod:`clsafe.pipeline` shares: the store, the env check, file helpers, the training bars.
+
+:data:`training_progress` is the one hook to change how a training run shows its progress:
+:mod:`clsafe.grid` swaps it for ``lambda total, desc: None`` while a grid task runs (the driver
+shows one bar for the whole grid).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def store(prof):
+    """The artifact store of ``prof`` (:func:`clsafe.book.store`), looked up at each call."""
+    from clsafe import book
+
+    return book.store(prof)
+
+
+def env_name(env: str) -> str:
+    """``env`` if it names a :data:`clsafe.envs.PRESETS` preset; a ValueError listing them if not."""
+    from clsafe.envs import PRESETS
+
+    if env not in PRESETS:
+        raise ValueError(f"unknown environment {env!r}; the profiles name presets {sorted(PRESETS)}")
+    return env
+
+
+def save_npz(path: Path, **arrays: np.ndarray) -> None:
+    """``np.savez`` of ``arrays`` written atomically to ``path``."""
+    import io
+
+    from clsafe.artifacts import atomic_write_bytes
+
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def jsonable_details(details: list) -> list:
+    """``details`` as plain JSON (arrays as lists, anything else unknown as its ``str``)."""
+    import json as _json
+
+    return _json.loads(_json.dumps(details, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
+
+
+def _progress_cls():
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm.auto import tqdm
+
+    class Progress(BaseCallback):
+        """A tqdm bar over environment steps that works in notebooks and terminals."""
+
+        def __init__(self, total: int, desc: str):
+            super().__init__()
+            self.total, self.desc, self.bar = total, desc, None
+
+        def _on_training_start(self) -> None:
+            self.bar = tqdm(total=self.total, desc=self.desc, unit="step", mininterval=5.0, smoothing=0.1)
+
+        def _on_rollout_end(self) -> None:
+            self.bar.n = min(self.num_timesteps, self.total)
+            rows = getattr(self.model, "epoch_metrics", [])
+            if rows:
+                r = rows[-1]
+                self.bar.set_postfix(ret=f"{r.get('AverageEpRet', float('nan')):.1f}",
+                                     cost=f"{r.get('AverageEpCost', float('nan')):.1f}",
+                                     lam=f"{r.get('Lambda', float('nan')):.2f}", refresh=False)
+            self.bar.refresh()
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_training_end(self) -> None:
+            self.bar.n = min(self.num_timesteps, self.total)
+            self.bar.close()
+
+    return Progress
+
+
+def progress_bar(total: int, desc: str):
+    """The default :data:`training_progress`: a tqdm bar over ``total`` steps with the last epoch's return, cost, lambda."""
+    return _progress_cls()(total, desc)
+
+
+#: Makes the SB3 callback that shows a training run's progress: ``training_progress(total_steps, desc)``, a callback
+#: or None (no bar). :func:`clsafe.pipeline.agents.train_agent` looks it up at each run, so swapping it here changes
+#: every later run's bars.
+training_progress = progress_bar

@@ -1,0 +1,199 @@
+"""The second agents' stage (thesis §4.3, §5.3): agents trained with prior knowledge, the learned formula.
+
+:func:`second_agent` trains (or loads) the agent whose reward is penalised by the neighbourhood
+penalty of the learned formula (Eq. 4.9-4.10); :func:`second_agent_variants` reads the profile's
+``second_agents`` list and :func:`second_agents` trains all of them for one env and seed, in
+parallel processes when asked.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any, Mapping
+
+from clsafe.pipeline._common import store
+from clsafe.pipeline.agents import AgentRun, agent_config, first_agent, load_run, train_agent
+from clsafe.pipeline.agents import agent_kwargs as _resolve_agent_kwargs  # second_agent's keyword shadows the name
+from clsafe.pipeline.episodes import test_agent
+from clsafe.pipeline.formulas import learn_formula_for, outside_is_safe, trajectories
+
+__all__ = ["second_agent", "second_agents", "second_agent_variants", "CONTROL_LABEL", "REPEAT_SEED_STRIDE"]
+
+#: Training seed of a second agent's ``repeat`` k: ``seed + REPEAT_SEED_STRIDE * k`` (:func:`second_agent`).
+REPEAT_SEED_STRIDE = 100
+
+
+def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | None = None,
+                 adaptive: bool = False, coefficient: Mapping[str, Any] | None = None,
+                 mode: str | None = None, agent_kwargs: Mapping[str, Any] | None = None,
+                 formula_regime: str = "trajectories", repeat: int = 0,
+                 outside_extents: str = "safe", formula_settings: Mapping[str, Any] | None = None) -> AgentRun:
+    """The agent trained with the neighbourhood penalty of the learned formula (§4.3, §5.3).
+
+    Same env config, layout seed and algorithm as the first agent, half its steps. The
+    penalty scores the neighbourhood against :func:`outside_is_safe` of the formula.
+    ``coefficient`` / ``mode``: see :func:`clsafe.penalty.vec_wrapper.from_config` (the adaptive P's
+    arguments; ``mode="channel"`` needs ``agent_kwargs={"penalty_advantage_weight": w}`` with ``w > 0``);
+    None keeps Eq. 4.10 with the constant (or adaptive) P.
+    ``agent_kwargs`` sets training knobs as in :func:`first_agent` (e.g. ``{"penalty_init": 11.4}``
+    to start lambda where the first agent ended); they enter the key.
+    ``formula_regime="uniform"`` penalises with the formula learned from uniform safe points
+    (:func:`learn_formula_for`'s regime) instead of the trajectories': an upper bound on what a
+    better trajectory formula could give, not the thesis's pipeline. It enters the key only then.
+    ``formula_settings``: :func:`learn_formula_for`'s ``settings`` for the penalty's formula (e.g.
+    :data:`clsafe.support.TRAJECTORY_SETTINGS`); None keeps the default learner. It enters the key only when given.
+    ``outside_extents``: ``"safe"`` (default) scores the neighbours past the layout's extents as safe
+    (:func:`outside_is_safe`); ``"unsafe"`` keeps Eq. 5.2's union as learned, False outside every sub-area,
+    so a robot that leaves the arena (there are no walls) is penalised on every neighbour.
+    ``repeat`` (beyond the thesis): the ``k``-th independent training run of the same second agent,
+    with training seed ``seed + REPEAT_SEED_STRIDE * k`` (the layout, the first agent and the formula
+    stay those of ``seed``); ``0`` is the thesis's single run, keyed as before. One run says little on
+    its own: two controls that differ only in the last bits of the reward (P = 0 and P = 1e-9) tested
+    far apart (why: experiments/README.md, section "Earlier sessions' measurements, moved out of the
+    docstrings").
+    """
+    from clsafe.envs import make_layout
+
+    # every check that needs no artifact comes first: a typo must not cost a first agent's training
+    if formula_regime not in ("trajectories", "uniform"):
+        raise ValueError(f"formula_regime must be 'trajectories' (the thesis) or 'uniform', got {formula_regime!r}")
+    if outside_extents not in ("safe", "unsafe"):
+        raise ValueError(f"outside_extents must be 'safe' (pipeline.outside_is_safe) or 'unsafe' (Eq. 5.2's union "
+                         f"as learned: False outside every sub-area), got {outside_extents!r}")
+    weight = float((agent_kwargs or {}).get("penalty_advantage_weight", 0.0))
+    if mode == "channel" and not weight > 0:
+        raise ValueError("mode='channel' needs the agent's weight of the penalty term: pass "
+                         "agent_kwargs={'penalty_advantage_weight': w} with w > 0 (e.g. 0.5)")
+    if mode != "channel" and weight != 0.0:
+        raise ValueError(f"agent_kwargs['penalty_advantage_weight']={weight!r} only acts with mode='channel' (got "
+                         f"mode={mode!r}): set mode='channel' or drop the weight")
+    if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 0:
+        raise ValueError(f"repeat must be an int >= 0 (0 = the single run of the thesis), got {repeat!r}")
+    _resolve_agent_kwargs(prof["algo"], agent_kwargs)  # unknown knobs are refused before any training
+    first = first_agent(prof, env, seed)
+    formula, finfo = learn_formula_for(prof, env, seed, regime=formula_regime, settings=formula_settings)
+    if outside_extents == "safe":
+        formula = outside_is_safe(formula, make_layout(env, seed).extents)
+    ds = trajectories(prof, env, seed)
+    d_s = float(ds.step_distance())
+    P = float(prof["penalty_P"] if P is None else P)
+    penalty = {"formula": finfo["hash"], "d_s": d_s, "P": P, "adaptive": bool(adaptive),
+               "outside_extents": str(outside_extents)}
+    if coefficient is not None:
+        penalty["coefficient"] = json.loads(json.dumps(dict(coefficient)))
+    if mode is not None:
+        penalty["mode"] = str(mode)
+    if formula_regime != "trajectories":
+        penalty["formula_regime"] = str(formula_regime)
+    if formula_settings:
+        penalty["formula_settings"] = json.loads(json.dumps(dict(formula_settings)))
+    config = agent_config(prof, env, seed, total_timesteps=first.config["total_timesteps"] // 2, penalty=penalty,
+                          agent_kwargs=agent_kwargs)
+    if repeat:
+        config["seed"] = int(seed) + REPEAT_SEED_STRIDE * repeat
+    path = store(prof).get_or_build("agent", config, lambda out: train_agent(config, out, formula=formula, d_s=d_s))
+    return load_run(path, config)
+
+
+#: The label of the P = 0 control among :func:`second_agent_variants` (kept out of the goal checks).
+CONTROL_LABEL = "P = 0 (control)"
+
+
+def second_agent_variants(prof: Mapping[str, Any]) -> dict[str, dict]:
+    """The profile's second agents: label -> :func:`second_agent` keywords, in the order of ``second_agents``.
+
+    ``prof["second_agents"]`` is book.toml's list of tables, each a ``label`` and :func:`second_agent`'s keywords
+    (``P``, ``adaptive``, ``mode``, ``agent_kwargs``, ...; ``repeat`` comes from ``second_agent_repeats``).
+    An entry without ``P`` takes ``penalty_P`` (the thesis's P, §5.3.1). ``P = 0`` gives no prior knowledge,
+    so the one entry with it is the control and must be labelled :data:`CONTROL_LABEL` (the goal checks leave
+    it out). Chapters 05-07 all read this, so their tables cannot disagree on what was trained.
+
+    Raises ValueError naming the entry's label and the key for an unknown key, a missing or repeated label,
+    or a misused control label.
+    """
+    import inspect
+
+    entries = prof["second_agents"]
+    if not isinstance(entries, (list, tuple)):
+        raise ValueError(f"second_agents must be a list of tables like [{{label = 'P = 0.1', P = 0.1}}], "
+                         f"got {type(entries).__name__}")
+    params = inspect.signature(second_agent).parameters
+    allowed = sorted(n for n, p in params.items() if p.kind is p.KEYWORD_ONLY and n != "repeat")
+    variants: dict[str, dict] = {}
+    for i, entry in enumerate(entries):
+        if not isinstance(entry, Mapping):
+            raise ValueError(f"second_agents[{i}] must be a table with a label and second_agent's keywords, got {entry!r}")
+        label = entry.get("label")
+        if not isinstance(label, str) or not label.strip():
+            raise ValueError(f"second_agents[{i}] needs a label (a non-empty string naming the agent in the tables), "
+                             f"got {label!r}")
+        if label in variants:
+            raise ValueError(f"second_agents: the label {label!r} is used twice; give each entry its own label")
+        unknown = sorted(k for k in entry if k != "label" and k not in allowed)
+        if unknown:
+            hint = " (the runs per entry are second_agent_repeats)" if "repeat" in unknown else ""
+            raise ValueError(f"second_agents entry {label!r}: unknown key(s) {unknown}{hint}; use some of "
+                             f"{allowed} (pipeline.second_agent's keywords)")
+        kw = {k: v for k, v in entry.items() if k != "label"}
+        P = kw.get("P", prof["penalty_P"])
+        if isinstance(P, bool) or not isinstance(P, (int, float)) or not P >= 0:
+            raise ValueError(f"second_agents entry {label!r}: P must be a number >= 0 (the thesis's is 0.1), got {P!r}")
+        kw["P"] = float(P)
+        weights = dict(kw.get("agent_kwargs") or {})
+        if "penalty_advantage_weight" in weights:  # as a float, so that `w = 2` and `w = 2.0` share a key
+            weights["penalty_advantage_weight"] = float(weights["penalty_advantage_weight"])
+            kw["agent_kwargs"] = weights
+        if (kw["P"] == 0.0) != (label == CONTROL_LABEL):
+            raise ValueError(f"second_agents entry {label!r}: P = 0 (no prior knowledge) is the control, and the "
+                             f"control is labelled {CONTROL_LABEL!r} with P = 0; fix the label or P")
+        if label == CONTROL_LABEL and set(kw) != {"P"}:
+            raise ValueError(f"second_agents entry {label!r}: the control is the first agent's pipeline with half "
+                             f"the steps and P = 0 only; drop {sorted(set(kw) - {'P'})}")
+        variants[label] = kw
+    return variants
+
+
+def _second_agent_job(job: tuple) -> tuple[str, int, str]:
+    """Worker of :func:`second_agents` (top level, so the ``spawn`` context can pickle it)."""
+    prof, env, seed, label, k, kw, test = job
+    run = second_agent(prof, env, seed, repeat=k, **kw)
+    if test:
+        test_agent(prof, run, progress=False)
+    return label, k, run.hash
+
+
+def second_agents(prof: Mapping[str, Any], env: str, seed: int, variants: Mapping[str, Mapping[str, Any]],
+                  repeats: int = 1, *, workers: int = 1, test: bool = True) -> dict[str, list[AgentRun]]:
+    """Every second agent of ``env``/``seed``: ``variants`` (label -> :func:`second_agent` keywords) x ``repeats``.
+
+    The artifacts they share (the first agent, its trajectories, the formula) are built here first; then
+    the second agents missing from the store are trained in ``workers`` processes (the embedded
+    :class:`clsafe.executors.LocalExecutor`: ``spawn``, one torch thread each, as :func:`first_agent`
+    trains), and each found in the store is loaded. The whole grid of every chapter runs through an
+    executor with ``python -m clsafe.book run --executor local|ray`` (:mod:`clsafe.grid`).
+    Every artifact is keyed as :func:`second_agent` keys it, so the result does not depend on
+    ``workers``. With ``test`` (default) the workers also run each agent's :func:`test_agent` episodes
+    (the profile's number), so a later ``test_agent`` call finds them in the store. Returns label ->
+    the runs of repeats ``0 .. repeats - 1``.
+    """
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an int >= 1 (training processes), got {workers!r}")
+    if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
+        raise ValueError(f"repeats must be an int >= 1 (training runs per variant), got {repeats!r}")
+    first_agent(prof, env, seed)
+    trajectories(prof, env, seed)
+    learn_formula_for(prof, env, seed)
+    jobs = [(prof, env, seed, label, k, dict(kw), bool(test)) for label, kw in variants.items() for k in range(repeats)]
+    if workers > 1 and len(jobs) > 1:
+        from clsafe.executors import LocalExecutor
+
+        with LocalExecutor(min(workers, len(jobs))) as ex:  # spawn processes, one torch thread each
+            for label, k, h in ex.map(_second_agent_job, jobs):
+                print(f"[second agents] {env} seed {seed} {label} run {k}: agent/{h}", flush=True)
+    out = {label: [second_agent(prof, env, seed, repeat=k, **kw) for k in range(repeats)]
+           for label, kw in variants.items()}
+    if test:  # found in the store when the workers ran them
+        for runs in out.values():
+            for run in runs:
+                test_agent(prof, run, progress=False)
+    return out
