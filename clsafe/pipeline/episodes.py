@@ -18,7 +18,7 @@ from clsafe.artifacts import atomic_write_json
 from clsafe.pipeline._common import env_name, save_npz, store
 from clsafe.pipeline.agents import AgentRun
 
-__all__ = ["test_agent", "test_random", "TEST_SEED_OFFSET", "TEST_DETERMINISTIC"]
+__all__ = ["test_agent", "test_config", "test_random", "random_test_config", "TEST_SEED_OFFSET", "TEST_DETERMINISTIC"]
 
 #: Test episodes of an agent trained with seed ``s`` are seeded ``TEST_SEED_OFFSET + s``.
 TEST_SEED_OFFSET = 10_000
@@ -40,14 +40,30 @@ def test_agent(prof: Mapping[str, Any], run: AgentRun, n_episodes: int | None = 
     (``AverageEpRet``, ``AverageEpCost``, ``PercentageSafe``) and ``npz``, the path of the
     stored evaluation holding the recorded positions.
     """
+    config = test_config(prof, run.hash, run.config["seed"], n_episodes, deterministic=deterministic)
+    if "batch" in config:
+        return _tested(prof, config, lambda: (run.model, run.make_vec_env(config["batch"])), progress)
+    return _tested(prof, config, lambda: (run.model, run.make_env()), progress)
+
+
+def test_config(prof: Mapping[str, Any], agent: str, agent_seed: int, n_episodes: int | None = None, *,
+                deterministic: bool = TEST_DETERMINISTIC) -> dict:
+    """The config (and so the artifact key) of an agent's test episodes (:func:`test_agent`).
+
+    Args:
+        prof: the profile, for its ``test_episodes``, ``record_every`` and ``test_batch``.
+        agent: the tested agent's key (``AgentRun.hash``, the hash of its :func:`~clsafe.pipeline.agent_config`).
+        agent_seed: the agent's training seed; the episodes are seeded ``TEST_SEED_OFFSET + agent_seed``.
+        n_episodes: the number of test episodes; None takes the profile's ``test_episodes``.
+        deterministic: take the policy's mean action (True) or sample it, seeded.
+    """
     n = int(n_episodes if n_episodes is not None else prof["test_episodes"])
-    config = {"stage": "test", "agent": run.hash, "n_episodes": n, "record_every": int(prof["record_every"]),
-              "deterministic": bool(deterministic), "seed": TEST_SEED_OFFSET + int(run.config["seed"])}
+    config = {"stage": "test", "agent": agent, "n_episodes": n, "record_every": int(prof["record_every"]),
+              "deterministic": bool(deterministic), "seed": TEST_SEED_OFFSET + int(agent_seed)}
     batch = min(int(prof.get("test_batch", 1)), n)
     if batch > 1:  # batched episodes, each reset from its own seed (clsafe.agents.evaluate): other episodes, another key
         config["batch"] = batch
-        return _tested(prof, config, lambda: (run.model, run.make_vec_env(batch)), progress)
-    return _tested(prof, config, lambda: (run.model, run.make_env()), progress)
+    return config
 
 
 def test_random(prof: Mapping[str, Any], env: str, seed: int, n_episodes: int | None = None, *,
@@ -57,15 +73,27 @@ def test_random(prof: Mapping[str, Any], env: str, seed: int, n_episodes: int | 
     from clsafe.agents import RandomPolicy
     from clsafe.envs import make_env
 
-    n = int(n_episodes if n_episodes is not None else prof["test_episodes"])
-    config = {"stage": "test", "agent": "random", "env": env_name(env), "layout_seed": int(seed), "n_episodes": n,
-              "record_every": int(prof["record_every"]), "deterministic": False, "seed": TEST_SEED_OFFSET + int(seed)}
+    config = random_test_config(prof, env, seed, n_episodes)
 
     def policy_and_env():
         env = make_env(config["env"], layout_seed=config["layout_seed"])
         return RandomPolicy(env.action_space, seed=config["seed"]), env
 
     return _tested(prof, config, policy_and_env, progress)
+
+
+def random_test_config(prof: Mapping[str, Any], env: str, seed: int, n_episodes: int | None = None) -> dict:
+    """The config (and so the artifact key) of :func:`test_random`'s episodes on ``env`` / layout ``seed``.
+
+    Args:
+        prof: the profile, for its ``test_episodes`` and ``record_every``.
+        env: a :data:`clsafe.envs.PRESETS` name.
+        seed: the layout seed; the episodes (and the policy's actions) are seeded ``TEST_SEED_OFFSET + seed``.
+        n_episodes: the number of test episodes; None takes the profile's ``test_episodes``.
+    """
+    n = int(n_episodes if n_episodes is not None else prof["test_episodes"])
+    return {"stage": "test", "agent": "random", "env": env_name(env), "layout_seed": int(seed), "n_episodes": n,
+            "record_every": int(prof["record_every"]), "deterministic": False, "seed": TEST_SEED_OFFSET + int(seed)}
 
 
 def _tested(prof, config: dict, model_and_env, progress: bool) -> dict:

@@ -26,7 +26,8 @@ from clsafe.pipeline.agents import first_agent
 from clsafe.pipeline.episodes import evaluation_from_npz, test_agent
 from clsafe.support import smtlib
 
-__all__ = ["trajectories", "learn_formula_for", "learn_whole_area", "learner_defaults", "data_ceiling",
+__all__ = ["trajectories", "trajectories_config", "learn_formula_for", "formula_config", "FORMULA_KNOBS",
+           "learn_whole_area", "whole_area_config", "WHOLE_AREA_KNOBS", "learner_defaults", "data_ceiling",
            "outside_is_safe"]
 
 
@@ -38,7 +39,7 @@ def trajectories(prof: Mapping[str, Any], env: str, seed: int):
 
     run = first_agent(prof, env, seed)
     test = test_agent(prof, run)
-    config = {"stage": "trajectories", "test": test["hash"]}
+    config = trajectories_config(test["hash"])
 
     def build(out: Path) -> None:
         ev = evaluation_from_npz(test["npz"])
@@ -52,6 +53,15 @@ def trajectories(prof: Mapping[str, Any], env: str, seed: int):
 
     path = store(prof).get_or_build("trajectories", config, build)
     return TrajectoryDataset.load(path / "trajectories.npz")
+
+
+def trajectories_config(test: str) -> dict:
+    """The config (and so the artifact key) of the clean trajectories of one test (:func:`trajectories`).
+
+    Args:
+        test: the key of the first agent's test episodes (the hash of its :func:`~clsafe.pipeline.episodes.test_config`).
+    """
+    return {"stage": "trajectories", "test": test}
 
 
 # ---------------------------------------------------------------------------- formula
@@ -68,32 +78,20 @@ def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: s
     they enter the key only when given.
     """
     from clsafe.envs import make_layout
-    from clsafe.support import Formula, learn_support, learn_support_in_subareas, score
+    from clsafe.support import Formula, learn_support_in_subareas, score
 
     layout = make_layout(env, seed)
     if regime == "trajectories":
         ds = trajectories(prof, env, seed)
-        source = {"trajectories": config_hash(ds.metadata), "n_positions": len(ds)}
         X = ds.positions[ds.inside()]
     elif regime == "uniform":
         ds = None
-        source = {"uniform_safe": True, "env": env, "layout_seed": int(seed)}
         X = None
     else:
         raise ValueError(f"regime must be 'trajectories' or 'uniform', got {regime!r}")
-    knobs = {k: prof[k] for k in ("support_hops", "support_timeout", "support_rlimit", "support_mip_nodes",
-                                  "subarea_dimension", "samples_per_area", "backend", "score_n")}
-    config = {"stage": "formula", "env": env, "layout_seed": int(seed), "seed": int(seed), **source, **knobs,
-              "learner": learner_defaults(learn_support_in_subareas, learn_support)}
+    config = formula_config(prof, env, seed, ds, settings=settings)
+    knobs = {k: config[k] for k in FORMULA_KNOBS}
     extra = dict(settings or {})
-    import inspect
-
-    known = set(inspect.signature(learn_support_in_subareas).parameters) | set(inspect.signature(learn_support).parameters)
-    unknown = sorted(set(extra) - known - {"hops"})
-    if unknown:
-        raise ValueError(f"settings {unknown} are not options of learn_support_in_subareas / learn_support")
-    if extra:
-        config["settings"] = json.loads(json.dumps(extra))
 
     def build(out: Path) -> None:
         import time
@@ -120,6 +118,47 @@ def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: s
     path = store(prof).get_or_build("formula", config, build)
     info = json.loads((path / "info.json").read_text())
     return Formula.load(path / "formula.json"), dict(info, hash=path.name)
+
+
+#: The profile's knobs of the sub-area learner, each part of :func:`formula_config`.
+FORMULA_KNOBS = ("support_hops", "support_timeout", "support_rlimit", "support_mip_nodes", "subarea_dimension",
+                 "samples_per_area", "backend", "score_n")
+
+
+def formula_config(prof: Mapping[str, Any], env: str, seed: int, dataset=None, *,
+                   settings: Mapping[str, Any] | None = None) -> dict:
+    """The config (and so the artifact key) of :func:`learn_formula_for`'s formula.
+
+    Args:
+        prof: the profile, for its :data:`FORMULA_KNOBS`.
+        env: a :data:`clsafe.envs.PRESETS` name.
+        seed: the layout seed, also the learner's seed.
+        dataset: the clean trajectories learned from (:func:`trajectories`; regime "trajectories"): the key holds
+            the hash of their metadata and their size; None: uniform safe points of the true layout (regime "uniform").
+        settings: options of :func:`~clsafe.support.learn_support_in_subareas` or
+            :func:`~clsafe.support.learn_support` (and ``hops``); they enter the key only when given.
+
+    Raises ValueError naming the settings that are neither function's options.
+    """
+    from clsafe.support import learn_support, learn_support_in_subareas
+
+    if dataset is not None:
+        source = {"trajectories": config_hash(dataset.metadata), "n_positions": len(dataset)}
+    else:
+        source = {"uniform_safe": True, "env": env, "layout_seed": int(seed)}
+    knobs = {k: prof[k] for k in FORMULA_KNOBS}
+    config = {"stage": "formula", "env": env, "layout_seed": int(seed), "seed": int(seed), **source, **knobs,
+              "learner": learner_defaults(learn_support_in_subareas, learn_support)}
+    extra = dict(settings or {})
+    import inspect
+
+    known = set(inspect.signature(learn_support_in_subareas).parameters) | set(inspect.signature(learn_support).parameters)
+    unknown = sorted(set(extra) - known - {"hops"})
+    if unknown:
+        raise ValueError(f"settings {unknown} are not options of learn_support_in_subareas / learn_support")
+    if extra:
+        config["settings"] = json.loads(json.dumps(extra))
+    return config
 
 
 def data_ceiling(prof: Mapping[str, Any], env: str, seed: int) -> dict:
@@ -150,21 +189,17 @@ def learn_whole_area(prof: Mapping[str, Any], env: str, seed: int, S: int, *, re
     (theta = d of V, Eq. 4.5), which keeps a coarse theta from winning with a trivial formula.
     """
     from clsafe.envs import make_layout
-    from clsafe.support import Formula, learn_support, learn_supports_adaptive, score, validate
+    from clsafe.support import Formula, learn_supports_adaptive, score, validate
 
     layout = make_layout(env, seed)
     if regime == "trajectories":
         ds = trajectories(prof, env, seed)
-        src = {"trajectories": config_hash(ds.metadata)}
     elif regime == "uniform":
-        ds, src = None, {"uniform_safe": True}
+        ds = None
     else:
         raise ValueError(f"regime must be 'trajectories' or 'uniform', got {regime!r}")
-    knobs = {k: prof[k] for k in ("support_hops", "support_timeout", "support_rlimit", "support_mip_nodes", "backend",
-                                  "score_n")}
-    config = {"stage": "whole_area", "env": env, "layout_seed": int(seed), "S": int(S), "mu0": 1.5, "mult": 2.0,
-              "tolerance": 0.2, "nb": 1.0, "validation": ["per-candidate theta", "common theta d_V"], **src, **knobs,
-              "learner": learner_defaults(learn_supports_adaptive, learn_support, validate)}
+    config = whole_area_config(prof, env, seed, S, ds)
+    knobs = {k: config[k] for k in WHOLE_AREA_KNOBS}
 
     def build(out: Path) -> None:
         import time
@@ -205,6 +240,30 @@ def learn_whole_area(prof: Mapping[str, Any], env: str, seed: int, S: int, *, re
     if (path / "formula_common.json").exists():
         info["formula_common"] = Formula.load(path / "formula_common.json")
     return f, dict(info, hash=path.name)
+
+
+#: The profile's knobs of the whole-area procedure, each part of :func:`whole_area_config`.
+WHOLE_AREA_KNOBS = ("support_hops", "support_timeout", "support_rlimit", "support_mip_nodes", "backend", "score_n")
+
+
+def whole_area_config(prof: Mapping[str, Any], env: str, seed: int, S: int, dataset=None) -> dict:
+    """The config (and so the artifact key) of :func:`learn_whole_area`'s run, with the thesis's parameters (§5.2).
+
+    Args:
+        prof: the profile, for its :data:`WHOLE_AREA_KNOBS`.
+        env: a :data:`clsafe.envs.PRESETS` name.
+        seed: the layout seed, also the sample's and the learner's seed.
+        S: the training points (and ``V = 2S`` validation points).
+        dataset: the clean trajectories sampled (:func:`trajectories`): the key holds the hash of their metadata;
+            None: the true safe region (regime "uniform").
+    """
+    from clsafe.support import learn_support, learn_supports_adaptive, validate
+
+    src = {"trajectories": config_hash(dataset.metadata)} if dataset is not None else {"uniform_safe": True}
+    knobs = {k: prof[k] for k in WHOLE_AREA_KNOBS}
+    return {"stage": "whole_area", "env": env, "layout_seed": int(seed), "S": int(S), "mu0": 1.5, "mult": 2.0,
+            "tolerance": 0.2, "nb": 1.0, "validation": ["per-candidate theta", "common theta d_V"], **src, **knobs,
+            "learner": learner_defaults(learn_supports_adaptive, learn_support, validate)}
 
 
 def learner_defaults(*functions) -> dict:

@@ -17,7 +17,8 @@ from clsafe.pipeline.agents import agent_kwargs as _resolve_agent_kwargs  # seco
 from clsafe.pipeline.episodes import test_agent
 from clsafe.pipeline.formulas import learn_formula_for, outside_is_safe, trajectories
 
-__all__ = ["second_agent", "second_agents", "second_agent_variants", "CONTROL_LABEL", "REPEAT_SEED_STRIDE"]
+__all__ = ["second_agent", "second_agent_config", "penalty_config", "second_agents", "second_agent_variants",
+           "CONTROL_LABEL", "REPEAT_SEED_STRIDE"]
 
 #: Training seed of a second agent's ``repeat`` k: ``seed + REPEAT_SEED_STRIDE * k`` (:func:`second_agent`).
 REPEAT_SEED_STRIDE = 100
@@ -70,14 +71,43 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 0:
         raise ValueError(f"repeat must be an int >= 0 (0 = the single run of the thesis), got {repeat!r}")
     _resolve_agent_kwargs(prof["algo"], agent_kwargs)  # unknown knobs are refused before any training
-    first = first_agent(prof, env, seed)
+    first_agent(prof, env, seed)
     formula, finfo = learn_formula_for(prof, env, seed, regime=formula_regime, settings=formula_settings)
     if outside_extents == "safe":
         formula = outside_is_safe(formula, make_layout(env, seed).extents)
     ds = trajectories(prof, env, seed)
     d_s = float(ds.step_distance())
+    penalty = penalty_config(prof, finfo["hash"], d_s, P=P, adaptive=adaptive, coefficient=coefficient, mode=mode,
+                             formula_regime=formula_regime, formula_settings=formula_settings,
+                             outside_extents=outside_extents)
+    config = second_agent_config(prof, env, seed, penalty, agent_kwargs=agent_kwargs, repeat=repeat)
+    path = store(prof).get_or_build("agent", config, lambda out: train_agent(config, out, formula=formula, d_s=d_s))
+    return load_run(path, config)
+
+
+def penalty_config(prof: Mapping[str, Any], formula: str, d_s: float, *, P: float | None = None,
+                   adaptive: bool = False, coefficient: Mapping[str, Any] | None = None, mode: str | None = None,
+                   formula_regime: str = "trajectories", formula_settings: Mapping[str, Any] | None = None,
+                   outside_extents: str = "safe") -> dict:
+    """The ``penalty`` of a second agent's config (Eq. 4.9-4.10), as :func:`clsafe.penalty.vec_wrapper.from_config` reads it.
+
+    Args:
+        prof: the profile, for its ``penalty_P``.
+        formula: the key of the learned formula (the hash of its :func:`~clsafe.pipeline.formulas.formula_config`).
+        d_s: the step distance of the first agent's clean trajectories (§4.3.1).
+        P: the penalty's coefficient; None takes the profile's ``penalty_P``.
+        adaptive: P set by a PI controller on the episode cost (§5.3.1's future work).
+        coefficient: the adaptive P's arguments; they enter the key only when given.
+        mode: the penalty's mode (:func:`clsafe.penalty.vec_wrapper.from_config`); None keeps Eq. 4.10. It enters
+            the key only when given.
+        formula_regime: the formula's regime; it enters the key only when not ``"trajectories"``.
+        formula_settings: the formula's learner settings; they enter the key only when given.
+        outside_extents: ``"safe"`` or ``"unsafe"``, how neighbours past the layout's extents score.
+
+    The options are taken as :func:`second_agent` checks them.
+    """
     P = float(prof["penalty_P"] if P is None else P)
-    penalty = {"formula": finfo["hash"], "d_s": d_s, "P": P, "adaptive": bool(adaptive),
+    penalty = {"formula": formula, "d_s": d_s, "P": P, "adaptive": bool(adaptive),
                "outside_extents": str(outside_extents)}
     if coefficient is not None:
         penalty["coefficient"] = json.loads(json.dumps(dict(coefficient)))
@@ -87,12 +117,27 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
         penalty["formula_regime"] = str(formula_regime)
     if formula_settings:
         penalty["formula_settings"] = json.loads(json.dumps(dict(formula_settings)))
-    config = agent_config(prof, env, seed, total_timesteps=first.config["total_timesteps"] // 2, penalty=penalty,
+    return penalty
+
+
+def second_agent_config(prof: Mapping[str, Any], env: str, seed: int, penalty: Mapping[str, Any], *,
+                        agent_kwargs: Mapping[str, Any] | None = None, repeat: int = 0) -> dict:
+    """The config (and so the artifact key) of a second agent: the first agent's, half its steps, with ``penalty`` (§5.3).
+
+    Args:
+        prof: the profile.
+        env: a :data:`clsafe.envs.PRESETS` name.
+        seed: the layout seed, the first agent's.
+        penalty: the reward's penalty (:func:`penalty_config`).
+        agent_kwargs: training knobs (:data:`~clsafe.pipeline.AGENT_KNOBS`), as in the first agent's config.
+        repeat: the run's index; run ``k`` trains with seed ``seed + REPEAT_SEED_STRIDE * k`` (0 keeps ``seed``).
+    """
+    first = agent_config(prof, env, seed)
+    config = agent_config(prof, env, seed, total_timesteps=first["total_timesteps"] // 2, penalty=penalty,
                           agent_kwargs=agent_kwargs)
     if repeat:
         config["seed"] = int(seed) + REPEAT_SEED_STRIDE * repeat
-    path = store(prof).get_or_build("agent", config, lambda out: train_agent(config, out, formula=formula, d_s=d_s))
-    return load_run(path, config)
+    return config
 
 
 #: The label of the P = 0 control among :func:`second_agent_variants` (kept out of the goal checks).

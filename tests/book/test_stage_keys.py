@@ -127,3 +127,37 @@ def test_every_stage_keeps_its_standard_key(keys):
                 lambda: pipeline.second_agent(prof, ENV, SEED, repeat=k, **kw))
             assert kind == "agent" and config["seed"] == SEED + pipeline.REPEAT_SEED_STRIDE * k
     assert got == STANDARD_KEYS
+
+
+def test_the_config_functions_chained_from_upstream_keys_give_the_same_keys(keys):
+    """Each stage's ``*_config`` from its upstream configs' hashes, with no store asked, gives the keys above."""
+    from clsafe.grid import CHAPTER04_UNIFORM_S
+    from clsafe.pipeline import episodes, formulas, prior_knowledge
+    from clsafe.support import TRAJECTORY_SETTINGS
+
+    prof, _ = keys
+    ds = pipeline.trajectories(prof, ENV, SEED)  # the data of the fixed test episodes, through the stand-in store
+    h = config_hash
+    agent = pipeline.agent_config(prof, ENV, SEED)
+    test = episodes.test_config(prof, h(agent), agent["seed"])
+    got = {"agent": h(agent), "test": h(test), "test random": h(episodes.random_test_config(prof, ENV, SEED)),
+           "trajectories": h(formulas.trajectories_config(h(test)))}
+
+    def formula(regime, settings=None):
+        return formulas.formula_config(prof, ENV, SEED, ds if regime == "trajectories" else None, settings=settings)
+
+    for regime, settings, name in (("trajectories", None, ""), ("uniform", None, ""),
+                                   ("trajectories", TRAJECTORY_SETTINGS, " TRAJECTORY_SETTINGS")):
+        got[f"formula {regime}{name}"] = h(formula(regime, settings))
+    for regime, S in (("trajectories", int(prof["sample_sizes"][0])), ("uniform", CHAPTER04_UNIFORM_S)):
+        got[f"whole_area {regime} S={S}"] = h(
+            formulas.whole_area_config(prof, ENV, SEED, S, ds if regime == "trajectories" else None))
+    for label, kw in pipeline.second_agent_variants(prof).items():
+        kw = dict(kw)
+        agent_kwargs = kw.pop("agent_kwargs", None)
+        f = formula(kw.get("formula_regime", "trajectories"), kw.get("formula_settings"))
+        penalty = prior_knowledge.penalty_config(prof, h(f), ds.step_distance(), **kw)
+        for k in range(int(prof["second_agent_repeats"])):
+            got[f"second_agent {label!r} run {k}"] = h(
+                prior_knowledge.second_agent_config(prof, ENV, SEED, penalty, agent_kwargs=agent_kwargs, repeat=k))
+    assert got == STANDARD_KEYS
