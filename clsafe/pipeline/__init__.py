@@ -6,18 +6,23 @@ hashes of the artifacts it was made from), so a chapter run alone reuses what an
 earlier chapter built, or rebuilds it through the very same function -- there is no
 "run chapter 1 first" failure (issue 2).
 
-========================  =====================================  ===============  ==============================
-stage                     helper                                 thesis           module
-========================  =====================================  ===============  ==============================
-first agent               :func:`first_agent`                    §4.1, §5.1       :mod:`~clsafe.pipeline.agents`
-test episodes             :func:`test_agent`                     §4.2.1           :mod:`~clsafe.pipeline.episodes`
-clean trajectories        :func:`trajectories`                   §4.2.1, §5.2     :mod:`~clsafe.pipeline.formulas`
-formula (sub-areas)       :func:`learn_formula_for`              §5.2.1, Alg. 4   :mod:`~clsafe.pipeline.formulas`
-formula (whole area)      :func:`learn_whole_area`               §4.2.2, Alg. 1-3 :mod:`~clsafe.pipeline.formulas`
-second agent              :func:`second_agent`                   §4.3, §5.3       :mod:`~clsafe.pipeline.prior_knowledge`
-========================  =====================================  ===============  ==============================
+====================  ===========================  ==================  ====================================
+stage                 helper                       thesis              module
+====================  ===========================  ==================  ====================================
+first agent           :func:`first_agent`          §4.1, §5.1          :mod:`clsafe.pipeline.agents`
+test episodes         :func:`test_agent`           §4.2.1              :mod:`clsafe.pipeline.episodes`
+clean trajectories    :func:`trajectories`         §4.2.1, §5.2        :mod:`clsafe.pipeline.formulas`
+formula (sub-areas)   :func:`learn_formula_for`    §5.2.1, Alg. 4      :mod:`clsafe.pipeline.formulas`
+formula (whole area)  :func:`learn_whole_area`     §4.2.2-3, Alg. 1-3  :mod:`clsafe.pipeline.formulas`
+second agent          :func:`second_agent`         §4.3, §5.3          :mod:`clsafe.pipeline.prior_knowledge`
+====================  ===========================  ==================  ====================================
 
-The names below are the chapters' API (``pipeline.first_agent(...)``); the modules hold them by stage.
+Each stage's key is the dict of a pure ``*_config`` function of the profile and of what the key holds of
+the stage's inputs (their keys; of the trajectories, their metadata and ``d_s``): :func:`agent_config`,
+``episodes.test_config`` (``random_test_config``), ``formulas.trajectories_config``, ``formulas.formula_config``,
+``formulas.whole_area_config`` and ``prior_knowledge.second_agent_config``. The stage function builds
+its artifact from that config. The names below are the chapters' API (``pipeline.first_agent(...)``);
+the modules hold them by stage.
 """
 
 from clsafe.pipeline.agents import AGENT_KNOBS, AgentRun, agent_config, agent_kwargs, first_agent, seed_everything
