@@ -81,7 +81,7 @@ def _progress_cls():
 
 
 def progress_bar(total: int, desc: str):
-    """The default :data:`training_progress`: a tqdm bar over ``total`` steps with the last epoch's return, cost, lambda."""
+    """A tqdm bar over ``total`` steps, with the last epoch's return, cost, lambda."""
     return _progress_cls()(total, desc)
 
 

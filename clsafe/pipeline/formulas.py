@@ -59,7 +59,8 @@ def trajectories_config(test: str) -> dict:
     """The config (and so the artifact key) of the clean trajectories of one test (:func:`trajectories`).
 
     Args:
-        test: the key of the first agent's test episodes (the hash of its :func:`~clsafe.pipeline.episodes.test_config`).
+        test: the key of the first agent's test episodes (the hash of their
+            :func:`~clsafe.pipeline.episodes.test_config`).
     """
     return {"stage": "trajectories", "test": test}
 

@@ -89,7 +89,9 @@ def penalty_config(prof: Mapping[str, Any], formula: str, d_s: float, *, P: floa
                    adaptive: bool = False, coefficient: Mapping[str, Any] | None = None, mode: str | None = None,
                    formula_regime: str = "trajectories", formula_settings: Mapping[str, Any] | None = None,
                    outside_extents: str = "safe") -> dict:
-    """The ``penalty`` of a second agent's config (Eq. 4.9-4.10), as :func:`clsafe.penalty.vec_wrapper.from_config` reads it.
+    """The ``penalty`` of a second agent's config: the neighbourhood penalty of Eq. 4.9-4.10 and its options.
+
+    :func:`clsafe.penalty.vec_wrapper.from_config` builds the penalised env from it.
 
     Args:
         prof: the profile, for its ``penalty_P``.
@@ -122,7 +124,7 @@ def penalty_config(prof: Mapping[str, Any], formula: str, d_s: float, *, P: floa
 
 def second_agent_config(prof: Mapping[str, Any], env: str, seed: int, penalty: Mapping[str, Any], *,
                         agent_kwargs: Mapping[str, Any] | None = None, repeat: int = 0) -> dict:
-    """The config (and so the artifact key) of a second agent: the first agent's, half its steps, with ``penalty`` (§5.3).
+    """The config (and so the artifact key) of a second agent (§5.3): the first agent's, half the steps, ``penalty``.
 
     Args:
         prof: the profile.

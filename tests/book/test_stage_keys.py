@@ -53,7 +53,8 @@ def _test_episodes(out: Path, record_every: int) -> None:
     np.savez(out / "evaluation.npz", ep_ret=np.array([10.0, 5.0, 8.0]), ep_cost=np.array([0.0, 3.0, 0.0]),
              ep_len=np.array([1000, 1000, 1000]), positions=positions, position_episode=episode,
              position_step=np.tile(steps, 3), record_every=np.array(record_every))
-    (out / "summary.json").write_text(json.dumps({"AverageEpRet": 23 / 3, "AverageEpCost": 1.0, "PercentageSafe": 2 / 3}))
+    summary = {"AverageEpRet": 23 / 3, "AverageEpCost": 1.0, "PercentageSafe": 2 / 3}
+    (out / "summary.json").write_text(json.dumps(summary))
 
 
 class _KeyStore:
