@@ -40,3 +40,38 @@ def test_importing_the_pipeline_does_not_import_torch():
             "assert 'torch' not in sys.modules and 'stable_baselines3' not in sys.modules, 'torch was imported'")
     root = Path(__file__).resolve().parents[2]
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120, env=dict(os.environ, PYTHONPATH=str(root)))
+
+
+def test_training_shows_its_progress_through_the_hook(tmp_path, monkeypatch):
+    """train_agent asks _common.training_progress for its callback at each run, so swapping the hook takes effect."""
+    from clsafe import book, checkpoint, pipeline
+    from clsafe.pipeline import _common, agents
+
+    class Stop(Exception):
+        pass
+
+    def no_training(ckpt_dir, build, total, callback=None, **kw):
+        raise Stop(callback)
+
+    asked = []
+    monkeypatch.setattr(checkpoint, "resume_or_start", no_training)
+    monkeypatch.setattr(_common, "training_progress", lambda total, desc: asked.append((total, desc)) or "bar")
+    config = pipeline.agent_config(book.profile("smoke"), "PointGoal1", 0)
+    try:
+        agents.train_agent(config, tmp_path / "out")
+    except Stop as stop:
+        assert stop.args == ("bar",)
+    assert asked == [(config["total_timesteps"], "PPOLagrangian PointGoal1 seed 0")]
+
+
+def test_a_grid_task_runs_without_training_bars_and_restores_the_hook(monkeypatch):
+    from clsafe import book, executors, grid
+    from clsafe.pipeline import _common
+
+    seen = []
+    monkeypatch.setattr(executors, "_task_setup", lambda seed: {})  # keeps this process's torch threads
+    monkeypatch.setitem(grid._STAGE_FN, "probe", lambda prof: seen.append(_common.training_progress(10, "x")))
+    out = grid.run_task({"name": "probe", "stage": "probe", "params": {}, "seed": 0, "builds": []},
+                        book.profile("smoke"), {})
+    assert "error" not in out, out.get("error")
+    assert seen == [None] and _common.training_progress is _common.progress_bar
