@@ -149,7 +149,9 @@ def test_an_epoch_without_a_finished_episode_reads_back_as_nan(tmp_path):
     atomic_write_json(tmp_path / "metrics.json", [{"epoch": 0, "AverageEpRet": float("nan"), "Episodes": 0, "algo": "x"},
                                                   {"epoch": 1, "AverageEpRet": 2.5, "Episodes": 16, "algo": "x"}])
     assert '"nan"' in (tmp_path / "metrics.json").read_text()
-    rows = pipeline._load_run(tmp_path, {}).metrics
+    from clsafe.pipeline.agents import load_run
+
+    rows = load_run(tmp_path, {}).metrics
     assert math.isnan(rows[0]["AverageEpRet"]) and rows[1]["AverageEpRet"] == 2.5
     assert rows[0]["algo"] == "x" and rows[0]["Episodes"] == 0  # other strings and numbers are kept as they are
     assert np.nanmean([r["AverageEpRet"] for r in rows]) == 2.5
