@@ -1,0 +1,63 @@
+"""The formula artifacts' keys are pinned: they hold the support learners' defaults (``learner_defaults``), so a
+change of how those options are declared must leave every key as it is (a changed key relearns every formula)."""
+
+from __future__ import annotations
+
+import pytest
+
+from clsafe import book, pipeline
+from clsafe.artifacts import config_hash
+
+
+class _Captured(Exception):
+    """Raised by the fake store instead of building: carries the artifact's kind and config."""
+
+    def __init__(self, kind, config):
+        super().__init__(kind)
+        self.kind, self.config = kind, config
+
+
+class _KeyOnlyStore:
+    def get_or_build(self, kind, config, build, **_):
+        raise _Captured(kind, config)
+
+
+def _key(monkeypatch, fn, *args, **kwargs) -> str:
+    """The hash of the config ``fn`` would store its artifact under (nothing is learned)."""
+    monkeypatch.setattr(book, "store", lambda prof=None: _KeyOnlyStore())
+    with pytest.raises(_Captured) as got:
+        fn(*args, **kwargs)
+    return f"{got.value.kind}:{config_hash(got.value.config)}"
+
+
+def test_the_standard_formula_keys_are_pinned(monkeypatch):
+    from clsafe.support import TRAJECTORY_SETTINGS
+
+    prof = book.profile("standard")
+    keys = {}
+    for env in prof.envs:
+        keys[env] = [
+            _key(monkeypatch, pipeline.learn_formula_for, prof, env, 0, regime="uniform", progress=False),
+            _key(monkeypatch, pipeline.learn_formula_for, prof, env, 0, regime="uniform", settings=TRAJECTORY_SETTINGS,
+                 progress=False),
+            _key(monkeypatch, pipeline.learn_whole_area, prof, env, 0, int(prof["support_S"]), regime="uniform",
+                 progress=False),
+        ]
+    assert keys == PINNED_KEYS
+
+
+def test_the_learners_defaults_in_the_keys_are_pinned():
+    from clsafe.support import learn_support, learn_support_in_subareas, learn_supports_adaptive, validate
+
+    formula = pipeline.learner_defaults(learn_support_in_subareas, learn_support)
+    whole = pipeline.learner_defaults(learn_supports_adaptive, learn_support, validate)
+    assert len([k for k in formula if k.startswith("learn_support.")]) == 30
+    assert (config_hash(formula), config_hash(whole)) == PINNED_DEFAULTS
+
+
+PINNED_KEYS = {
+    "PointGoal1": ["formula:f3635956eddc5565", "formula:004c864e785ce9eb", "whole_area:4d908145a0fd76cb"],
+    "PointGoal2": ["formula:67e4b309959b615f", "formula:6dc838c76bbe1c4e", "whole_area:02fb7215b8c24f1f"],
+    "PointGoal3": ["formula:77136039b5f973ce", "formula:1550c2558c221d98", "whole_area:cc3548a8332a659a"],
+}
+PINNED_DEFAULTS = ("117e9abb987ec05a", "516a09a7e5a92473")
