@@ -420,7 +420,7 @@ def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: s
     they enter the key only when given.
     """
     from clsafe.envs import make_layout
-    from clsafe.support import Formula, learn_support, learn_support_in_subareas, score
+    from clsafe.support import Formula, SupportOptions, learn_support, learn_support_in_subareas, score
 
     layout = make_layout(env, seed)
     if regime == "trajectories":
@@ -441,6 +441,7 @@ def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: s
     import inspect
 
     known = set(inspect.signature(learn_support_in_subareas).parameters) | set(inspect.signature(learn_support).parameters)
+    known |= set(SupportOptions.names())
     unknown = sorted(set(extra) - known - {"hops"})
     if unknown:
         raise ValueError(f"settings {unknown} are not options of learn_support_in_subareas / learn_support")
@@ -573,10 +574,14 @@ def learner_defaults(*functions) -> dict:
     """
     import inspect
 
+    from clsafe.support import SupportOptions
+
     out = {}
     for fn in functions:
         for name, p in inspect.signature(fn).parameters.items():
-            if p.default is not inspect.Parameter.empty and p.kind is not p.VAR_KEYWORD and name not in ("progress", "details", "history", "stats"):
+            if name == "options":  # learn_support's SupportOptions: each field is a keyword default
+                out.update({f"{fn.__name__}.{k}": v for k, v in SupportOptions.defaults().items()})
+            elif p.default is not inspect.Parameter.empty and p.kind is not p.VAR_KEYWORD and name not in ("progress", "details", "history", "stats"):
                 key = f"{fn.__name__}.{name}"
                 out[key] = p.default
     return json.loads(json.dumps(out, default=repr))

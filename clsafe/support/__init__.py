@@ -4,7 +4,8 @@ Public API (names are stable; chapters 03 and 04 use them):
 
 * :class:`Formula` -- the learned theory chi-hat, ``OR_j (in area_j AND CNF_j)`` (Eq. 5.2), True = safe.
 * :func:`learn_formula` -- LEARN FORMULA: a ``CNF(k, h)`` that fits labelled examples (z3 or MILP).
-* :func:`learn_support` -- LEARN SUPPORT, Algorithm 2 (Eq. 4.5, 4.6, 4.8).
+* :func:`learn_support` -- LEARN SUPPORT, Algorithm 2 (Eq. 4.5, 4.6, 4.8); its options are a
+  :class:`SupportOptions` (the thesis's §5.2 defaults, one line per field).
 * :func:`learn_supports_adaptive` -- Algorithm 1, the mu search of Eq. 4.7.
 * :func:`validate` -- Algorithm 3.
 * :func:`create_subsets`, :func:`learn_support_in_subareas` -- Algorithm 4 and §5.2.1, in parallel.
@@ -19,6 +20,7 @@ and torch never.
 from .adaptive import learn_supports_adaptive
 from .formula import Formula, Part
 from .incremental import learn_formula, learn_support
+from .options import SupportOptions
 from .refine import refine_formula
 from .scoring import coverage_ceiling, score
 from .subareas import TRAJECTORY_SETTINGS, create_subsets, learn_support_in_subareas
@@ -29,6 +31,7 @@ __all__ = [
     "Part",
     "learn_formula",
     "learn_support",
+    "SupportOptions",
     "learn_supports_adaptive",
     "validate",
     "create_subsets",

@@ -23,7 +23,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from .formula import Formula, check_extents, check_points
-from .incremental import _check_timeout, check_inside, learn_support, nn_distance
+from .incremental import check_inside, learn_support, nn_distance
+from .options import check_timeout
 
 __all__ = ["learn_supports_adaptive", "next_mu", "hop_seed"]
 
@@ -56,13 +57,15 @@ def learn_supports_adaptive(X: Any, extents: Sequence[float], mu0: float = 1.5, 
         timeout: seconds per hop (thesis 180 in §5.2.2; a hop never runs much longer).
         mult: Eq. 4.7 constant (thesis 2).
         hops: number of iterations N (thesis 8 in §5.2.2).
-        tolerance, nb, backend: passed to :func:`~clsafe.support.incremental.learn_support`.
+        tolerance, nb, backend: fields of every hop's :class:`~clsafe.support.SupportOptions`.
         seed: the hop seeds are derived from it (:func:`hop_seed`).
         progress: show a tqdm bar over the hops.
         history: if a list is given, one dict per hop is appended (``mu``, ``found``, ``seconds``, ``stats``).
         d: Eq. 4.5's distance (normalised, :func:`~clsafe.support.incremental.nn_distance`); None
             computes it from ``X`` (the thesis).
-        learn_kwargs: further keyword arguments of ``learn_support`` (``refine``, ``polish``, ...).
+        learn_kwargs: further keyword arguments of :func:`~clsafe.support.incremental.learn_support`:
+            :class:`~clsafe.support.SupportOptions` fields (``refine``, ``polish``, ...), ``options`` (the hops
+            set ``mu``, ``timeout``, ``tolerance``, ``nb``, ``backend`` and ``seed`` over it) or ``coverage``.
 
     Returns:
         ``[(formula, theta), ...]`` in hop order; ``[]`` if no hop found a formula.
@@ -70,7 +73,7 @@ def learn_supports_adaptive(X: Any, extents: Sequence[float], mu0: float = 1.5, 
     X = check_points(X, "X", allow_empty=False)
     extents = check_extents(extents)
     check_inside(X, extents)
-    timeout = _check_timeout(timeout)
+    timeout = check_timeout(timeout)
     if int(hops) < 1:
         raise ValueError(f"hops must be >= 1, got {hops!r}")
     if not mult > 1:

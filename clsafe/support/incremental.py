@@ -3,23 +3,18 @@
 * :func:`learn_formula` -- one ``CNF(k, h)`` that classifies labelled examples exactly
   (the "LEARN FORMULA" call of Algorithm 2), on the ``"z3"`` or ``"milp"`` backend
   (:mod:`clsafe.support.backends`).
-* :func:`learn_support` -- Algorithm 2 on positive-only data ``X``: bootstrap negatives
-  from the complement of the union of boxes ``B_theta`` (Eq. 4.5, 4.6), learn from a
-  random tenth of ``S = X u Neg``, add at most ``n/2`` misclassified examples per round,
-  and raise ``(k, h)`` along the cost ``w_k k + w_h h`` (Eq. 4.8) when the solver
-  answers *unsat*.
-* ``learn_support(..., decompose=True)`` (beyond the thesis) -- the same scheme, one clause
-  at a time: the bootstrapped negatives are split into clusters (:func:`negative_components`,
-  a hazard is one cluster) and each cluster gets its own convex polygon against all of
-  ``X``; the clauses are ANDed. A CNF's clauses each reject a group of negatives, so this
-  fixes the clause-to-negatives assignment from the geometry instead of searching it --
-  the joint search's refutations at too small ``k`` are what ran out of time on sub-areas
-  with several hazards (``benchmarks/support_learning.py --decompose on,off``).
-
-Defaults are the thesis's §5.2 "Parameters Setting": ``mu0 = 1.5``, ``alpha = 0.2``,
-``nb = 1``, ``k0 = 1``, ``h0 = 4``, ``w_k = 3``, ``w_h = 1``, initial subset ``|X| / 10``.
+* :func:`learn_support` -- Algorithm 2 on positive-only data ``X``, in one function that
+  follows the printed lines: bootstrap negatives from the complement of the union of boxes
+  ``B_theta`` (Eq. 4.5, 4.6), learn from a random tenth of ``S = X u Neg``, add at most
+  ``n/2`` misclassified examples per round, and raise ``(k, h)`` along the cost
+  ``w_k k + w_h h`` (Eq. 4.8) when the solver answers *unsat*. Its options are a
+  :class:`~clsafe.support.options.SupportOptions` (the thesis's §5.2 defaults).
+* The extensions beyond the thesis sit in helpers named after them: ``polish`` in
+  :class:`_Accepted`, ``clause_sides`` and the caps in :func:`_levels`, ``refine`` and the
+  pruning in :meth:`_Run.finish`, ``solver_tolerance`` in :meth:`_Run.solve`, and
+  ``decompose`` in :func:`_learn_decomposed` -- the same scheme one clause at a time, one
+  convex polygon per cluster of negatives (:func:`negative_components`), the clauses ANDed.
 """
-
 from __future__ import annotations
 
 import heapq
@@ -29,8 +24,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .backends import BACKENDS, MARGIN, make_solver
+from .backends import BACKENDS, make_solver
 from .formula import Formula, check_extents, check_points
+from .options import SupportOptions, check_timeout
 
 __all__ = [
     "learn_formula",
@@ -42,68 +38,6 @@ __all__ = [
     "complexity_schedule",
     "negative_components",
 ]
-
-
-def _check_timeout(timeout: float, name: str = "timeout") -> float:
-    try:
-        t = float(timeout)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive number of seconds, got {timeout!r}") from None
-    if not t > 0 or not math.isfinite(t):
-        raise ValueError(f"{name} must be a positive, finite number of seconds, got {timeout!r}")
-    return t
-
-
-def _check_work(value: Any, name: str) -> int | None:
-    """A deterministic budget: None (none) or an integer >= 1, else a ValueError naming ``name``."""
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be None or an integer >= 1 (a deterministic solver budget), got {value!r}")
-    return int(value)
-
-
-class _Budget:
-    """What is left of one call's limits: ``work`` (z3 rlimit units or MILP nodes, deterministic;
-    None for none) and a wall-clock deadline (the safety net)."""
-
-    def __init__(self, seconds: float, work: int | None, unit: str):
-        self.deadline = time.monotonic() + seconds
-        self.left, self.unit, self.used = work, unit, 0
-
-    def wall_left(self) -> float:
-        return self.deadline - time.monotonic()
-
-    def over(self) -> str | None:
-        """None while both limits hold, else the one that ran out (``unit`` or ``"wall"``)."""
-        if self.left is not None and self.left <= 0:
-            return self.unit
-        return "wall" if self.wall_left() <= 0 else None
-
-    def charge(self, work: int) -> None:
-        self.used += int(work)
-        if self.left is not None:
-            self.left -= int(work)
-
-
-def _count_end(st: dict, res) -> None:
-    """Record how a solve ended in ``st["ends"]``: sat / unsat, or the limit that stopped it."""
-    key = res.status if res.status != "unknown" else (res.limit or "unknown")
-    ends = st.setdefault("ends", {})
-    ends[key] = ends.get(key, 0) + 1
-
-
-def merge_ends(total: dict, ends: dict | None) -> dict:
-    """Add the solve-ending counts ``ends`` into ``total`` (in place) and return it."""
-    for key, n in (ends or {}).items():
-        total[key] = total.get(key, 0) + int(n)
-    return total
-
-
-def _check_backend(backend: str) -> str:
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    return backend
 
 
 def check_inside(X: np.ndarray, extents: Sequence[float], name: str = "X") -> None:
@@ -150,8 +84,9 @@ def learn_formula(examples: Any, labels: Any, k: int, h: int, backend: str = "z3
         y = y.astype(bool)
     if int(k) < 1 or int(h) < 1:
         raise ValueError(f"k and h must be >= 1, got k={k}, h={h}")
-    timeout = _check_timeout(timeout)
-    _check_backend(backend)
+    timeout = check_timeout(timeout)
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     t0 = time.monotonic()
     solver = make_solver(backend, int(k), int(h), seed=seed, **options)
     solver.add(P, y)
@@ -260,6 +195,249 @@ def complexity_schedule(k0: int = 1, h0: int = 4, w_k: float = 3.0, w_h: float =
 # ---------------------------------------------------------------------------------- LEARN SUPPORT
 
 
+def learn_support(X: Any, extents: Sequence[float], options: SupportOptions | None = None, *, d: float | None = None,
+                  negatives: Any = None, coverage: Any = None, stats: dict | None = None,
+                  **overrides: Any) -> Formula | None:
+    """LEARN SUPPORT (Algorithm 2): a ``CNF(k, h)`` covering ``X`` but not the far-away region.
+
+    Algorithm 2 as printed, line by line, with the extensions of :class:`SupportOptions` (``polish``,
+    ``carry``, ``clause_sides``, ``solver_tolerance``, ``refine``, ``decompose``, ...) in the helpers
+    below; with the defaults it is the thesis's method except ``polish`` (0 is the thesis's).
+
+    Args:
+        X: ``(N, 2)`` positive-only positions, inside ``extents``.
+        extents: ``(xmin, ymin, xmax, ymax)``, the variable domains (Safety Gym's ``placement_extents``).
+        options: the learner's :class:`SupportOptions`; None: the thesis's defaults.
+        d: precomputed Eq. 4.5 distance (normalised, :func:`nn_distance`); None computes it from ``X``.
+        negatives: beyond the thesis: ``(M, 2)`` negatives to use instead of bootstrapping them.
+        coverage: beyond the thesis: ``(M, 2)`` further safe positions whose boxes ``b(p)`` veto
+            bootstrapped negatives without becoming examples (the problem keeps the size of ``X``).
+        stats: if a dict is given, it is filled with ``k``, ``h``, ``rounds``, ``n_neg``, ``levels``
+            (``[(k, h, status)]``), ``status`` (``"found"``, ``"timeout"`` -- also when a budget ran out --
+            or ``"exhausted"``), ``work`` (budget units used), ``ends`` (solves ended sat / unsat / by
+            ``"rlimit"``, ``"nodes"`` or ``"wall"``) and ``limit`` (the budget that ended the call, if one did).
+        overrides: single fields of :class:`SupportOptions` (``mu=1.0``, ``timeout=30``, ``seed=3``, ...),
+            applied over ``options``.
+
+    Returns:
+        The formula (single part, ``area=None``; ``meta`` holds ``theta``, ``mu``, ``k``, ``h``) or
+        None if none was found within the budget. Clauses that reject no bootstrapped negative are
+        dropped (an unsafe region without evidence; with no negatives at all the formula is True).
+    """
+    t0 = time.monotonic()
+    X = check_points(X, "X", allow_empty=False)
+    extents = check_extents(extents)
+    check_inside(X, extents)
+    opts = _options(options, overrides)
+    run = _Run(X, extents, opts, d, coverage, stats, t0)
+    fixed_neg = None if negatives is None else check_points(negatives, "negatives", allow_empty=True)
+    if opts.decompose:  # beyond the thesis: one clause per cluster of negatives
+        if fixed_neg is not None:
+            raise ValueError("decompose=True bootstraps its own negatives; pass negatives=None")
+        fixed_neg = run.negatives()
+        if len(fixed_neg):
+            return _learn_decomposed(run, fixed_neg)
+    n = max(1, math.ceil(opts.initial_fraction * len(X)))  # |D|: a tenth of |X|
+    D = None  # the examples given to the solver, a mask over S
+    for k, h in _levels(opts):  # lines 2, 15: (k, h) by increasing w_k k + w_h h (Eq. 4.8)
+        if ran_out := run.budget.over():  # line 5: while timeout
+            return run.timed_out(ran_out)
+        if D is None or not opts.carry:  # beyond the thesis, carry keeps Neg and D for the next (k, h)
+            neg = run.negatives() if fixed_neg is None else fixed_neg  # line 6: Neg from the complement of B_theta
+            S = np.vstack([X, neg])  # line 7: S <- X u Neg
+            labels = np.concatenate([np.ones(len(X), bool), np.zeros(len(neg), bool)])
+            first = run.rng.choice(len(S), size=n, replace=False)  # line 8: D <- sample from S
+        else:
+            first = np.flatnonzero(D)
+        exceptions = run.exceptions(len(neg))  # line 4: tolerance |X|, per class
+        D = np.zeros(len(S), dtype=bool)
+        D[first] = True
+        solver = make_solver(opts.backend, k, h, seed=opts.seed, **run.solver_options)
+        solver.add(S[first], labels[first])
+        best = _Accepted(opts.polish)
+        while True:  # line 9: while |D| > 0
+            if ran_out := run.budget.over():
+                return run.found(k, h, best, neg, ran_out) if best else run.timed_out(ran_out, k, h)
+            res = run.solve(solver, D)  # line 10: chi <- LEARN FORMULA(D, k, h)
+            if res.status != "sat" and best:
+                return run.found(k, h, best, neg, res.limit if res.status == "unknown" else None)
+            if res.status == "unknown":
+                return run.timed_out(res.limit, k, h)
+            if res.status == "unsat":
+                run.level(k, h, "unsat")
+                break  # line 15: increase k, h
+            chi = Formula.cnf(res.halfspaces, res.clauses)
+            wrong = chi(S) != labels
+            best.offer(chi, wrong, accepted=wrong[: len(X)].sum() <= exceptions[0]
+                       and wrong[len(X):].sum() <= exceptions[1])  # line 11: sat on |S| - exceptions of S
+            if best.done():
+                return run.found(k, h, best, neg)  # line 12: return chi
+            violated = np.flatnonzero(wrong & ~D)
+            if len(violated) == 0:  # every wrong example is in D already: cannot happen for exact solvers
+                if best:
+                    return run.found(k, h, best, neg)
+                run.level(k, h, "stuck")
+                break
+            pick = run.rng.choice(violated, size=min(len(violated), max(1, n // 2)), replace=False)  # line 14
+            D[pick] = True
+            solver.add(S[pick], labels[pick])
+    run.stats["work"] = run.budget.used
+    return None
+
+
+def _options(options: SupportOptions | None, overrides: dict) -> SupportOptions:
+    """``options`` (None: the defaults) with ``overrides`` applied, each field checked."""
+    if options is None:
+        options = SupportOptions()
+    elif not isinstance(options, SupportOptions):
+        raise TypeError(f"options must be a SupportOptions (or None), got {type(options).__name__}; pass single "
+                        "options by keyword, e.g. learn_support(X, extents, mu=1.0)")
+    return options.replace(**overrides)
+
+
+def _levels(opts: SupportOptions):
+    """The ``(k, h)`` of Eq. 4.8's schedule that ``opts`` allows: within ``max_k`` / ``max_h`` (``k <= max_h``
+    too) and, beyond the thesis, with ``clause_sides[0] k <= h <= clause_sides[1] k``."""
+    max_k, max_h, sides = opts.max_k, opts.max_h, opts.clause_sides
+    if max_h is not None:
+        max_k = max_h if max_k is None else min(max_k, max_h)
+    cap_cost = opts.w_k * max_k + opts.w_h * max_h if (max_k is not None and max_h is not None) else math.inf
+    for k, h in complexity_schedule(opts.k0, opts.h0, opts.w_k, opts.w_h):
+        if opts.w_k * k + opts.w_h * h > cap_cost:
+            return
+        if (max_k is not None and k > max_k) or (max_h is not None and h > max_h):
+            continue
+        if sides is not None and not (sides[0] * k <= h <= sides[1] * k):
+            continue
+        yield k, h
+
+
+class _Accepted:
+    """The formula one ``(k, h)`` returns: the first accepted (Algorithm 2, line 11) and, beyond the thesis
+    (``polish`` rounds), any later one with no more errors on ``S``; false until one is accepted."""
+
+    def __init__(self, polish: int):
+        self.polish, self.formula, self.wrong, self.errors, self.left = int(polish), None, None, 0, 0
+
+    def __bool__(self) -> bool:
+        return self.formula is not None
+
+    def offer(self, chi: Formula, wrong: np.ndarray, accepted: bool) -> None:
+        n_wrong = int(wrong.sum())
+        if self.formula is None:
+            if accepted:
+                self.formula, self.wrong, self.errors, self.left = chi, wrong, n_wrong, self.polish
+            return
+        if n_wrong <= self.errors:
+            self.formula, self.wrong, self.errors = chi, wrong, n_wrong
+        self.left -= 1
+
+    def done(self) -> bool:
+        """Return now: no error left, or the polish rounds are used up (at once with ``polish=0``)."""
+        return self.formula is not None and (self.errors == 0 or self.left <= 0)
+
+
+class _Budget:
+    """What is left of one call's limits: ``work`` (z3 rlimit units or MILP nodes, deterministic;
+    None for none) and a wall-clock deadline (the safety net)."""
+
+    def __init__(self, seconds: float, work: int | None, unit: str):
+        self.deadline = time.monotonic() + seconds
+        self.left, self.unit, self.used = work, unit, 0
+
+    def wall_left(self) -> float:
+        return self.deadline - time.monotonic()
+
+    def over(self) -> str | None:
+        """None while both limits hold, else the one that ran out (``unit`` or ``"wall"``)."""
+        if self.left is not None and self.left <= 0:
+            return self.unit
+        return "wall" if self.wall_left() <= 0 else None
+
+    def charge(self, work: int) -> None:
+        self.used += int(work)
+        if self.left is not None:
+            self.left -= int(work)
+
+
+class _Run:
+    """One call of :func:`learn_support`: its data, ``theta`` (Algorithm 2, line 3), random stream, budget and stats."""
+
+    def __init__(self, X: np.ndarray, extents, opts: SupportOptions, d: float | None, coverage: Any,
+                 stats: dict | None, t0: float):
+        self.X, self.extents, self.opts = X, extents, opts
+        z3 = opts.backend == "z3"
+        self.budget = _Budget(opts.timeout - (time.monotonic() - t0), opts.rlimit if z3 else opts.mip_nodes,
+                              "rlimit" if z3 else "nodes")
+        self.rng = np.random.default_rng(np.random.SeedSequence([opts.seed, 4242]))
+        self.d = nn_distance(X, extents) if d is None else d
+        self.theta = theta_for(self.d, opts.mu, extents)  # line 3: theta <- mu d, normalised for the domains
+        self.n_draws = max(1, int(round(opts.nb * len(X))))
+        self.cover = None if coverage is None else check_points(coverage, "coverage", allow_empty=True)
+        self.tolerance = opts.tolerance if isinstance(opts.tolerance, tuple) else (opts.tolerance, opts.tolerance)
+        self.solver_options = {"margin": opts.margin}
+        if z3:
+            self.solver_options.update(symmetries=opts.symmetries, negations=opts.negations)
+        self.stats = stats if stats is not None else {}
+        self.stats.update(levels=[], rounds=0, status="exhausted", theta=self.theta, ends={}, work=0, limit=None)
+
+    def negatives(self) -> np.ndarray:
+        """Algorithm 2, line 6: ``nb |X|`` draws outside every box ``b(p)`` (:func:`bootstrap_negatives`)."""
+        return bootstrap_negatives(self.X, self.extents, self.theta, self.n_draws, self.rng, self.opts.low_factor,
+                                   self.cover)
+
+    def exceptions(self, n_neg: int) -> tuple[int, int]:
+        """Algorithm 2, line 4: how many positives and negatives an accepted formula may get wrong."""
+        return int(math.floor(self.tolerance[0] * len(self.X))), int(math.floor(self.tolerance[1] * n_neg))
+
+    def solve(self, solver, D: np.ndarray):
+        """LEARN FORMULA on the examples added so far, within what is left of the budget."""
+        skip = (0, 0)
+        if self.opts.solver_tolerance:  # beyond the thesis: each solve may skip alpha of the active examples
+            n_pos = len(self.X)
+            skip = (int(math.floor(self.tolerance[0] * D[:n_pos].sum())),
+                    int(math.floor(self.tolerance[1] * D[n_pos:].sum())))
+        res = solver.solve(self.budget.wall_left(), *skip, work=self.budget.left)
+        self.budget.charge(res.work)
+        key = res.status if res.status != "unknown" else (res.limit or "unknown")
+        self.stats["ends"][key] = self.stats["ends"].get(key, 0) + 1
+        self.stats["rounds"] += 1
+        return res
+
+    def level(self, k: int | None, h: int | None, status: str) -> None:
+        self.stats["levels"].append((k, h, status))
+
+    def timed_out(self, limit: str | None, k: int | None = None, h: int | None = None) -> None:
+        """The budget ran out before a formula was accepted (at level ``(k, h)``, if one was under way)."""
+        if k is not None:
+            self.level(k, h, "timeout")
+        self.stats.update(status="timeout", limit=limit, work=self.budget.used)
+        return None
+
+    def found(self, k: int, h: int, best: _Accepted, neg: np.ndarray, limit: str | None = None) -> Formula:
+        """The accepted formula of level ``(k, h)`` with its meta, pruned (and refined) by :meth:`finish`."""
+        if limit:
+            self.stats["limit"] = limit
+        wrong, n_pos = best.wrong, len(self.X)
+        self.level(k, h, "sat")
+        self.stats.update(status="found", k=k, h=h, n_neg=len(neg), errors=int(wrong.sum()), negatives=neg)
+        self.stats.update(work=self.budget.used)
+        meta = {"theta": list(self.theta), "mu": self.opts.mu, "d": float(self.d), "k": k, "h": h,
+                "backend": self.opts.backend, "seed": self.opts.seed, "n_pos": n_pos, "n_neg": int(len(neg)),
+                "errors_pos": int(wrong[:n_pos].sum()), "errors_neg": int(wrong[n_pos:].sum()),
+                "ends": dict(self.stats["ends"])}
+        return self.finish(Formula(best.formula.parts, meta), neg)
+
+    def finish(self, f: Formula, neg: np.ndarray) -> Formula:
+        """Drop the clauses without evidence (:func:`_prune`); beyond the thesis, ``refine`` the rest."""
+        f = _prune(f, neg)
+        if self.opts.refine:
+            from .refine import refine_formula
+
+            f = refine_formula(f, self.X, neg, position=self.opts.refine_position)
+        return f
+
+
 def _prune(f: Formula, neg: np.ndarray) -> Formula:
     """Drop clauses that reject no bootstrapped negative: an unsafe region without evidence.
 
@@ -281,245 +459,14 @@ def _prune(f: Formula, neg: np.ndarray) -> Formula:
     return Formula((Part(part.area, hs, tuple(tuple(remap[j] for j in c) for c in keep)),), meta)
 
 
+def merge_ends(total: dict, ends: dict | None) -> dict:
+    """Add the solve-ending counts ``ends`` into ``total`` (in place) and return it."""
+    for key, n in (ends or {}).items():
+        total[key] = total.get(key, 0) + int(n)
+    return total
 
-def learn_support(X: Any, extents: Sequence[float], mu: float = 1.5, timeout: float = 60.0, tolerance: float = 0.2,
-                  nb: float = 1.0, backend: str = "z3", seed: int = 0, *, k0: int = 1, h0: int = 4,
-                  w_k: float = 3.0, w_h: float = 1.0, initial_fraction: float = 0.1, d: float | None = None,
-                  max_k: int | None = None, max_h: int | None = None, margin: float = MARGIN,
-                  symmetries: str = "", negations: bool = False, polish: int = 20,
-                  refine: bool = False, refine_position: float = 0.5, low_factor: float | None = None,
-                  solver_tolerance: bool = False, clause_sides: tuple[int, int] | None = None,
-                  carry: bool = False, decompose: bool = False, min_cluster: int = 1, negatives: Any = None,
-                  coverage: Any = None, rlimit: int | None = None, mip_nodes: int | None = None,
-                  stats: dict | None = None) -> Formula | None:
-    """LEARN SUPPORT (Algorithm 2): a ``CNF(k, h)`` covering ``X`` but not the far-away region.
 
-    Args:
-        X: ``(N, 2)`` positive-only positions, inside ``extents``.
-        extents: ``(xmin, ymin, xmax, ymax)``, the variable domains (Safety Gym's
-            ``placement_extents``).
-        mu: threshold multiplier; ``theta = mu * d`` (Eq. 4.5, 4.6). Thesis default 1.5.
-        timeout: seconds for the whole call; each solver call gets what is left. With ``rlimit`` /
-            ``mip_nodes`` set it is only the safety net (a run ended by it depends on the machine).
-        tolerance: alpha; a formula is accepted when it misclassifies at most
-            ``alpha |X|`` positives and at most ``alpha |Neg|`` negatives. This per-class
-            reading of "right on ``|S| - alpha |S|`` instances" is stricter than the total
-            count (it implies it) and stops the all-safe formula from being accepted
-            when negatives are few. A pair ``(alpha_pos, alpha_neg)`` sets the two
-            separately. Thesis default 0.2.
-        nb: negatives bootstrap coefficient: ``nb |X|`` uniform draws (thesis default 1).
-        backend: ``"z3"`` (default) or ``"milp"``.
-        seed: seeds the negatives, the subsets and the solver.
-        k0, h0, w_k, w_h: start and weights of Eq. 4.8 (thesis: 1, 4, 3, 1).
-        initial_fraction: size of the first subset ``D`` as a fraction of ``|X|`` (1/10).
-        d: precomputed Eq. 4.5 distance (normalised); computed from ``X`` if None.
-        max_k, max_h: optional caps on the schedule.
-        margin, symmetries, negations: backend options (:mod:`clsafe.support.backends`).
-        polish: beyond the thesis: once a formula is accepted, keep adding misclassified
-            examples for up to ``polish`` more rounds at the same ``(k, h)`` and return the
-            formula with the fewest errors on ``S`` (stops early at zero errors, at unsat or
-            at the deadline). ``0`` is the thesis's Algorithm 2 (return at acceptance).
-        low_factor: beyond the thesis: hysteresis negatives (:func:`bootstrap_negatives`).
-        clause_sides: beyond the thesis: ``(lo, hi)`` skips the ``(k, h)`` of Eq. 4.8 outside
-            ``lo k <= h <= hi k`` -- a hazard is a compact convex blob, so each clause gets
-            between ``lo`` and ``hi`` halfspaces (e.g. ``(4, 8)``: quadrilateral to octagon).
-            Fewer levels to refute before the right ``k`` is reached. None: every level.
-        carry: beyond the thesis: bootstrap the negatives once and start each new ``(k, h)``
-            from the previous level's subset ``D`` (the examples that refuted it), as INCAL's
-            parameter-free learner passes its data on, instead of a fresh random tenth.
-        decompose: beyond the thesis: split the bootstrapped negatives into their clusters
-            (:func:`negative_components`, links no longer than ``theta``) and learn one CNF per
-            cluster against all of ``X`` with the same Eq. 4.8 schedule, then AND them (their
-            clauses stacked). A hazard is one cluster, so each needs its own clause(s); learning
-            them one at a time replaces one joint search over which clause rejects which negative
-            -- the part of the problem whose refutation at too small ``k`` eats the time budget --
-            by small independent ones. Each cluster gets one clause (a convex polygon of up to
-            ``clause_sides[1]`` sides, 8 without it, along Eq. 4.8's ``k = 1`` levels); a
-            cluster that no such polygon holds (two touching hazards) is split in two by a
-            deterministic 2-means and each half is learned in turn. Pieces are learned largest
-            first, each with a share of the time left in proportion to its size (what it leaves
-            over flows on); a piece with no formula in its share is left out, and its negatives
-            count as errors for the tolerance check of the whole. Same seeds give the same formula.
-        min_cluster: with ``decompose``, clusters of fewer negatives are left out (their
-            negatives count as errors for the tolerance): a few draws in a gap of the data
-            rather than a hazard. 1 keeps every cluster.
-        negatives: beyond the thesis: use these ``(M, 2)`` negatives instead of bootstrapping
-            them (``decompose`` passes each cluster this way).
-        coverage: beyond the thesis: ``(M, 2)`` further positive positions (e.g. the rest of a
-            sub-area's trajectory data beyond ``S``) that only veto bootstrapped negatives -- a
-            draw inside the box ``b(p)`` of one of them is not kept -- and are not examples of the
-            solver, so the problem's size stays that of ``X``. Where the data are sparse, the
-            ``|S|`` points alone leave gaps that fill with negatives although other recorded
-            positions lie in them. None (the thesis): only ``X``'s boxes count.
-        solver_tolerance: beyond the thesis: let each solver call skip up to ``alpha`` of the
-            active positives / negatives (:mod:`clsafe.support.backends`), so a few stray
-            bootstrapped negatives in the subset do not force extra clauses or *unsat*.
-        refine, refine_position: beyond the thesis: re-solve the accepted formula's
-            coefficients as a max-margin QP on ``S`` (:func:`clsafe.support.refine.refine_formula`).
-        rlimit: beyond the thesis (issue 19): the deterministic budget of the whole call for the z3
-            backend, in z3 resource units (``rlimit``); each solve gets what is left. The same
-            inputs then give the same formula on any machine. None: the wall clock only.
-        mip_nodes: the same for the MILP backend, in HiGHS branch-and-bound nodes (each solve
-            costs at least one).
-        stats: if a dict is given, it is filled with ``k``, ``h``, ``rounds``, ``n_neg``,
-            ``levels`` (``[(k, h, status)]``), ``status`` ("found", "timeout", "exhausted"; "timeout"
-            when a budget ran out), ``work`` (the budget units used), ``ends`` (how many solves
-            ended sat / unsat / by ``"rlimit"``, ``"nodes"`` or ``"wall"``) and ``limit`` (the
-            budget that ended the call, if one did).
-
-    Returns:
-        The formula (single part, ``area=None``; ``meta`` holds ``theta``, ``mu``, ``k``,
-        ``h``) or ``None`` if none was found within ``timeout``. Clauses that reject no
-        bootstrapped negative are dropped (an unsafe region without evidence; with no
-        negatives at all the formula is True).
-    """
-    t0 = time.monotonic()
-    X = check_points(X, "X", allow_empty=False)
-    extents = check_extents(extents)
-    check_inside(X, extents)
-    timeout = _check_timeout(timeout)
-    _check_backend(backend)
-    if not (isinstance(mu, (int, float, np.floating)) and mu > 0 and math.isfinite(mu)):
-        raise ValueError(f"mu must be a positive number, got {mu!r}")
-    tol_pos, tol_neg = (tolerance, tolerance) if np.isscalar(tolerance) else tuple(tolerance)
-    if not (0 <= tol_pos < 1 and 0 <= tol_neg < 1):
-        raise ValueError(f"tolerance must be in [0, 1) (or a (positives, negatives) pair of such), got {tolerance!r}")
-    if not nb > 0:
-        raise ValueError(f"nb must be > 0 (it sets nb*|X| negative draws), got {nb!r}")
-    if not 0 < initial_fraction <= 1:
-        raise ValueError(f"initial_fraction must be in (0, 1], got {initial_fraction!r}")
-    rlimit = _check_work(rlimit, "rlimit")
-    mip_nodes = _check_work(mip_nodes, "mip_nodes")
-    budget = _Budget(timeout - (time.monotonic() - t0), rlimit if backend == "z3" else mip_nodes,
-                     "rlimit" if backend == "z3" else "nodes")
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 4242]))
-    if d is None:
-        d = nn_distance(X, extents)
-    theta = theta_for(d, float(mu), extents)
-    n_draws = max(1, int(round(nb * len(X))))
-    st = stats if stats is not None else {}
-    st.update(levels=[], rounds=0, status="exhausted", theta=theta, ends={}, work=0, limit=None)
-    opts: dict[str, Any] = {"margin": margin}
-    if backend == "z3":
-        opts.update(symmetries=symmetries, negations=negations)
-
-    fixed_neg = None if negatives is None else check_points(negatives, "negatives", allow_empty=True)
-    cover = None if coverage is None else check_points(coverage, "coverage", allow_empty=True)
-    if decompose:
-        if fixed_neg is not None:
-            raise ValueError("decompose=True bootstraps its own negatives; pass negatives=None")
-        neg = bootstrap_negatives(X, extents, theta, n_draws, rng, low_factor, cover)
-        comps = [c for c in negative_components(neg, theta) if len(c) >= int(min_cluster)]
-        if len(neg):
-            return _learn_decomposed(
-                X, extents, neg, comps, budget, st, tol_pos=tol_pos, tol_neg=tol_neg,
-                meta={"theta": list(theta), "mu": float(mu), "d": float(d), "backend": backend, "seed": int(seed)},
-                refine=refine, refine_position=refine_position,
-                kwargs=dict(mu=mu, nb=nb, backend=backend, k0=k0, h0=h0, w_k=w_k, w_h=w_h,
-                            initial_fraction=initial_fraction, d=d, max_k=max_k, max_h=max_h, margin=margin,
-                            symmetries=symmetries, negations=negations, polish=polish,
-                            solver_tolerance=solver_tolerance, clause_sides=clause_sides, carry=carry))
-        fixed_neg = neg  # no negatives: the plain scheme (the formula True)
-    if max_h is not None:
-        max_k = max_h if max_k is None else min(max_k, max_h)
-    cap_cost = w_k * max_k + w_h * max_h if (max_k is not None and max_h is not None) else math.inf
-    carried = None
-    for k, h in complexity_schedule(k0, h0, w_k, w_h):
-        if w_k * k + w_h * h > cap_cost:
-            break
-        if (max_k is not None and k > max_k) or (max_h is not None and h > max_h):
-            continue
-        if clause_sides is not None and not (clause_sides[0] * k <= h <= clause_sides[1] * k):
-            continue
-        if budget.over():
-            st.update(status="timeout", limit=budget.over(), work=budget.used)
-            return None
-        if not carry or carried is None:  # Algorithm 2, line 6: fresh negatives for this (k, h)
-            neg = (bootstrap_negatives(X, extents, theta, n_draws, rng, low_factor, cover) if fixed_neg is None
-                   else fixed_neg)
-            S = np.vstack([X, neg])
-            lab = np.concatenate([np.ones(len(X), bool), np.zeros(len(neg), bool)])
-        n_pos_allowed = int(math.floor(tol_pos * len(X)))
-        n_neg_allowed = int(math.floor(tol_neg * len(neg)))
-        n = max(1, int(math.ceil(initial_fraction * len(X))))
-        n = min(n, len(S))
-        if carry and carried is not None:
-            first = np.flatnonzero(carried)
-        else:
-            first = rng.choice(len(S), size=n, replace=False)
-        active = np.zeros(len(S), dtype=bool)
-        active[first] = True
-        carried = active  # the same array: the examples added below are carried on too
-        solver = make_solver(backend, k, h, seed=seed, **opts)
-        solver.add(S[first], lab[first])
-        best, best_wrong, polish_left = None, 0, 0
-
-        def _found() -> Formula:
-            f, wrong = best
-            st["levels"].append((k, h, "sat"))
-            st.update(status="found", k=k, h=h, n_neg=len(neg), errors=int(wrong.sum()), negatives=neg)
-            st.update(work=budget.used)
-            meta = {"theta": list(theta), "mu": float(mu), "d": float(d), "k": k, "h": h,
-                    "backend": backend, "seed": int(seed), "n_pos": len(X), "n_neg": int(len(neg)),
-                    "errors_pos": int(wrong[: len(X)].sum()), "errors_neg": int(wrong[len(X):].sum()),
-                    "ends": dict(st["ends"])}
-            f = _prune(Formula(f.parts, meta), neg)
-            if refine:
-                from .refine import refine_formula
-
-                f = refine_formula(f, X, neg, position=refine_position)
-            return f
-
-        while True:
-            ran_out = budget.over()
-            if ran_out and best is not None:
-                st["limit"] = ran_out
-                return _found()
-            if ran_out:
-                st["levels"].append((k, h, "timeout"))
-                st.update(status="timeout", limit=ran_out, work=budget.used)
-                return None
-            skip_pos = int(math.floor(tol_pos * active[: len(X)].sum())) if solver_tolerance else 0
-            skip_neg = int(math.floor(tol_neg * active[len(X):].sum())) if solver_tolerance else 0
-            res = solver.solve(budget.wall_left(), skip_pos, skip_neg, work=budget.left)
-            budget.charge(res.work)
-            _count_end(st, res)
-            st["rounds"] += 1
-            if res.status != "sat" and best is not None:
-                if res.status == "unknown":
-                    st["limit"] = res.limit
-                return _found()
-            if res.status == "unknown":
-                st["levels"].append((k, h, "timeout"))
-                st.update(status="timeout", limit=res.limit, work=budget.used)
-                return None
-            if res.status == "unsat":
-                st["levels"].append((k, h, "unsat"))
-                break
-            f = Formula.cnf(res.halfspaces, res.clauses)
-            wrong = f(S) != lab
-            n_wrong = int(wrong.sum())
-            if best is None and wrong[: len(X)].sum() <= n_pos_allowed and wrong[len(X):].sum() <= n_neg_allowed:
-                best, best_wrong = (f, wrong), n_wrong  # accepted (Algorithm 2, line 11)
-                polish_left = int(polish)
-            elif best is not None and n_wrong <= best_wrong:
-                best, best_wrong = (f, wrong), n_wrong
-                polish_left -= 1
-            elif best is not None:
-                polish_left -= 1
-            if best is not None and (best_wrong == 0 or polish_left <= 0):
-                return _found()
-            cand = np.flatnonzero(wrong & ~active)
-            if len(cand) == 0:  # every misclassified example is already active: cannot happen for exact solvers
-                if best is not None:
-                    return _found()
-                st["levels"].append((k, h, "stuck"))
-                break
-            pick = rng.choice(cand, size=min(len(cand), max(1, n // 2)), replace=False)
-            active[pick] = True
-            solver.add(S[pick], lab[pick])
-    st["work"] = budget.used
-    return None
+# ---------------------------------------------------------------------------------- decompose (beyond the thesis)
 
 
 def _theta_linked_labels(points: np.ndarray, theta: tuple[float, float]) -> np.ndarray:
@@ -567,42 +514,49 @@ def _split_two(P: np.ndarray, iters: int = 20) -> tuple[np.ndarray, np.ndarray]:
     return np.flatnonzero(~lab), np.flatnonzero(lab)
 
 
-def _learn_decomposed(X: np.ndarray, extents, neg: np.ndarray, comps: list[np.ndarray], budget: _Budget, st: dict,
-                      tol_pos: float, tol_neg: float, meta: dict, refine: bool, refine_position: float,
-                      kwargs: dict) -> Formula | None:
-    """``decompose=True`` of :func:`learn_support`: one convex polygon (a clause) per piece, ANDed."""
-    seed = int(meta["seed"])
-    rows, clauses, failed = [], [], []
+def _learn_decomposed(run: _Run, neg: np.ndarray) -> Formula | None:
+    """``decompose=True`` (beyond the thesis): Algorithm 2 one clause at a time, the clauses ANDed.
+
+    The bootstrapped negatives are split into clusters (:func:`negative_components`, links no
+    longer than ``theta``; those under ``min_cluster`` are left out); a hazard is one cluster, so
+    each needs clauses of its own. Each cluster is learned by :func:`learn_support` with ``k = 1``
+    against all of ``X`` -- a convex polygon of up to ``clause_sides[1]`` sides (8 without it) --
+    which fixes the clause-to-negatives assignment from the geometry instead of searching it. A
+    cluster that no such polygon holds (two touching hazards) is split in two (:func:`_split_two`)
+    and each half learned in turn. Pieces go largest first, each with a share of what is left of
+    the budget in proportion to its size (what it leaves over flows on); a piece with no formula is
+    left out and its negatives count as errors for the tolerance check of the whole.
+    """
+    X, opts, st, budget = run.X, run.opts, run.stats, run.budget
+    tol_pos, tol_neg = run.tolerance
+    comps = [c for c in negative_components(neg, run.theta) if len(c) >= opts.min_cluster]
     st["components"] = len(comps)
-    cs = kwargs.get("clause_sides")
-    h_cap = int(cs[1]) if cs is not None else 8
-    if kwargs.get("max_h") is not None:
-        h_cap = min(h_cap, int(kwargs["max_h"]))
-    kw = dict(kwargs, max_k=1, max_h=max(h_cap, int(kwargs.get("h0", 4))))
+    h_cap = opts.clause_sides[1] if opts.clause_sides is not None else 8
+    if opts.max_h is not None:
+        h_cap = min(h_cap, opts.max_h)
+    piece_opts = opts.replace(max_k=1, max_h=max(h_cap, opts.h0), decompose=False, refine=False)
+    rows, clauses, failed = [], [], []
     queue = [np.asarray(c) for c in comps]
     pos_wrong = np.zeros(len(X), dtype=bool)
     n_pieces = 0
-    n_fail_neg = 0
     while queue:
         idx = queue.pop(0)
         remaining = budget.wall_left()
         ran_out = budget.over()
         if ran_out:
-            st["levels"].append((None, None, "timeout"))
+            run.level(None, None, "timeout")
             st["limit"] = ran_out
             failed.extend(range(n_pieces, n_pieces + 1 + len(queue)))
-            n_fail_neg += len(idx) + sum(len(c) for c in queue)
             break
-        sub: dict = {}
         frac = len(idx) / (len(idx) + sum(len(c) for c in queue))  # by size; leftovers flow on
-        share = remaining * frac
         work_share = None if budget.left is None else max(1, int(math.floor(budget.left * frac)))
         # the positives the pieces may misclassify share one budget, alpha_pos |X| (an upper bound on the whole's)
         pos_left = max(0, math.floor(tol_pos * len(X)) - pos_wrong.sum())
-        f = learn_support(X, extents, timeout=share, tolerance=(pos_left / len(X) + 1e-12, tol_neg),
-                          seed=int(np.random.SeedSequence([seed, 7, n_pieces]).generate_state(1)[0]),
-                          refine=False, negatives=neg[idx], stats=sub,
-                          **dict(kw, **{("rlimit" if budget.unit == "rlimit" else "mip_nodes"): work_share}))
+        sub: dict = {}
+        f = learn_support(X, run.extents, piece_opts, d=run.d, negatives=neg[idx], stats=sub,
+                          timeout=remaining * frac, tolerance=(pos_left / len(X) + 1e-12, tol_neg),
+                          seed=int(np.random.SeedSequence([opts.seed, 7, n_pieces]).generate_state(1)[0]),
+                          **{("rlimit" if budget.unit == "rlimit" else "mip_nodes"): work_share})
         budget.charge(sub.get("work", 0))
         merge_ends(st["ends"], sub.get("ends"))
         if sub.get("limit"):
@@ -615,7 +569,6 @@ def _learn_decomposed(X: np.ndarray, extents, neg: np.ndarray, comps: list[np.nd
             continue
         if f is None:
             failed.append(n_pieces)
-            n_fail_neg += len(idx)
         else:
             part = f.parts[0]
             pos_wrong |= ~part.cnf(X)
@@ -635,12 +588,7 @@ def _learn_decomposed(X: np.ndarray, extents, neg: np.ndarray, comps: list[np.nd
         return None
     k, h = len(clauses), len(hs)
     st.update(status="found", k=k, h=h, n_neg=len(neg), errors=e_pos + e_neg, negatives=neg)
-    f = Formula(f.parts,
-                dict(meta, k=k, h=h, n_pos=len(X), n_neg=int(len(neg)), errors_pos=e_pos, errors_neg=e_neg,
-                     components=len(comps), pieces=n_pieces, failed_components=failed, ends=dict(st["ends"])))
-    f = _prune(f, neg)
-    if refine:
-        from .refine import refine_formula
-
-        f = refine_formula(f, X, neg, position=refine_position)
-    return f
+    meta = {"theta": list(run.theta), "mu": opts.mu, "d": float(run.d), "backend": opts.backend, "seed": opts.seed,
+            "k": k, "h": h, "n_pos": len(X), "n_neg": int(len(neg)), "errors_pos": e_pos, "errors_neg": e_neg,
+            "components": len(comps), "pieces": n_pieces, "failed_components": failed, "ends": dict(st["ends"])}
+    return run.finish(Formula(f.parts, meta), neg)

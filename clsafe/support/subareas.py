@@ -45,7 +45,8 @@ import numpy as np
 
 from .adaptive import learn_supports_adaptive
 from .formula import Formula, Part, check_extents, check_points
-from .incremental import _check_timeout, _check_work, check_inside, merge_ends
+from .incremental import check_inside, merge_ends
+from .options import check_positive, check_timeout, check_work
 from .validation import validate
 
 __all__ = ["create_subsets", "learn_support_in_subareas", "area_seed", "select_sample", "SUBAREA_RULES",
@@ -91,12 +92,7 @@ def create_subsets(extents: Sequence[float], dimension: float = 1.0,
             ``"thesis"`` (``l // dimension - 1``, the reported M = 4 / 16); at least one interval.
     """
     x0, y0, x1, y1 = check_extents(extents)
-    try:
-        dim = float(dimension)
-    except (TypeError, ValueError):
-        raise ValueError(f"dimension must be a positive number, got {dimension!r}") from None
-    if not dim > 0 or not math.isfinite(dim):
-        raise ValueError(f"dimension must be a positive number, got {dimension!r}")
+    dim = check_positive(dimension, "dimension")
     if rule not in SUBAREA_RULES:
         raise ValueError(f"rule must be one of {SUBAREA_RULES}, got {rule!r}")
     nx = _intervals(x1 - x0, dim, rule)
@@ -227,9 +223,9 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
         low_factor: hysteresis negatives (:func:`~clsafe.support.incremental.bootstrap_negatives`);
             None is the thesis's bootstrap.
         clause_sides: per-clause halfspace range for Eq. 4.8's schedule
-            (:func:`~clsafe.support.incremental.learn_support`); None is every level.
+            (:class:`~clsafe.support.SupportOptions`); None is every level.
         decompose: learn one clause per cluster of bootstrapped negatives
-            (:func:`~clsafe.support.incremental.learn_support`'s ``decompose``) instead of one
+            (:class:`~clsafe.support.SupportOptions`' ``decompose``) instead of one
             joint search (False: the thesis's). The sub-areas with 2-3 touching hazards then get
             their 2-3 clauses (why: experiments/README.md, same section).
         min_cluster: with ``decompose``, clusters of fewer bootstrapped negatives are left out
@@ -265,7 +261,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             sub-area safe, the default) or ``"unsafe"``. Either way a warning is issued.
         details: if a list is given, one dict per sub-area is appended (seconds, hops, scores,
             ``n_S`` and ``n_V``).
-        learn_kwargs: further options of :func:`~clsafe.support.incremental.learn_support`.
+        learn_kwargs: further :class:`~clsafe.support.SupportOptions` fields of every hop's ``learn_support``.
 
     The defaults that differ from the thesis (``tolerance``, ``nb``, ``refine``, ``low_factor``,
     ``clause_sides``, ``carry``, ``decompose``, ``select``, ``validation_theta``, ``rule``, the budget) are the
@@ -278,12 +274,12 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
     X = check_points(X, "X", allow_empty=False)
     extents = check_extents(extents)
     check_inside(X, extents)
-    timeout = _check_timeout(timeout)
+    timeout = check_timeout(timeout)
     _check_int(samples_per_area, "samples_per_area", 2)
     _check_int(workers, "workers", 1)
     _check_int(hops, "hops", 1)
-    rlimit = _check_work(rlimit, "rlimit")
-    mip_nodes = _check_work(mip_nodes, "mip_nodes")
+    rlimit = check_work(rlimit, "rlimit")
+    mip_nodes = check_work(mip_nodes, "mip_nodes")
     if thin not in ("reuse", "split"):
         raise ValueError(f"thin must be 'reuse' or 'split', got {thin!r}")
     if coverage not in ("sample", "rest", "all"):
