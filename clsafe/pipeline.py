@@ -107,16 +107,16 @@ def agent_kwargs(algo: str, given: Mapping[str, Any] | None = None) -> dict:
     """
     import inspect
 
-    from clsafe.agents import PIDLagrangian, PPOLagrangian, TRPOLagrangian
+    from clsafe.agents import PIDLagrangian
+    from clsafe.agents.registry import knob_defaults
 
-    cls = {"PPOLagrangian": PPOLagrangian, "TRPOLagrangian": TRPOLagrangian}[algo]
-    params = inspect.signature(cls.__init__).parameters
+    defaults = knob_defaults(algo)  # the thesis agent's, and penalty_advantage_weight = 0 (no channel)
     given = dict(given or {})
-    unknown = sorted(k for k in given if k not in AGENT_KNOBS or k not in params)
+    unknown = sorted(k for k in given if k not in AGENT_KNOBS or k not in defaults)
     if unknown:
-        known = [k for k in AGENT_KNOBS if k in params]
+        known = [k for k in AGENT_KNOBS if k in defaults]
         raise ValueError(f"agent_kwargs {unknown} are not knobs of {algo}; use some of {known}")
-    out = {k: params[k].default for k in AGENT_KNOBS if k in params}
+    out = {k: defaults[k] for k in AGENT_KNOBS if k in defaults}
     out.update(given)
     if out["lagrangian"] == "pid":
         pid = inspect.signature(PIDLagrangian.__init__).parameters
@@ -171,9 +171,9 @@ class AgentRun:
 
     @cached_property
     def model(self):
-        from clsafe.agents import PPOLagrangian, TRPOLagrangian
+        from clsafe.agents import agent_class
 
-        cls = {"PPOLagrangian": PPOLagrangian, "TRPOLagrangian": TRPOLagrangian}[self.config["algo"]]
+        cls, _ = agent_class(self.config["algo"], self.config["agent_kwargs"])
         return cls.load(self.path / "model.zip", device="cpu")
 
     def make_env(self, **kwargs):
@@ -195,7 +195,7 @@ def _load_run(path: Path, config: dict) -> AgentRun:
 def _train(config: dict, out: Path, *, formula=None, d_s: float | None = None, progress: bool = True) -> None:
     import torch
 
-    from clsafe.agents import PPOLagrangian, TRPOLagrangian
+    from clsafe.agents import agent_class
     from clsafe.envs import make_vec_env
 
     from clsafe.checkpoint import resume_or_start
@@ -212,13 +212,13 @@ def _train(config: dict, out: Path, *, formula=None, d_s: float | None = None, p
             from clsafe.penalty.vec_wrapper import from_config
 
             venv = from_config(venv, formula, d_s, pen)  # P, adaptive, coefficient, mode (clsafe.penalty)
-        cls = {"PPOLagrangian": PPOLagrangian, "TRPOLagrangian": TRPOLagrangian}[config["algo"]]
+        cls, knobs = agent_class(config["algo"], config["agent_kwargs"])  # the channel agent when w > 0
         n_steps = max(config["steps_per_epoch"] // n_envs, 1)
         kwargs: dict[str, Any] = {}
         if config["algo"] == "PPOLagrangian":
             kwargs["batch_size"] = min(1000, n_steps * n_envs)
             kwargs["target_kl"] = config["target_kl"]  # TRPO's own target_kl is its trust region: keep sb3-contrib's
-        kwargs.update(config["agent_kwargs"])
+        kwargs.update(knobs)
         return cls("MlpPolicy", venv, n_steps=n_steps, cost_limit=config["cost_limit"], seed=config["seed"], **kwargs)
 
     torch.set_num_threads(1)
@@ -645,13 +645,9 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     if outside_extents not in ("safe", "unsafe"):
         raise ValueError(f"outside_extents must be 'safe' (pipeline.outside_is_safe) or 'unsafe' (Eq. 5.2's union "
                          f"as learned: False outside every sub-area), got {outside_extents!r}")
-    weight = float((agent_kwargs or {}).get("penalty_advantage_weight", 0.0))
-    if mode == "channel" and not weight > 0:
-        raise ValueError("mode='channel' needs the agent's weight of the penalty term: pass "
-                         "agent_kwargs={'penalty_advantage_weight': w} with w > 0 (e.g. 0.5)")
-    if mode != "channel" and weight != 0.0:
-        raise ValueError(f"agent_kwargs['penalty_advantage_weight']={weight!r} only acts with mode='channel' (got "
-                         f"mode={mode!r}): set mode='channel' or drop the weight")
+    from clsafe.agents.registry import check_channel
+
+    check_channel(mode, agent_kwargs)  # mode="channel" needs w > 0, and w > 0 needs mode="channel"
     if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 0:
         raise ValueError(f"repeat must be an int >= 0 (0 = the single run of the thesis), got {repeat!r}")
     _resolve_agent_kwargs(prof["algo"], agent_kwargs)  # unknown knobs are refused before any training

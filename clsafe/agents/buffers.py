@@ -105,8 +105,6 @@ class CostRolloutBuffer(RolloutBuffer):
 
     def reset(self) -> None:
         shape = (self.buffer_size, self.n_envs)
-        self.penalties = np.zeros(shape, dtype=np.float32)  # mode="channel" penalties (zeros otherwise)
-        self.penalty_advantages = np.zeros(shape, dtype=np.float32)
         self.costs = np.zeros(shape, dtype=np.float32)
         self.cost_values = np.zeros(shape, dtype=np.float32)
         self.cost_returns = np.zeros(shape, dtype=np.float32)
@@ -124,13 +122,10 @@ class CostRolloutBuffer(RolloutBuffer):
         log_prob: th.Tensor,
         cost: np.ndarray | None = None,
         cost_value: th.Tensor | None = None,
-        penalty: np.ndarray | None = None,
     ) -> None:
-        """SB3's ``add`` plus this step's ``cost``, the cost critic's ``cost_value`` and the channel ``penalty``."""
+        """SB3's ``add`` plus this step's ``cost`` and the cost critic's ``cost_value``."""
         pos = self.pos
         super().add(obs, action, reward, episode_start, value, log_prob)
-        if penalty is not None:
-            self.penalties[pos] = np.asarray(penalty, dtype=np.float32).reshape(self.n_envs)
         if cost is not None:
             self.costs[pos] = np.asarray(cost, dtype=np.float32).reshape(self.n_envs)
         if cost_value is not None:
@@ -139,11 +134,7 @@ class CostRolloutBuffer(RolloutBuffer):
     def compute_returns_and_advantage(  # type: ignore[override]
         self, last_values: th.Tensor, dones: np.ndarray, last_cost_values: th.Tensor | None = None,
     ) -> None:
-        """Reward GAE as SB3, then cost GAE(``cost_gamma``, ``cost_lam``) and TD(lambda) cost returns.
-
-        The channel penalty's advantage ``A_p`` is the (gamma * gae_lambda)-discounted penalty to the
-        episode's end: GAE(``gamma``, ``gae_lambda``) of ``penalties`` with a zero critic.
-        """
+        """Reward GAE as SB3, then cost GAE(``cost_gamma``, ``cost_lam``) and TD(lambda) cost returns."""
         super().compute_returns_and_advantage(last_values, dones)
         last_c = (
             np.zeros(self.n_envs, dtype=np.float32)
@@ -155,15 +146,8 @@ class CostRolloutBuffer(RolloutBuffer):
         )
         self.cost_returns = self.cost_advantages + self.cost_values
         self.reward_advantages = self.advantages.copy()
-        if self.penalties.any():  # only channel-mode rollouts hold a penalty; the others keep the zeros
-            # no critic: the (gamma * gae_lambda)-discounted penalty to the episode's end (GAE with a zero
-            # critic), cut at the rollout's end like any GAE without a bootstrap value
-            zeros = np.zeros_like(self.penalties)
-            self.penalty_advantages = gae(self.penalties, zeros, self.episode_starts, zeros[0], dones,
-                                          self.gamma, self.gae_lambda)
 
-    def combine_advantages(self, lam: float, normalize_reward: bool = True, normalize_cost: bool = False,
-                           penalty_weight: float = 0.0) -> None:
+    def combine_advantages(self, lam: float, normalize_reward: bool = True, normalize_cost: bool = False) -> None:
         """Write ``(A_r - lam * A_c) / (1 + lam)`` into ``advantages`` (Eq. 4.4, §4.1.3).
 
         Over the full batch: ``A_r`` normalised to zero mean and unit std (if
@@ -173,10 +157,13 @@ class CostRolloutBuffer(RolloutBuffer):
         ``normalize_cost=True`` also scales ``A_c`` to unit std (omnisafe's
         ``standardized_cost_adv: True``), which keeps a large cost weight such as the thesis's
         ``H_c = 100`` from swamping the reward term.
-        ``penalty_weight = w > 0`` (beyond the thesis, :mod:`clsafe.penalty`'s ``mode="channel"``) writes
-        ``(A_r - w A_p - lam A_c) / (1 + lam)``, with ``A_p`` the channel penalty's advantage centred and
-        scaled to unit std (no term in a rollout without penalty).
         """
+        a_r, a_c = self._standardized_advantages(lam, normalize_reward, normalize_cost)
+        self.advantages = ((a_r - lam * a_c) / (1.0 + lam)).astype(np.float32)
+
+    def _standardized_advantages(self, lam: float, normalize_reward: bool,
+                                 normalize_cost: bool) -> tuple[np.ndarray, np.ndarray]:
+        """``(A_r, A_c)`` in float64 as :meth:`combine_advantages` weighs them (``lam`` is only checked)."""
         if self.generator_ready:
             raise RuntimeError("combine_advantages must be called before get(): the buffer is already flattened")
         if not np.isfinite(lam) or lam < 0:
@@ -188,16 +175,7 @@ class CostRolloutBuffer(RolloutBuffer):
         a_c = a_c - a_c.mean()
         if normalize_cost and a_c.size > 1:
             a_c = a_c / (float(a_c.std()) + 1e-8)
-        if not np.isfinite(penalty_weight) or penalty_weight < 0:
-            raise ValueError(f"penalty_weight must be a finite number >= 0, got {penalty_weight!r}")
-        combined = a_r - lam * a_c
-        if penalty_weight > 0:
-            a_p = self.penalty_advantages.astype(np.float64)
-            a_p = a_p - a_p.mean()
-            std = float(a_p.std())
-            if std > 1e-8:
-                combined = combined - penalty_weight * a_p / std
-        self.advantages = (combined / (1.0 + lam)).astype(np.float32)
+        return a_r, a_c
 
     def get(self, batch_size: int | None = None) -> Generator[CostRolloutBufferSamples, None, None]:  # type: ignore[override]
         assert self.full, "the rollout buffer must be full before get()"

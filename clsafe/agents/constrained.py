@@ -15,6 +15,8 @@ by overriding the smallest methods that do the job:
 * ``train`` -- the parent's unchanged PPO/TRPO update on the combined advantage (its own
   per-minibatch normalisation is switched off: normalisation happens over the full batch),
   then regression of the cost critic on the cost returns.
+* ``_rollout_extras`` -- what else one step's infos give the buffer: nothing here; the channel
+  agents of :mod:`clsafe.agents.channel` (beyond the thesis) read their penalty through it.
 
 Save/load (SB3's zip) keeps the cost critic (inside the policy), lambda and the
 multiplier's Adam state (``lagrange``, ``lagrange.optimizer`` state dicts), the per-epoch
@@ -23,6 +25,7 @@ table and the running cost statistics, so a checkpoint resumes training (issue 8
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -86,7 +89,6 @@ class ConstrainedOnPolicyMixin:
         lagrangian: str,
         pid_kwargs: dict[str, Any] | None,
         normalize_advantage: bool,
-        penalty_advantage_weight: float = 0.0,
     ) -> None:
         self.cost_limit = float(cost_limit)
         self.cost_gamma = float(cost_gamma)
@@ -97,10 +99,6 @@ class ConstrainedOnPolicyMixin:
         self.lagrangian = str(lagrangian)
         self.pid_kwargs = dict(pid_kwargs or {})
         self.normalize_reward_advantage = bool(normalize_advantage)
-        self.penalty_advantage_weight = float(penalty_advantage_weight)
-        if not np.isfinite(self.penalty_advantage_weight) or self.penalty_advantage_weight < 0:
-            raise ValueError(f"penalty_advantage_weight must be a finite number >= 0 (0 = no penalty channel), "
-                             f"got {penalty_advantage_weight!r}")
         self.epoch_metrics = []
         self._tracker: EpisodeTracker | None = None
         if self.lagrangian not in ("adam", "pid"):
@@ -213,12 +211,7 @@ class ConstrainedOnPolicyMixin:
             self.num_timesteps += env.num_envs
             # before _update_info_buffer, so Monitor's episode dicts carry the summed cost "c"
             tracker.step(rewards, costs, dones, infos)
-            # clsafe.penalty's mode="channel": the penalty becomes the agent's own advantage term
-            channel = channel_penalties(infos)
-            if channel is not None and not getattr(self, "penalty_advantage_weight", 0.0) > 0:
-                raise ValueError("the env reports info['penalty_channel'] (a penalty wrapper with mode='channel') "
-                                 "but the agent's penalty_advantage_weight is 0: pass penalty_advantage_weight > 0 "
-                                 "(e.g. 0.5) or use another penalty mode")
+            extras = self._rollout_extras(infos)
 
             callback.update_locals(locals())
             if not callback.on_step():
@@ -252,7 +245,7 @@ class ConstrainedOnPolicyMixin:
                 values,
                 log_probs,
                 cost=costs,
-                penalty=channel,
+                **extras,
             )
             self._last_obs = new_obs
             self._last_episode_starts = dones
@@ -270,6 +263,22 @@ class ConstrainedOnPolicyMixin:
         callback.update_locals(locals())
         callback.on_rollout_end()
         return True
+
+    def _rollout_extras(self, infos: Sequence[dict]) -> dict[str, Any]:
+        """More ``rollout_buffer.add`` arguments from one step's infos: none for the thesis's agent.
+
+        Raises:
+            ValueError: if the env reports ``info["penalty_channel"]`` (a :mod:`clsafe.penalty` wrapper
+                with ``mode="channel"``), a term this agent has not got.
+        """
+        if channel_penalties(infos) is not None:
+            raise ValueError(
+                f"the env reports info['penalty_channel'] (a penalty wrapper with mode='channel'), but "
+                f"{type(self).__name__} has no penalty term: train it with the channel agent, "
+                f"clsafe.agents.PPOLagrangianChannel or TRPOLagrangianChannel (penalty_advantage_weight = w > 0), "
+                f"or wrap the env with mode='absolute' (Eq. 4.10)"
+            )
+        return {}
 
     def _batched_cost_values(self, observations: np.ndarray, chunk: int = 65_536) -> np.ndarray:
         """``V_C`` of ``(n_steps, n_envs, *obs_shape)`` observations, shape ``(n_steps, n_envs)``."""
@@ -300,7 +309,6 @@ class ConstrainedOnPolicyMixin:
             lam,
             normalize_reward=self.normalize_reward_advantage,
             normalize_cost=True,  # A_c at unit std, as A_r (omnisafe's standardized_cost_adv)
-            penalty_weight=getattr(self, "penalty_advantage_weight", 0.0),
         )
         row = tracker.epoch_row(len(self.epoch_metrics), self.num_timesteps, episodes, lam)
         self.epoch_metrics.append(row)

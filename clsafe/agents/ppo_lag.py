@@ -28,6 +28,9 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
     ``save``/``load``, callbacks, VecEnvs, ``progress_bar=True``.  Per-epoch metrics are in
     ``model.epoch_metrics`` and SB3's logger under ``safe/``.
 
+    With the neighbourhood penalty as its own advantage term (beyond the thesis):
+    :class:`~clsafe.agents.channel.PPOLagrangianChannel`.
+
     Args (only those whose default differs from SB3's ``PPO`` or that are new):
         n_steps: steps per env per epoch; 30 000 as the thesis (§5.1) and Safety Gym's
             ``scripts/experiment.py`` (``steps_per_epoch=30000``).
@@ -48,9 +51,6 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         normalize_advantage: normalise ``A_r`` over the full batch, as safety-starter-agents'
             ``CPOBuffer.get``; ``A_c`` is centred and scaled to unit std too (omnisafe's
             ``standardized_cost_adv: True``), so the thesis's ``H_c = 100`` does not drown the reward.
-        penalty_advantage_weight: ``w`` of the penalty's own advantage term, ``(A_r - w A_p - lam A_c) /
-            (1 + lam)``, fed by a :mod:`clsafe.penalty` wrapper with ``mode="channel"``; 0 (default) = no such
-            term, and an env that reports ``info["penalty_channel"]`` is then refused.
         log_std_init: initial log std of the Gaussian policy; None keeps SB3's 0.0 (std 1), which
             learned the return faster than safety-starter-agents' -0.5 on Env-1.
         device: ``"cpu"``: SB3 recommends the CPU for MLP policies (its ``_maybe_recommend_cpu``).
@@ -94,7 +94,6 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         penalty_param_loss: bool = True,
         lagrangian: str = "adam",
         pid_kwargs: dict[str, Any] | None = None,
-        penalty_advantage_weight: float = 0.0,
         log_std_init: float | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -136,7 +135,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         )
         self._init_constraint_params(
             cost_limit, cost_gamma, cost_lam, penalty_init, penalty_lr, penalty_param_loss, lagrangian, pid_kwargs,
-            normalize_advantage, penalty_advantage_weight,
+            normalize_advantage,
         )
         if _init_setup_model:
             self._setup_model()

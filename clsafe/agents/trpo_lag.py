@@ -26,13 +26,16 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
     after each update for ``n_critic_updates`` passes of ``batch_size`` minibatches, as
     sb3-contrib trains the reward critic.
 
+    With the neighbourhood penalty as its own advantage term (beyond the thesis):
+    :class:`~clsafe.agents.channel.TRPOLagrangianChannel`.
+
     Args (only those whose default differs from sb3-contrib's ``TRPO`` or that are new):
         n_steps: 30 000 per env per epoch, the thesis (§5.1) and Safety Gym's ``experiment.py``.
         batch_size: critic minibatch; 1875 keeps sb3-contrib's 2048/128 = 16 minibatches per pass.
         gae_lambda: 0.97, safety-starter-agents' ``lam``.
         target_kl: 0.01, safety-starter-agents and sb3-contrib.
         cost_limit, cost_gamma, cost_lam, penalty_init, penalty_lr, penalty_param_loss,
-        lagrangian, pid_kwargs, normalize_advantage, log_std_init, penalty_advantage_weight:
+        lagrangian, pid_kwargs, normalize_advantage, log_std_init:
         as :class:`~clsafe.agents.ppo_lag.PPOLagrangian` (safety-starter-agents' ``trpo_lagrangian``
         preset). ``A_c`` is scaled to unit std like ``A_r``: TRPO's step is the natural-gradient
         direction scaled to the KL radius, so only the terms' relative scale matters, and an unscaled
@@ -70,7 +73,6 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
         penalty_param_loss: bool = True,
         lagrangian: str = "adam",
         pid_kwargs: dict[str, Any] | None = None,
-        penalty_advantage_weight: float = 0.0,
         log_std_init: float | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -112,7 +114,7 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
         )
         self._init_constraint_params(
             cost_limit, cost_gamma, cost_lam, penalty_init, penalty_lr, penalty_param_loss, lagrangian, pid_kwargs,
-            normalize_advantage, penalty_advantage_weight,
+            normalize_advantage,
         )
         if _init_setup_model:
             self._setup_model()

@@ -1,6 +1,6 @@
 """The neighbourhood penalty: retraining with the learned constraint (thesis §4.3, Eq. 4.9-4.10, Fig. 4.5).
 
-Introduced in Chapter 05, "Training with prior knowledge"; the channel mode in Chapter 07.
+Introduced in Chapter 05, "Training with prior knowledge"; the channel mode in Chapter 06.
 
 * :func:`neighbourhood` / :func:`neighbourhood_offsets` -- the 32 points of N(i) (Fig. 4.5; drawn by
   :func:`clsafe.viz.plot_neighbourhood`);
@@ -10,7 +10,7 @@ Introduced in Chapter 05, "Training with prior knowledge"; the channel mode in C
 * :class:`VecNeighbourhoodPenalty` -- stable-baselines3 VecEnv wrapper, one batched
   formula evaluation per step (§5.3);
 * ``mode="channel"`` of both wrappers (beyond the thesis): p(i) as the agent's own advantage term of fixed
-  weight ``w`` (``penalty_advantage_weight`` of :class:`clsafe.agents.PPOLagrangian`), the reward untouched;
+  weight ``w``, the reward untouched (the channel agents of :mod:`clsafe.agents.channel`);
 * :class:`ConstantPenalty` (the thesis's P = 0.1) and :class:`AdaptivePenalty` (beyond the thesis, the
   future work of §5.3.1: P follows the recent episode cost), built by :func:`make_coefficient`, which
   checks ``P < R_s and P < R_d`` (§4.3.2).

@@ -8,10 +8,10 @@ so the two cannot disagree.
 Modes:
 
 * ``"absolute"`` -- the thesis's Eq. 4.10: ``r_p(i) = r(i) - p(i)``.
-* ``"channel"`` (beyond the thesis, Chapter 07): the reward is left alone and ``p(i)`` is reported
-  as ``info["penalty_channel"]``, which :class:`clsafe.agents.PPOLagrangian` built with
-  ``penalty_advantage_weight = w > 0`` turns into its own advantage term,
-  ``(A_r - w A_p - lambda A_c) / (1 + lambda)``. P then never enters the reward, so the rule
+* ``"channel"`` (beyond the thesis, Chapter 06): the reward is left alone and ``p(i)`` is reported
+  as ``info["penalty_channel"]``, which the channel agents (:mod:`clsafe.agents.channel`, e.g.
+  :class:`clsafe.agents.PPOLagrangianChannel`) turn into their own advantage term,
+  ``(A_r - lambda A_c - w A_p) / (1 + lambda)``. P then never enters the reward, so the rule
   ``P < R_s and P < R_d`` (§4.3.2) is not checked.
 """
 

@@ -111,8 +111,8 @@ def from_config(venv: VecEnv, formula: Any, d_s: float, penalty: dict) -> VecNei
     * ``adaptive`` (bool): an :class:`~clsafe.penalty.AdaptivePenalty` with its defaults;
     * ``coefficient`` (dict, optional): :class:`~clsafe.penalty.AdaptivePenalty` arguments
       (``P_min``, ``P_max``, ``target_cost``, ``kp``, ``ki``, ``window``), implies adaptive;
-    * ``mode`` (optional): ``"absolute"`` (Eq. 4.10, default) or ``"channel"`` (the agent then needs
-      ``penalty_advantage_weight > 0``).
+    * ``mode`` (optional): ``"absolute"`` (Eq. 4.10, default) or ``"channel"`` (for a channel agent,
+      :mod:`clsafe.agents.channel`).
 
     Other keys (``formula``, ``d_s``, ``outside_extents``) only key the artifact.
     """

@@ -24,7 +24,8 @@ def test_default_knobs_resolve_from_the_class_and_all_enter_the_key():
     kw = pipeline.agent_kwargs("PPOLagrangian")
     assert set(kw) == set(pipeline.AGENT_KNOBS)
     params = inspect.signature(PPOLagrangian.__init__).parameters
-    assert all(kw[k] == params[k].default for k in kw if k != "pid_kwargs")
+    assert all(kw[k] == params[k].default for k in kw if k not in ("pid_kwargs", "penalty_advantage_weight"))
+    assert kw["penalty_advantage_weight"] == 0.0  # no channel: the thesis's agent (clsafe.agents.agent_class)
     assert pipeline.agent_config(_prof(), "PointGoal1", 0)["agent_kwargs"] == kw
 
 

@@ -72,3 +72,12 @@ def test_the_channel_entry_keys_its_weight_and_the_others_a_zero_weight():
     weights = {name.split(" / ")[0]: c["agent_kwargs"]["penalty_advantage_weight"] for name, c in configs.items()}
     assert weights == {"P = 0.1": 0.0, "adaptive P": 0.0, "channel w = 2, outside unsafe": 2.0, "P = 0 (control)": 0.0}
 
+
+
+def test_the_class_each_standard_second_agent_trains_with():
+    from clsafe.agents import agent_class
+
+    classes = {name.split(" / ")[0]: agent_class(c["algo"], c["agent_kwargs"])[0].__name__
+               for name, c in second_agent_configs(book.profile("standard")).items()}
+    assert classes == {"P = 0.1": "PPOLagrangian", "adaptive P": "PPOLagrangian",
+                       "channel w = 2, outside unsafe": "PPOLagrangianChannel", "P = 0 (control)": "PPOLagrangian"}
