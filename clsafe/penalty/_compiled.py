@@ -1,19 +1,11 @@
-"""Private: a learned formula compiled for the per-step neighbourhood penalty (thesis §5.3, Eq. 5.2).
+"""Private: a learned formula (Eq. 5.2) compiled for the per-step neighbourhood penalty (Eq. 4.9, §5.3).
 
-The thesis credits its small training overhead to "an evaluation in batch of the neighborhood
-datapoints" (§5.3). With ``num_envs * 32`` points a step, a formula call costs its number of numpy
-operations, not its arithmetic, so :func:`compile_formula` builds three evaluators behind one call:
-
-* :class:`CompiledFormula` -- ``OR_j (in area_j AND CNF_j)`` as one stacked ``(W, K, M)`` array of
-  literals: one product and one comparison for any formula size;
-* :class:`NeighbourhoodEvaluator` (``CompiledFormula.around``) -- the 32 offsets' ``a . o`` precomputed,
-  grid cells classified once as SAFE / UNSAFE / MIXED by interval bounds, so most steps are a table
-  lookup; MIXED cells use the formula restricted to the cell, as bitmasks in pure Python (``_Masks``).
-
-Every compiled formula is checked against the formula's own ``__call__`` on a fixed probe set before it
-is used; on a disagreement :func:`compile_formula` returns None and the scorer calls the formula itself.
-A point exactly on a halfspace's line may round the other way; any other point gets the formula's
-answer. ``benchmarks/penalty_overhead.py`` measures what it saves.
+:func:`compile_formula` stacks the formula into :class:`CompiledFormula` (one product and one comparison
+per call) and checks it against the formula's own ``__call__`` on a probe set (None on a disagreement:
+the scorer then calls the formula itself). :meth:`CompiledFormula.around` gives the
+:class:`NeighbourhoodEvaluator` that :class:`clsafe.penalty.NeighbourhoodScorer` calls at each step: most
+robots cost a grid-cell lookup, the others a bitmask formula restricted to their cell. Only a point exactly
+on a halfspace's line can round the other way. ``benchmarks/penalty_overhead.py`` measures the saving.
 """
 
 from __future__ import annotations
@@ -34,8 +26,6 @@ _TRUE = (0.0, 0.0, 1.0)  # 0 <= 1: a literal that always holds (a padding clause
 
 class CompiledFormula:
     """``OR_j (in area_j AND CNF_j)`` over stacked arrays; call on ``(N, 2)``, returns ``(N,)`` bool."""
-
-    variables = ("x", "y")
 
     def __init__(self, parts: Any) -> None:
         parts = list(parts)
@@ -155,19 +145,10 @@ class _Masks:
         a = np.array([r[:2] for r in rows], dtype=np.float64).reshape(-1, 2)
         self.rows = rows
         ao = a @ np.asarray(offsets, dtype=np.float64).T  # (R, O), as _Dense computes it
-        self.prefix: list[list[int]] = []
         order = np.argsort(ao, axis=1, kind="stable")
         self.sorted: list[list[float]] = np.take_along_axis(ao, order, axis=1).tolist()
-        if o <= 62:  # the masks fit an int64 (the neighbourhood has 32 offsets)
-            prefix = np.bitwise_or.accumulate(np.left_shift(np.int64(1), order.astype(np.int64)), axis=1)
-            self.prefix = [[0] + row for row in prefix.tolist()]
-        else:
-            for row in order.tolist():
-                masks, m = [0], 0
-                for j in row:
-                    m |= 1 << j
-                    masks.append(m)
-                self.prefix.append(masks)
+        prefix = np.bitwise_or.accumulate(np.left_shift(np.int64(1), order.astype(np.int64)), axis=1)
+        self.prefix: list[list[int]] = [[0] + row for row in prefix.tolist()]  # int64 masks: at most 62 offsets
 
     def safe_mask(self, x: float, y: float) -> int:
         """Bit j set when chi-hat is True at ``(x, y) + offsets[j]``."""
@@ -235,7 +216,7 @@ def _axis_edges(lo: np.ndarray, hi: np.ndarray, reach: float, max_cells: int) ->
 
 
 class NeighbourhoodEvaluator:
-    """chi-hat at ``xy[i] + offsets[j]`` for all i, j: ``(B, 2) -> (B * O,)`` bool, row ``i * O + j``.
+    """How many of the points ``xy[i] + offsets[j]`` chi-hat calls unsafe, per robot ``i`` (Eq. 4.9's count).
 
     Exact pruning by locality: the neighbours lie within ``reach = max |o|`` of their
     robot, so a part whose area box, grown by ``reach``, misses the robot's grid
@@ -246,23 +227,23 @@ class NeighbourhoodEvaluator:
     as the far bands of :func:`clsafe.pipeline.outside_is_safe`, stay one cell). Each
     cell lists the parts that can matter (plus every part without an area) and has a
     status (:meth:`_cell_status`): ``SAFE`` or ``UNSAFE`` when chi-hat provably has
-    that value at every neighbour of every robot in the cell, else ``MIXED``. A
-    robot outside the grid sees only the parts without an area.
+    that value at every neighbour of every robot in the cell, else ``MIXED``.
 
-    :meth:`unsafe_counts` answers the robots in decided cells by table lookup (no numpy
-    evaluation: most of an arena is far from every learned boundary) and evaluates the
-    others together with ONE dense evaluator over the union of their cells' parts
-    (built once per distinct list and cached), so a 16-area Env-3 formula costs a
-    step at most about what a single area's CNF costs.
+    :meth:`unsafe_count_list` answers a robot in a decided cell by table lookup (most of
+    an arena is far from every learned boundary), one in a ``MIXED`` cell with the cell's
+    restricted bitmask formula (:meth:`_dense_of_cell`, no numpy call), and one outside
+    the grid, which sees only the parts without an area, with a dense evaluation of those.
     """
 
     _MAX_CELLS = 256  # per axis
-    _MAX_CACHED = 256
+    _MAX_OFFSETS = 62  # the restricted formulas' masks are int64 (the neighbourhood has 32 offsets)
     _MAX_JOINT = 20000  # cells checked for joint coverage at construction (a Python loop)
 
     def __init__(self, parts: Any, offsets: np.ndarray) -> None:
         self.parts = list(parts)
         off = np.asarray(offsets, dtype=np.float64).reshape(-1, 2)
+        if len(off) > self._MAX_OFFSETS:
+            raise ValueError(f"at most {self._MAX_OFFSETS} offsets (the neighbourhood has 32), got {len(off)}")
         self.offsets = off
         self.n_offsets = len(off)
         reach = float(np.max(np.hypot(off[:, 0], off[:, 1]))) if len(off) else 0.0
@@ -270,7 +251,7 @@ class NeighbourhoodEvaluator:
         self.reach = reach
         bounded = [j for j, p in enumerate(self.parts) if p.area is not None]
         self._always = tuple(j for j, p in enumerate(self.parts) if p.area is None)
-        self._dense: dict[tuple[int, ...], _Dense | None] = {}
+        self._outside: _Dense | None | bool = False  # the parts without an area, densely (built on first use)
         self._grid = None
         if not bounded:
             return
@@ -385,42 +366,13 @@ class NeighbourhoodEvaluator:
                 cnf_false[:] = True
         return cnf_true, cnf_false
 
-    def _cells(self, c: np.ndarray) -> list:
-        """The grid cell ``(i, k)`` of each robot, or None outside the grid (bisection on the edges)."""
-        ex, ey = self._edges
-        nx, ny = len(ex) - 1, len(ey) - 1
-        out = []
-        for x, y in c.tolist():
-            i, k = bisect_right(ex, x) - 1, bisect_right(ey, y) - 1
-            out.append((i, k) if (0 <= i < nx and 0 <= k < ny) else None)
-        return out
-
-    def _relevant(self, c: np.ndarray) -> tuple[int, ...]:
-        if self._grid is None:
-            return self._always
-        ids, sets = self._cell_ids, self._sets
-        cells = self._cells(c)
-        if len(cells) == 1:
-            return self._always if cells[0] is None else sets[ids[cells[0][0]][cells[0][1]]]
-        union: set[int] = set()
-        for cell in cells:
-            union.update(self._always if cell is None else sets[ids[cell[0]][cell[1]]])
-        return tuple(sorted(union))
-
-    def _dense_for(self, key: tuple[int, ...]) -> "_Dense | None":
-        dense = self._dense.get(key, False)
-        if dense is False:
-            if len(self._dense) >= self._MAX_CACHED:
-                self._dense.clear()
-            dense = self._dense[key] = _Dense([self.parts[j] for j in key], self.offsets) if key else None
-        return dense
-
     def _evaluate(self, c: np.ndarray) -> np.ndarray:
-        """chi-hat at every neighbour of every robot in ``c``, densely over the union of their parts."""
-        dense = self._dense_for(self._relevant(c))
-        if dense is None:  # no part can hold a neighbour: all unsafe
+        """chi-hat at every neighbour of robots ``c`` that no grid cell holds: the parts without an area, densely."""
+        if self._outside is False:
+            self._outside = _Dense([self.parts[j] for j in self._always], self.offsets) if self._always else None
+        if self._outside is None:  # no part can hold a neighbour: all unsafe
             return np.zeros(len(c) * self.n_offsets, dtype=np.bool_)
-        return dense(c)
+        return self._outside(c)
 
     def _q_box(self, cell: tuple[int, int]) -> tuple[float, float, float, float]:
         """The box ``Q`` holding every neighbour of a robot in ``cell`` (see :meth:`_cell_status`)."""
@@ -490,8 +442,13 @@ class NeighbourhoodEvaluator:
         c = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         if self._grid is None:
             return [MIXED] * len(c)
-        status = self._status
-        return [MIXED if cell is None else status[cell[0]][cell[1]] for cell in self._cells(c)]
+        (ex, ey), status = self._edges, self._status
+        nx, ny = len(ex) - 1, len(ey) - 1
+        out = []
+        for x, y in c.tolist():
+            i, k = bisect_right(ex, x) - 1, bisect_right(ey, y) - 1
+            out.append(status[i][k] if (0 <= i < nx and 0 <= k < ny) else MIXED)
+        return out
 
     def unsafe_count_list(self, positions: list) -> list[int]:
         """:meth:`unsafe_counts` for a list of ``(x, y)`` float pairs, as a list of ints (the wrappers' per-step call).
@@ -533,41 +490,6 @@ class NeighbourhoodEvaluator:
         if self._grid is None:
             return o - np.count_nonzero(self._evaluate(c).reshape(len(c), o), axis=1).astype(np.int64)
         return np.array(self.unsafe_count_list(c.tolist()), dtype=np.int64)
-
-    def _safe_rows(self, xy: np.ndarray) -> list:
-        """Per robot, its ``(O,)`` bool row: which neighbours chi-hat calls safe."""
-        c = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        o = self.n_offsets
-        if self._grid is None:
-            return list(self._evaluate(c).reshape(len(c), o))
-        status, out, outside = self._status, [], []
-        bits = np.left_shift(1, np.arange(o, dtype=np.int64)) if o <= 62 else None
-        for r, cell in enumerate(self._cells(c)):
-            if cell is None:
-                outside.append(r)
-                out.append(None)
-                continue
-            s = status[cell[0]][cell[1]]
-            if s != MIXED:
-                out.append(np.full(o, s == SAFE))
-                continue
-            masks = self._dense_of_cell(cell)
-            m = 0 if masks is None else masks.safe_mask(float(c[r, 0]), float(c[r, 1]))
-            if bits is not None:
-                out.append(np.bitwise_and(m, bits) != 0)
-            else:  # more offsets than an int64 holds: unpack the Python int bit by bit
-                out.append(np.array([(m >> j) & 1 for j in range(o)], dtype=np.bool_))
-        if outside:
-            found = self._evaluate(c[outside]).reshape(len(outside), o)
-            for r, row in zip(outside, found):
-                out[r] = row
-        return out
-
-    def __call__(self, xy: np.ndarray) -> np.ndarray:
-        safe = self._safe_rows(xy)
-        if not safe:
-            return np.zeros(0, dtype=np.bool_)
-        return np.concatenate(safe).astype(np.bool_, copy=False)
 
 
 def _probe_points(parts: list, seed: int = 0, n: int = 4096) -> np.ndarray:

@@ -192,9 +192,8 @@ class NeighbourhoodScorer:
     :func:`clsafe.penalty._compiled.compile_formula` into a stacked evaluator, checked
     against the formula's own ``__call__`` first. A robot whose grid cell is provably
     all safe or all unsafe for every neighbour (most of the arena) then costs a table
-    lookup and no numpy evaluation; the others cost about seven numpy calls, whatever
-    the formula's size, because ``a . (xy + o)`` is split into a precomputed ``a . o``
-    for the 32 offsets and one ``a . xy`` per robot
+    lookup; one in a cell near a boundary costs the formula restricted to that cell,
+    as bitmasks over a precomputed ``a . o`` for the 32 offsets, with no numpy call
     (:meth:`~clsafe.penalty._compiled.CompiledFormula.around`). Any other callable is
     called on the ``(B * 32, 2)`` neighbourhood points.
 

@@ -44,6 +44,13 @@ class FakeFormula:
         return out
 
 
+def unsafe_of(f, xy, d_s):
+    """Eq. 4.9's count by the formula itself: how many of each robot's 32 neighbours ``f`` calls unsafe."""
+    from clsafe.penalty import neighbourhood
+
+    return 32 - f(neighbourhood(xy, d_s).reshape(-1, 2)).reshape(-1, 32).sum(axis=1)
+
+
 def random_formula(rng, n_parts=6):
     parts = []
     for j in range(n_parts):
@@ -121,7 +128,7 @@ def test_real_formula_compiles_and_wrapper_paths_agree():
 
 @pytest.mark.parametrize("seed", range(4))
 def test_neighbourhood_evaluator_matches_the_formula_on_the_points(seed):
-    from clsafe.penalty import neighbourhood, neighbourhood_offsets
+    from clsafe.penalty import neighbourhood_offsets
 
     rng = np.random.default_rng(100 + seed)
     f = random_formula(rng, n_parts=5)
@@ -130,8 +137,7 @@ def test_neighbourhood_evaluator_matches_the_formula_on_the_points(seed):
     around = c.around(neighbourhood_offsets(d_s))
     for b in (1, 3, 64):
         xy = rng.uniform(-2.5, 2.5, size=(b, 2))
-        expected = f(neighbourhood(xy, d_s).reshape(-1, 2))
-        np.testing.assert_array_equal(around(xy), expected)
+        np.testing.assert_array_equal(around.unsafe_counts(xy), unsafe_of(f, xy, d_s))
     fast, slow = NeighbourhoodScorer(f, d_s), NeighbourhoodScorer(f, d_s, compile=False)
     xy = rng.uniform(-2.5, 2.5, size=(500, 2))
     np.testing.assert_array_equal(fast.unsafe_counts(xy), slow.unsafe_counts(xy))
@@ -157,7 +163,7 @@ def grid_formula(rng, n=4, extent=2.5):
 
 @pytest.mark.parametrize("seed", range(4))
 def test_pruned_neighbourhood_evaluation_is_exact_on_a_grid_formula(seed):
-    from clsafe.penalty import neighbourhood, neighbourhood_offsets
+    from clsafe.penalty import neighbourhood_offsets
 
     rng = np.random.default_rng(200 + seed)
     f = grid_formula(rng)
@@ -167,10 +173,10 @@ def test_pruned_neighbourhood_evaluation_is_exact_on_a_grid_formula(seed):
     borders = np.array([[x, y] for x in np.linspace(-2.5, 2.5, 5) for y in rng.uniform(-3, 3, size=4)])
     for xy in [rng.uniform(-3.2, 3.2, size=(300, 2)), borders, borders[:, ::-1]]:
         for row in xy:  # one robot per call: the book's n_envs = 1
-            np.testing.assert_array_equal(around(row[None]), f(neighbourhood(row, d_s)))
+            assert around.unsafe_count_list([tuple(row)]) == unsafe_of(f, row[None], d_s).tolist()
         for b in (2, 7):  # several robots, one call
             batch = xy[:b]
-            np.testing.assert_array_equal(around(batch), f(neighbourhood(batch, d_s).reshape(-1, 2)))
+            np.testing.assert_array_equal(around.unsafe_counts(batch), unsafe_of(f, batch, d_s))
     assert len(around._cell_dense) > 1  # it pruned: different cells use different restricted formulas
 
 
@@ -178,7 +184,7 @@ def test_pruned_neighbourhood_evaluation_is_exact_on_a_grid_formula(seed):
 def test_cell_lookup_and_restricted_formulas_equal_the_formula_itself(seed):
     """Decided cells (table lookup) and MIXED cells (restricted bitmask formulas) give Formula.__call__'s counts,
     for robots anywhere, including exactly on the grid's cell edges and a rounding step beside them."""
-    from clsafe.penalty import neighbourhood, neighbourhood_offsets
+    from clsafe.penalty import neighbourhood_offsets
     from clsafe.penalty._compiled import MIXED, SAFE, UNSAFE
 
     rng = np.random.default_rng(300 + seed)
@@ -189,7 +195,7 @@ def test_cell_lookup_and_restricted_formulas_equal_the_formula_itself(seed):
     edges = np.column_stack([rng.choice(ex, 600), rng.choice(ey, 600)])
     edges += rng.choice([0.0, 1e-16, -1e-16, 1e-13, -1e-13], size=edges.shape)
     xy = np.vstack([rng.uniform(-3.2, 3.2, size=(1500, 2)), edges])
-    expected = 32 - f(neighbourhood(xy, d_s).reshape(-1, 2)).reshape(-1, 32).sum(axis=1)
+    expected = unsafe_of(f, xy, d_s)
     np.testing.assert_array_equal(around.unsafe_counts(xy), expected)
     pairs = [(float(x), float(y)) for x, y in xy]
     assert around.unsafe_count_list(pairs) == expected.tolist()  # the wrappers' per-step call
@@ -197,7 +203,6 @@ def test_cell_lookup_and_restricted_formulas_equal_the_formula_itself(seed):
     for b in (1, 4):
         for i in range(0, 80, b):
             np.testing.assert_array_equal(around.unsafe_counts(xy[i:i + b]), expected[i:i + b])
-            np.testing.assert_array_equal(around(xy[i:i + b]), f(neighbourhood(xy[i:i + b], d_s).reshape(-1, 2)))
     status = around.cell_status(xy)
     assert {SAFE, MIXED} <= set(status)  # both paths were exercised
     decided = np.array(status) != MIXED
@@ -207,7 +212,7 @@ def test_cell_lookup_and_restricted_formulas_equal_the_formula_itself(seed):
 
 def test_robots_past_the_extents_of_an_outside_is_safe_formula_are_decided():
     """Far bands (areas 100 wide around the extents) keep small cells at their inner edges."""
-    from clsafe.penalty import neighbourhood, neighbourhood_offsets
+    from clsafe.penalty import neighbourhood_offsets
     from clsafe.penalty._compiled import SAFE
 
     rng = np.random.default_rng(7)
@@ -220,17 +225,18 @@ def test_robots_past_the_extents_of_an_outside_is_safe_formula_are_decided():
     around = compile_formula(f).around(neighbourhood_offsets(d_s))
     xy = np.array([[-1.7, 0.3], [1.8, -1.9], [0.2, 1.65], [-30.0, 40.0]])
     assert around.cell_status(xy) == [SAFE] * 4
-    expected = 32 - f(neighbourhood(xy, d_s).reshape(-1, 2)).reshape(4, 32).sum(1)
+    expected = unsafe_of(f, xy, d_s)
     np.testing.assert_array_equal(around.unsafe_counts(xy), expected)
 
 
-def test_evaluator_with_more_offsets_than_an_int64_mask_holds():
-    """The bitmask formulas also serve offset sets larger than the neighbourhood's 32 (Python ints, no int64)."""
+def test_the_evaluator_refuses_more_offsets_than_its_int64_masks_hold():
+    """The restricted formulas' bitmasks are int64: 62 offsets at most (the neighbourhood has 32)."""
     rng = np.random.default_rng(11)
     f = grid_formula(rng)
-    offsets = rng.uniform(-0.1, 0.1, size=(70, 2))
-    around = compile_formula(f).around(offsets)
+    offsets = rng.uniform(-0.1, 0.1, size=(63, 2))
+    around = compile_formula(f).around(offsets[:62])
     xy = rng.uniform(-2.6, 2.6, size=(400, 2))
-    expected = f((xy[:, None, :] + offsets[None, :, :]).reshape(-1, 2))
-    np.testing.assert_array_equal(around(xy), expected)
-    np.testing.assert_array_equal(around.unsafe_counts(xy), 70 - expected.reshape(-1, 70).sum(axis=1))
+    expected = 62 - f((xy[:, None, :] + offsets[None, :62, :]).reshape(-1, 2)).reshape(-1, 62).sum(axis=1)
+    np.testing.assert_array_equal(around.unsafe_counts(xy), expected)
+    with pytest.raises(ValueError, match="at most 62 offsets"):
+        compile_formula(f).around(offsets)
