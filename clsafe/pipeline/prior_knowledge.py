@@ -61,13 +61,9 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     if outside_extents not in ("safe", "unsafe"):
         raise ValueError(f"outside_extents must be 'safe' (pipeline.outside_is_safe) or 'unsafe' (Eq. 5.2's union "
                          f"as learned: False outside every sub-area), got {outside_extents!r}")
-    weight = float((agent_kwargs or {}).get("penalty_advantage_weight", 0.0))
-    if mode == "channel" and not weight > 0:
-        raise ValueError("mode='channel' needs the agent's weight of the penalty term: pass "
-                         "agent_kwargs={'penalty_advantage_weight': w} with w > 0 (e.g. 0.5)")
-    if mode != "channel" and weight != 0.0:
-        raise ValueError(f"agent_kwargs['penalty_advantage_weight']={weight!r} only acts with mode='channel' (got "
-                         f"mode={mode!r}): set mode='channel' or drop the weight")
+    from clsafe.agents.registry import check_channel
+
+    check_channel(mode, agent_kwargs)  # mode="channel" needs w > 0, and w > 0 needs mode="channel"
     if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 0:
         raise ValueError(f"repeat must be an int >= 0 (0 = the single run of the thesis), got {repeat!r}")
     _resolve_agent_kwargs(prof["algo"], agent_kwargs)  # unknown knobs are refused before any training
