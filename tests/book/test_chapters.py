@@ -139,9 +139,16 @@ def test_results_md_holds_every_table_with_its_rows(smoke_book):
     regimes = ["trajectories", "trajectories (trajectory settings)", "uniform"]
     assert [(r[0], r[1]) for r in t54] == [(e, g) for e in envs for g in regimes]
 
-    t55 = tables["Table 5.5: the agents with prior knowledge"]
+    t55 = tables["Table 5.5: the agents with prior knowledge, against the first agent"]
     labels = list(pipeline.second_agent_variants(SMOKE))
     assert [(r[0], r[1]) for r in t55] == [(e, lab) for e in envs for lab in labels]
+    vs_control = tables["Table 5.5: the agents with prior knowledge, against the control"]
+    assert [(r[0], r[1]) for r in vs_control] == [(e, lab) for e in envs for lab in labels]
+    for r in vs_control:  # every run listed with its training seed; the control itself has no difference to itself
+        assert r[3].count("(seed ") == SMOKE["second_agent_repeats"] * len(SMOKE["seeds"])
+        assert (r[6] == "–") == (r[1] == pipeline.CONTROL_LABEL)
+    agents = ["first agent", pipeline.CONTROL_LABEL] + [lab for lab in labels if lab != pipeline.CONTROL_LABEL]
+    assert [(r[0], r[1]) for r in tables["Summary"]] == [(e, a) for e in envs for a in agents]
 
     for title, rows in tables.items():
         width = {len(r) for r in rows}
@@ -149,7 +156,9 @@ def test_results_md_holds_every_table_with_its_rows(smoke_book):
         assert all(c for r in rows for c in r), f"{title} has an empty cell"
     goals = tables["Goals"]
     assert goals and all(r[2] in ("yes", "no") for r in goals)
-    assert any("AverageEpCost <= z" in r[0] for r in goals) and any("AvgEpRet within 15%" in r[0] for r in goals)
+    assert any("AverageEpCost <= z" in r[0] for r in goals)
+    assert any("AvgEpRet within 15% of the control's" in r[0] for r in goals)
+    assert any("above the control's by more than the runs' spread" in r[0] for r in goals)
     rec = json.loads((smoke_book.build / "results.json").read_text())
     assert rec["profile"] == "smoke" and set(rec["tables"]) == set(tables) - {"Goals"}
 
