@@ -10,7 +10,7 @@ import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from clsafe import pipeline
-from clsafe.agents import PPOLagrangian, evaluate
+from clsafe.agents import PPOLagrangian, agent_class, evaluate
 from clsafe.book import ARTIFACTS_ENV, Profile, load_book
 from clsafe.envs import make_env
 
@@ -30,9 +30,10 @@ def test_first_agent_trains_as_on_the_dummy_vec_env_and_tests_batched(tmp_path, 
     pipeline.seed_everything(cfg["seed"])
     venv = DummyVecEnv([lambda: make_env("PointGoal1", layout_seed=0) for _ in range(3)])
     venv.seed(cfg["seed"])
-    ref = PPOLagrangian("MlpPolicy", venv, n_steps=200, cost_limit=cfg["cost_limit"], seed=cfg["seed"],
-                        batch_size=600, target_kl=cfg["target_kl"],
-                        **cfg["agent_kwargs"])
+    cls, knobs = agent_class(cfg["algo"], cfg["agent_kwargs"])  # PPOLagrangian: the config names no channel
+    assert cls is PPOLagrangian
+    ref = cls("MlpPolicy", venv, n_steps=200, cost_limit=cfg["cost_limit"], seed=cfg["seed"],
+              batch_size=600, target_kl=cfg["target_kl"], **knobs)
     ref.learn(1200)
     as_text = lambda rows: [{k: str(v) for k, v in r.items()} for r in rows]  # noqa: E731  (NaN is "nan" in metrics.json)
     assert as_text(ref.epoch_metrics) == as_text(run.metrics)

@@ -18,6 +18,7 @@ import pytest
 import torch as th
 
 from clsafe import pipeline
+from clsafe.artifacts import STORE_VERSION
 from clsafe.book import ARTIFACTS_ENV, Profile, load_book
 from clsafe.envs import make_layout
 from clsafe.support import learn_support_in_subareas
@@ -88,7 +89,7 @@ def test_formula_smtlib_is_identical_run_after_run(tmp_path, monkeypatch):
         prof = Profile("determinism", {**KNOBS, "support_workers": workers})
         f, info = pipeline.learn_formula_for(prof, "PointGoal1", 0, regime="uniform", progress=False)
         _no_timeouts(info["areas"], prof["support_timeout"])
-        path = tmp_path / store / "determinism" / "formula" / info["hash"]
+        path = tmp_path / store / f"v{STORE_VERSION}" / "determinism" / "formula" / info["hash"]
         texts.append(((path / "formula.smt2").read_bytes(), (path / "formula.json").read_bytes(), info["score"]))
         assert f.meta["failed_areas"] == []
     assert texts[0] == texts[1]
@@ -189,12 +190,12 @@ def test_second_agents_in_parallel_processes_equal_the_sequential_ones(tmp_path,
         for a, b in zip(par, seq):
             assert (a.path / "metrics.json").read_bytes() == (b.path / "metrics.json").read_bytes()
     # the test episodes of every second agent (4) and of the first agent are in both stores, equal
-    tests = {st: sorted(p.name for p in (tmp_path / st / "determinism" / "test").iterdir() if not p.name.startswith("."))
+    tests = {st: sorted(p.name for p in (tmp_path / st / f"v{STORE_VERSION}" / "determinism" / "test").iterdir() if not p.name.startswith("."))
              for st in ("par", "seq")}
     assert tests["par"] == tests["seq"] and len(tests["par"]) == 5
     for h in tests["par"]:
-        with np.load(tmp_path / "par" / "determinism" / "test" / h / "evaluation.npz") as za, \
-                np.load(tmp_path / "seq" / "determinism" / "test" / h / "evaluation.npz") as zb:
+        with np.load(tmp_path / "par" / f"v{STORE_VERSION}" / "determinism" / "test" / h / "evaluation.npz") as za, \
+                np.load(tmp_path / "seq" / f"v{STORE_VERSION}" / "determinism" / "test" / h / "evaluation.npz") as zb:
             assert np.array_equal(za["ep_ret"], zb["ep_ret"]) and np.array_equal(za["positions"], zb["positions"])
     with pytest.raises(ValueError, match="workers"):
         pipeline.second_agents(prof, "PointGoal1", 0, variants, workers=0)

@@ -414,7 +414,7 @@ def test_slow_sigkilled_pipeline_stage_resumes_from_its_checkpoint(tmp_path, mon
     script = tmp_path / "stage.py"
     script.write_text(STAGE_SCRIPT)
     env = dict(os.environ, PYTHONPATH=str(ROOT), CLSAFE_ARTIFACTS_DIR=str(tmp_path / "artifacts"), OMP_NUM_THREADS="1")
-    agents = tmp_path / "artifacts" / "resume" / "agent"
+    agents = tmp_path / "artifacts" / f"v{STORE_VERSION}" / "resume" / "agent"
     cut = subprocess.Popen([sys.executable, str(script), "0.3", str(ROOT / "book.toml")], env=env, stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + 150
