@@ -9,6 +9,10 @@ Prints one JSON object:
   (one policy forward per step for all of them), in the same run;
 * ``speedup`` -- one-env seconds / batched seconds, per CPU second of this process (the headline;
   ``*_wall`` per wall second), goal >= 10;
+* ``physics_only`` / ``speedup_bound`` -- the same number of env steps of bare physics
+  (``mj_step`` + the sensor ``mj_forward``, random actions, nothing else), timed in the same run:
+  one-env seconds / physics seconds is the most any evaluation on one core can gain, and
+  ``batched_share_of_bound`` says how close the batched run comes;
 * ``agreement`` -- how the episode results agree: the number of episodes whose EpRet, EpCost and
   EpLen are bit-identical in the two runs, whether the recorded positions are, the largest EpRet
   difference, and both runs' AverageEpRet / AverageEpCost / PercentageSafe. (B = 1 is
@@ -60,6 +64,24 @@ def _one_env_loop(model, env_name: str, seeds: list[int], env_kwargs: dict, reco
                       position_ep_cost=ep_cost[pos_ep], record_every=record_every)
 
 
+def _physics_only(env_name: str, env_kwargs: dict, steps: int) -> float:
+    """CPU seconds of ``steps`` env steps of bare physics on the env's model (random actions in [-1, 1])."""
+    import mujoco
+
+    env = E.make_env(env_name, **env_kwargs)
+    m, nsub = env.model, env.config.physics_substeps
+    d = mujoco.MjData(m)
+    actions = np.random.default_rng(0).uniform(-1.0, 1.0, (1000, 2))
+    c0 = time.process_time()
+    for t in range(steps):
+        if t % 1000 == 0:
+            mujoco.mj_resetData(m, d)
+        d.ctrl[:] = actions[t % 1000]
+        mujoco.mj_step(m, d, nsub)
+        mujoco.mj_forward(m, d)
+    return time.process_time() - c0
+
+
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=500)
@@ -82,6 +104,7 @@ def main(argv=None) -> dict:
                                               env_kwargs=env_kwargs))
     single, sw, sc = _timed(lambda: _one_env_loop(model, args.env, seeds, env_kwargs, 5))
     steps = int(single.ep_len.sum())
+    physics_c = _physics_only(args.env, env_kwargs, steps)
     same = (batched.ep_ret == single.ep_ret) & (batched.ep_cost == single.ep_cost) & (batched.ep_len == single.ep_len)
     same_pos = batched.positions.shape == single.positions.shape and bool(np.array_equal(batched.positions, single.positions))
     keys = ("AverageEpRet", "AverageEpCost", "PercentageSafe")
@@ -97,6 +120,11 @@ def main(argv=None) -> dict:
         "speedup": round(sc / bc, 2),
         "speedup_wall": round(sw / bw, 2),
         "goal": {"speedup": 10, "met": sc / bc >= 10},
+        # the same number of env steps as bare physics (mj_step(m, d, substeps) + the sensor mj_forward,
+        # nothing else): no evaluation on one core can beat it, so one_env / physics bounds the speedup
+        "physics_only": {"seconds_cpu": round(physics_c, 2), "steps_per_s": round(steps / physics_c)},
+        "speedup_bound": round(sc / physics_c, 2),
+        "batched_share_of_bound": round(physics_c / bc, 3),
         "agreement": {
             "episodes_bit_identical": int(same.sum()),
             "positions_bit_identical": same_pos,

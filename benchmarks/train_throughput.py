@@ -15,7 +15,10 @@ load from other processes hurts both alike.
 :class:`clsafe.envs.PointGoalVecEnv` (``native``) against the book's DummyVecEnv of ``make_env`` envs
 (``dummy``) at the same ``n_envs``, both with the book's settings by default (10k-step epochs,
 batch 1000, target_kl 0.02): ``native_steps_per_s``, ``dummy_steps_per_s`` and their ratio
-(goal >= 2, and >= 8000 steps/s on one core). ``--target-kl none`` switches the KL early stop off
+(goal >= 2, and >= 8000 steps/s on one core), with ``us_per_step``: the CPU microseconds per env step
+spent in the env and in the learner (rollout forwards, buffers, the PPO and cost-critic updates), and
+``ratio_bound_env_free`` / ``steps_per_s_bound_env_free``: what the batched path would reach if its env
+cost nothing, the most any env work can give. ``--target-kl none`` switches the KL early stop off
 (every update runs all ``n_epochs``), the setting of issue 15's cost-critic goal
 (``--compare algos --batch-size 256 --target-kl none``: PPO-Lagrangian >= 0.9 of PPO).
 
@@ -37,12 +40,14 @@ import platform
 import sys
 import time
 
+import numpy as np
+
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 import torch as th  # noqa: E402
 from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.env_util import make_vec_env  # noqa: E402
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv  # noqa: E402
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnvWrapper  # noqa: E402
 
 import clsafe.envs  # noqa: E402,F401  (registers clsafe/PointGoal1-v0)
 from clsafe.agents import PPOLagrangian  # noqa: E402
@@ -66,16 +71,40 @@ def _env(n_envs: int, vec: str):
     return make_vec_env(ENV_ID, n_envs=n_envs, seed=0, vec_env_cls=vec_cls, vec_env_kwargs=kwargs)
 
 
+class _EnvClock(VecEnvWrapper):
+    """Adds up the CPU seconds spent inside the wrapped VecEnv's ``reset`` and ``step_wait``."""
+
+    def __init__(self, venv):
+        super().__init__(venv)
+        self.seconds = 0.0
+
+    def reset(self):
+        c0 = time.process_time()
+        out = self.venv.reset()
+        self.seconds += time.process_time() - c0
+        return out
+
+    def step_wait(self):
+        c0 = time.process_time()
+        out = self.venv.step_wait()
+        self.seconds += time.process_time() - c0
+        return out
+
+
 def _run(algo: str, n_envs: int, vec: str, total: int, epoch: int, batch_size: int, n_epochs: int,
-         target_kl: float | None = 0.01) -> float:
+         target_kl: float | None = 0.01, clock: dict | None = None) -> float:
     env = _env(n_envs, vec)
+    if clock is not None:  # time the env's share of learn() (CPU seconds; a subprocess env is not counted)
+        env = _EnvClock(env)
     common = dict(n_steps=max(epoch // n_envs, 2), batch_size=batch_size, n_epochs=n_epochs, gamma=0.99,
                   gae_lambda=0.97, target_kl=target_kl, seed=0, device="cpu", verbose=0)
     model = PPOLagrangian("MlpPolicy", env, **common) if algo == "ppo_lag" else PPO("MlpPolicy", env, **common)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     model.learn(total)
     dt = time.perf_counter() - t0
     steps = model.num_timesteps
+    if clock is not None:
+        clock.update(steps=steps, cpu=time.process_time() - c0, env_cpu=env.seconds)
     env.close()
     return steps / dt
 
@@ -141,15 +170,34 @@ def main() -> None:
 def _compare_envs(args, target_kl) -> None:
     """PPO-Lagrangian on the batched env against the book's DummyVecEnv path, at each n_envs, interleaved rounds."""
     th.set_num_threads(int(args.threads.split(",")[0]))
+    warm = _env(2, "native")  # compile the batched env's kernels before anything is timed
+    warm.reset()
+    warm.step(np.zeros((2, 2), dtype=np.float32))
+    warm.close()
     results = []
     for n_envs in [int(v) for v in args.envs.split(",")]:
         best = {"native": 0.0, "book": 0.0}
+        shares = {"native": [], "book": []}
         for _ in range(args.rounds):
             for vec in ("book", "native"):
+                clock: dict = {}
                 best[vec] = max(best[vec], _run("ppo_lag", n_envs, vec, args.total, args.epoch, args.batch_size,
-                                                args.n_epochs, target_kl))
+                                                args.n_epochs, target_kl, clock))
+                shares[vec].append(clock)
+        # where the time goes, per env step (medians over the rounds, CPU seconds): the env, and the learner
+        # (rollout policy forwards, buffers, PPO and cost-critic updates), which a faster env cannot shorten
+        per = {v: {k: float(np.median([c[k] / c["steps"] * 1e6 for c in shares[v]])) for k in ("cpu", "env_cpu")}
+               for v in shares}
+        learner_us = per["native"]["cpu"] - per["native"]["env_cpu"]
         results.append({"n_envs": n_envs, "native_steps_per_s": round(best["native"], 1),
-                        "dummy_steps_per_s": round(best["book"], 1), "ratio": round(best["native"] / best["book"], 3)})
+                        "dummy_steps_per_s": round(best["book"], 1), "ratio": round(best["native"] / best["book"], 3),
+                        "us_per_step": {"native_env": round(per["native"]["env_cpu"], 1),
+                                        "native_learner": round(learner_us, 1),
+                                        "dummy_env": round(per["book"]["env_cpu"], 1),
+                                        "dummy_learner": round(per["book"]["cpu"] - per["book"]["env_cpu"], 1)},
+                        # the ratio if the batched env cost nothing at all, and the steps/s of the learner alone
+                        "ratio_bound_env_free": round(per["book"]["cpu"] / learner_us, 3),
+                        "steps_per_s_bound_env_free": round(1e6 / learner_us)})
         print(json.dumps(results[-1]), file=sys.stderr, flush=True)
     fastest = max(results, key=lambda r: r["native_steps_per_s"])
     out = {
