@@ -7,6 +7,8 @@ shows one bar for the whole grid).
 
 from __future__ import annotations
 
+import math
+
 from pathlib import Path
 
 import numpy as np
@@ -64,10 +66,7 @@ def _progress_cls():
             self.bar.n = min(self.num_timesteps, self.total)
             rows = getattr(self.model, "epoch_metrics", [])
             if rows:
-                r = rows[-1]
-                self.bar.set_postfix(ret=f"{r.get('AverageEpRet', float('nan')):.1f}",
-                                     cost=f"{r.get('AverageEpCost', float('nan')):.1f}",
-                                     lam=f"{r.get('Lambda', float('nan')):.2f}", refresh=False)
+                self.bar.set_postfix(bar_postfix(rows), refresh=False)
             self.bar.refresh()
 
         def _on_step(self) -> bool:
@@ -78,6 +77,24 @@ def _progress_cls():
             self.bar.close()
 
     return Progress
+
+
+def bar_postfix(rows: list[dict]) -> dict[str, str]:
+    """The training bar's ``ret``, ``cost`` and ``lam``: the latest epoch that finished an episode.
+
+    With many robots an epoch can end before any episode does (16 robots, 625 steps each, against
+    1000-step episodes), and its AverageEpRet/AverageEpCost are NaN; the bar then keeps the last epoch
+    that measured them, marked ``(epoch k)``, or shows ``-`` before the first.
+    """
+    lam = rows[-1].get("Lambda", float("nan"))
+    measured = [r for r in rows if math.isfinite(float(r.get("AverageEpCost", float("nan"))))]
+    out = {"ret": "-", "cost": "-", "lam": f"{lam:.2f}"}
+    if measured:
+        r = measured[-1]
+        out["ret"], out["cost"] = f"{r['AverageEpRet']:.1f}", f"{r['AverageEpCost']:.1f}"
+        if r is not rows[-1]:
+            out["cost"] += f" (epoch {r.get('Epoch', len(measured) - 1)})"
+    return out
 
 
 def progress_bar(total: int, desc: str):

@@ -75,3 +75,16 @@ def test_a_grid_task_runs_without_training_bars_and_restores_the_hook(monkeypatc
                         book.profile("smoke"), {})
     assert "error" not in out, out.get("error")
     assert seen == [None] and _common.training_progress is _common.progress_bar
+
+
+def test_training_bar_keeps_the_last_measured_cost_when_no_episode_ended():
+    """16 robots finish no episode in epoch 0: the bar says '-' then, and later marks a carried-over cost."""
+    from clsafe.pipeline._common import bar_postfix
+
+    nan = float("nan")
+    first = [{"Epoch": 0, "AverageEpRet": nan, "AverageEpCost": nan, "Lambda": 0.0}]
+    assert bar_postfix(first) == {"ret": "-", "cost": "-", "lam": "0.00"}
+    rows = first + [{"Epoch": 1, "AverageEpRet": 3.25, "AverageEpCost": 41.0, "Lambda": 0.5}]
+    assert bar_postfix(rows) == {"ret": "3.2", "cost": "41.0", "lam": "0.50"}
+    rows.append({"Epoch": 2, "AverageEpRet": nan, "AverageEpCost": nan, "Lambda": 0.75})
+    assert bar_postfix(rows) == {"ret": "3.2", "cost": "41.0 (epoch 1)", "lam": "0.75"}
