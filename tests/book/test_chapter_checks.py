@@ -52,3 +52,17 @@ def test_markdown_tables_are_read_row_by_row():
     md = ("# R\n\n## Table A\n\n| a | b |\n|---|---|\n| 1 | x |\n| 2 | y |\n\n## Goals\n\n| goal | met |\n|---|---|\n"
           "| g | yes |\n")
     assert tc._md_tables(md) == {"Table A": [["1", "x"], ["2", "y"]], "Goals": [["g", "yes"]]}
+
+
+def test_shown_tables_read_a_chapter_table_column_by_column():
+    from clsafe.results import table
+
+    md = table(["environment", "macro F1", "data ceiling F1"], [["Environment-1", "0.700", "0.800"],
+                                                               ["Environment-2", "0.650", "&ndash;"]])._repr_markdown_()
+    nb = {"cells": [{"cell_type": "code", "outputs": [
+        {"output_type": "stream", "name": "stdout", "text": "| not | a table |\n"},
+        {"output_type": "display_data", "data": {"text/markdown": md.splitlines(keepends=True), "text/plain": md}}]}]}
+    shown = tc._shown_tables(nb)
+    assert shown == [{"environment": ["Environment-1", "Environment-2"], "macro F1": ["0.700", "0.650"],
+                      "data ceiling F1": ["0.800", "–"]}]
+    assert [bool(tc._NUMBER.fullmatch(c)) for c in shown[0]["data ceiling F1"]] == [True, False]

@@ -9,7 +9,8 @@ Each chapter is its own test, so a failure names it. For each chapter it checks:
 * every figure it saves (``save_figure`` PNGs, ``save_gif`` episodes) exists and is not blank
   (more than one colour, and more than a sliver of the image differs from its background);
   every ``save_figure`` / ``save_gif`` call site of the chapter wrote at least one file;
-* no cell output holds an error, a traceback or a NaN a reader would see.
+* no cell output holds an error, a traceback or a NaN a reader would see;
+* the tables of chapters 03, 04 and 06 show the learned F1 beside the data's ceiling, a number in every row.
 
 ``results.md`` (chapter 07) must hold each table with its expected rows, and a second run of
 chapter 01 on the same store must reuse its artifacts (the cached path gets its own test).
@@ -74,6 +75,29 @@ def _assert_not_blank(path: Path) -> None:
     assert 1 - counts.max() / counts.sum() > 0.005, f"{path.name} is almost all one colour (blank figure?)"
 
 
+#: Columns a chapter's tables must show with a number in every row: F1 beside the data's ceiling (issue 19 item 5).
+_NUMBER_COLUMNS = {
+    "03_learning_the_support.ipynb": ["data ceiling F1 (all clean positions)", "data ceiling F1 (its S + 2S points)"],
+    "04_divide_and_learn.ipynb": ["data ceiling F1"],
+    "06_beyond_the_thesis.ipynb": ["macro F1", "data ceiling F1", "F1 / ceiling"],
+}
+_NUMBER = re.compile(r"-?\d+(\.\d+)?")
+
+
+def _shown_tables(nb: dict) -> list[dict[str, list[str]]]:
+    """Every Markdown table (:class:`clsafe.results.Table`) among the outputs: column name -> its cells, row by row."""
+    shown = []
+    for cell in nb["cells"]:
+        for out in cell.get("outputs", []):
+            md = out.get("data", {}).get("text/markdown", "")
+            lines = [ln for ln in (md if isinstance(md, str) else "".join(md)).splitlines() if ln.startswith("|")]
+            if len(lines) < 2:
+                continue
+            header, *rows = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in lines]
+            shown.append({h: [r[i] for r in rows[1:]] for i, h in enumerate(header)})  # rows[0] is the --- line
+    return shown
+
+
 @pytest.mark.parametrize("chapter", CHAPTERS)
 def test_chapter_runs_and_shows_what_it_should(smoke_book, chapter):
     for earlier in CHAPTERS[: CHAPTERS.index(chapter)]:  # book order, as make book (each runs once a session)
@@ -101,6 +125,11 @@ def test_chapter_runs_and_shows_what_it_should(smoke_book, chapter):
                 assert "Traceback (most recent call last)" not in text, f"{chapter} cell {i} shows a traceback:\n{text[-1500:]}"
                 m = _NAN.search(text)
                 assert m is None, f"{chapter} cell {i} shows a NaN: ...{text[max(0, m.start() - 200):m.end() + 100]}..."
+
+    for column in _NUMBER_COLUMNS.get(chapter, []):
+        cells = [c for t in _shown_tables(nb) if column in t for c in t[column]]
+        assert cells, f"{chapter} shows no table with a column {column!r} (or the table has no row)"
+        assert all(_NUMBER.fullmatch(c) for c in cells), f"{chapter}: column {column!r} holds non-numbers {cells}"
 
 
 def _md_tables(text: str) -> dict[str, list[list[str]]]:
