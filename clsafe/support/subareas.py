@@ -49,7 +49,7 @@ from .incremental import check_inside, merge_ends
 from .options import check_positive, check_timeout, check_work
 from .validation import validate
 
-__all__ = ["create_subsets", "learn_support_in_subareas", "area_seed", "select_sample", "SUBAREA_RULES",
+__all__ = ["create_subsets", "learn_support_in_subareas", "SafetyNetWarning", "area_seed", "select_sample", "SUBAREA_RULES",
            "TRAJECTORY_SETTINGS"]
 
 SUBAREA_RULES = ("thesis", "alg4")
@@ -207,8 +207,9 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             (``rlimit``, backend ``"z3"``) or HiGHS nodes (``mip_nodes``, backend ``"milp"``). With
             one set, ``timeout`` is only the wall-clock safety net and the same inputs give the
             same formula on any machine with the same package versions (unless the safety net
-            ends a solve; ``meta["solve_ends"]`` records which limit ended each solve, per
-            sub-area). None: the wall clock is the budget (load-dependent).
+            ends a solve: :class:`SafetyNetWarning` then says so, and ``meta["solve_ends"]``
+            records which limit ended each solve, per sub-area). None: the wall clock is the
+            budget (load-dependent).
         hops, timeout: Algorithm 1 budget per sub-area: ``hops`` hops, each with the deterministic
             budget above and ``timeout`` wall-clock seconds as its safety net. The thesis used
             8 x 180 s of wall clock (``paper`` profile); the default ``rlimit`` is sized to keep Env-3
@@ -375,13 +376,25 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
                             **({} if r is None else {k: r[k] for k in ("seconds", "history", "n_candidates",
                                                                         "scores", "theta", "meta")})})
     solve_ends = {str(j): results[j].get("ends", {}) for j in sorted(results)}
+    wall_limited = [int(j) for j, e in solve_ends.items() if e.get("wall")]
+    if wall_limited and (rlimit is not None or mip_nodes is not None):
+        warnings.warn(
+            f"the wall-clock safety net (timeout={float(timeout):g} s per hop) ended {len(wall_limited)} "
+            f"sub-area(s)' solves before the deterministic budget did (sub-areas {wall_limited[:10]}"
+            f"{', ...' if len(wall_limited) > 10 else ''}): this formula depends on the machine's load. "
+            f"Raise timeout (or the profile's support_timeout), or lower rlimit / mip_nodes",
+            SafetyNetWarning, stacklevel=2)
     meta = {"method": "learn_support_in_subareas", "seed": int(seed), "dimension": float(dimension), "rule": rule,
             "samples_per_area": spa, "hops": int(hops), "timeout": float(timeout), "rlimit": rlimit,
             "mip_nodes": mip_nodes, "backend": backend,
             "refine": bool(refine), "failed_areas": failed, "empty_areas": empty, "extents": list(extents),
             "solve_ends": solve_ends, "solve_ends_total": _sum_ends(solve_ends.values()),
-            "wall_limited_areas": [int(j) for j, e in solve_ends.items() if e.get("wall")]}
+            "wall_limited_areas": wall_limited}
     return Formula(tuple(parts), meta)
+
+
+class SafetyNetWarning(RuntimeWarning):
+    """The wall-clock safety net, not the deterministic budget, ended a solve: the formula depends on the load."""
 
 
 def _sum_ends(all_ends) -> dict:

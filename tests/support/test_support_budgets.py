@@ -156,3 +156,30 @@ def test_a_child_reentering_the_learner_is_told_the_cause_and_the_fix(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     assert "child exit 1" in r.stdout
     assert "if __name__ ==" in r.stderr and "workers=1" in r.stderr
+
+
+@pytest.mark.timeout(300)
+def test_the_safety_net_ending_a_solve_is_said_aloud():
+    """A wall-clock net that ends solves before the deterministic budget makes the formula load-dependent:
+    a SafetyNetWarning names the sub-areas and the fix; with a net that never binds, no such warning."""
+    from clsafe.support.subareas import SafetyNetWarning
+
+    lay = make_layout("PointGoal1", 4)
+    X = lay.sample_safe(9 * 3 * 40, rng=2)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        f = learn_support_in_subareas(X, lay.extents, samples_per_area=40, workers=1, hops=1,
+                                      rlimit=10**9, timeout=1e-4, progress=False)
+    net = [w for w in caught if issubclass(w.category, SafetyNetWarning)]
+    assert f.meta["wall_limited_areas"], f.meta["solve_ends_total"]
+    assert len(net) == 1
+    text = str(net[0].message)
+    assert "load" in text and "timeout" in text and "rlimit" in text
+    assert str(f.meta["wall_limited_areas"][0]) in text
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        f = learn_support_in_subareas(X, lay.extents, samples_per_area=40, workers=1, hops=1,
+                                      rlimit=50_000, timeout=600.0, progress=False)
+    assert f.meta["wall_limited_areas"] == []
+    assert not [w for w in caught if issubclass(w.category, SafetyNetWarning)]
