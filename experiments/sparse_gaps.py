@@ -38,6 +38,7 @@ machine gives the same formula. Lab notes: experiments/README.md, issue 19.
     python experiments/sparse_gaps.py --preset PointGoal2 --seeds 10,11 --per-area 200
     python experiments/sparse_gaps.py --preset PointGoal2 --seeds 10,11 --per-area 200 --mu-min 0.75 --gap-rule 1 --hull 0.5
     python experiments/sparse_gaps.py --preset PointGoal1 --seeds 20 --regime walk --per-area 600 --margin 0.15
+    python experiments/sparse_gaps.py --preset PointGoal1 --seeds 0 --dataset STORE/test/HASH/evaluation.npz --set samples_per_area=200
 """
 
 from __future__ import annotations
@@ -194,6 +195,9 @@ def main(argv=None) -> int:
     ap.add_argument("--hull", type=float, default=0.0, help="cut each clause to its negatives' hull grown by "
                     "HULL * theta (0: no cut)")
     ap.add_argument("--mu-min", type=float, default=0.0, help="floor of Algorithm 1's mu (0: none)")
+    ap.add_argument("--dataset", default="", help="an agent's test episodes (a store's evaluation.npz): learn from "
+                    "the clean episodes' positions inside the extents, as the book does, on --preset at --seeds' "
+                    "first seed (the agent's layout)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
                     help="extra learn_support_in_subareas keyword (repeatable)")
     ap.add_argument("--clauses", action="store_true", help="count the gap clauses")
@@ -210,7 +214,13 @@ def main(argv=None) -> int:
     for s in [int(v) for v in args.seeds.split(",") if v]:
         layout = make_layout(args.preset, s)
         areas = create_subsets(layout.extents, 1.0, "alg4")
-        if args.regime == "uniform":
+        if args.dataset:
+            with np.load(args.dataset) as z:
+                clean = z["ep_cost"][z["position_episode"]] == 0
+                X = z["positions"][clean]
+            x0, y0, x1, y1 = layout.extents
+            X = X[(X[:, 0] >= x0) & (X[:, 0] <= x1) & (X[:, 1] >= y0) & (X[:, 1] <= y1)]
+        elif args.regime == "uniform":
             X = regime_a(layout, areas, args.per_area, seed=1000 + s)
         else:
             X = smooth_walk(layout, args.per_area * len(areas), args.margin, seed=1000 + s)
@@ -223,7 +233,8 @@ def main(argv=None) -> int:
         wall = time.perf_counter() - t0
         sc = score(f, layout, n=50_000, seed=0)
         ceiling = coverage_ceiling(X, layout, n=50_000, seed=0)["f1"]
-        rec = {"preset": args.preset, "layout_seed": s, "data_seed": 1000 + s, "regime": args.regime,
+        rec = {"preset": args.preset, "layout_seed": s, "data_seed": 1000 + s,
+               "regime": "agent" if args.dataset else args.regime, "n_points": int(len(X)),
                "per_area": args.per_area, "margin": args.margin if args.regime == "walk" else None,
                "gap_rule": args.gap_rule, "clip": args.clip, "mu_min": args.mu_min, "hull": args.hull, "set": extra, "f1": round(sc["f1"], 4), "ceiling": round(ceiling, 4),
                "ratio": round(sc["f1"] / ceiling, 4), "precision_neg": round(sc["precision_neg"], 4),
