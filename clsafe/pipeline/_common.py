@@ -8,7 +8,6 @@ shows one bar for the whole grid).
 from __future__ import annotations
 
 import math
-
 from pathlib import Path
 
 import numpy as np

@@ -49,8 +49,8 @@ from .incremental import check_inside, merge_ends
 from .options import check_positive, check_timeout, check_work
 from .validation import validate
 
-__all__ = ["create_subsets", "learn_support_in_subareas", "SafetyNetWarning", "area_seed", "select_sample", "SUBAREA_RULES",
-           "TRAJECTORY_SETTINGS"]
+__all__ = ["create_subsets", "learn_support_in_subareas", "SafetyNetWarning", "area_seed", "select_sample",
+           "SUBAREA_RULES", "TRAJECTORY_SETTINGS"]
 
 SUBAREA_RULES = ("thesis", "alg4")
 _CRASH_ENV = "CLSAFE_SUPPORT_CRASH_AREA"  # test hook: a worker learning this sub-area index kills itself
