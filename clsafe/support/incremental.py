@@ -215,8 +215,7 @@ def learn_support(X: Any, extents: Sequence[float], options: SupportOptions | No
         stats: if a dict is given, it is filled with ``k``, ``h``, ``rounds``, ``n_neg``, ``levels``
             (``[(k, h, status)]``), ``status`` (``"found"``, ``"timeout"`` -- also when a budget ran out --
             or ``"exhausted"``), ``work`` (budget units used), ``ends`` (solves ended sat / unsat / by
-            ``"rlimit"``, ``"nodes"`` or ``"wall"``; ``"wall"`` is at least 1 also when the safety net
-            ended the call between two solves) and ``limit`` (the budget that ended the call, if one did).
+            ``"rlimit"``, ``"nodes"`` or ``"wall"``) and ``limit`` (the budget that ended the call, if one did).
         overrides: single fields of :class:`SupportOptions` (``mu=1.0``, ``timeout=30``, ``seed=3``, ...),
             applied over ``options``.
 
@@ -241,7 +240,7 @@ def learn_support(X: Any, extents: Sequence[float], options: SupportOptions | No
     n = max(1, math.ceil(opts.initial_fraction * len(X)))  # |D|: a tenth of |X|
     D = None  # the examples given to the solver, a mask over S
     for k, h in _levels(opts):  # lines 2, 15: (k, h) by increasing w_k k + w_h h (Eq. 4.8)
-        if ran_out := run.over():  # line 5: while timeout
+        if ran_out := run.budget.over():  # line 5: while timeout
             return run.timed_out(ran_out)
         if D is None or not opts.carry:  # beyond the thesis, carry keeps Neg and D for the next (k, h)
             neg = run.negatives() if fixed_neg is None else fixed_neg  # line 6: Neg from the complement of B_theta
@@ -257,7 +256,7 @@ def learn_support(X: Any, extents: Sequence[float], options: SupportOptions | No
         solver.add(S[first], labels[first])
         best = _Accepted(opts.polish)
         while True:  # line 9: while |D| > 0
-            if ran_out := run.over():
+            if ran_out := run.budget.over():
                 return run.found(k, h, best, neg, ran_out) if best else run.timed_out(ran_out, k, h)
             res = run.solve(solver, D)  # line 10: chi <- LEARN FORMULA(D, k, h)
             if res.status != "sat" and best:
@@ -405,14 +404,6 @@ class _Run:
         self.stats["rounds"] += 1
         return res
 
-    def over(self) -> str | None:
-        """The limit that has run out (:meth:`_Budget.over`); the wall clock ending the call between two
-        solves counts in ``stats["ends"]["wall"]`` too (at least once), so the safety net never binds unseen."""
-        limit = self.budget.over()
-        if limit == "wall" and not self.stats["ends"].get("wall"):
-            self.stats["ends"]["wall"] = 1
-        return limit
-
     def level(self, k: int | None, h: int | None, status: str) -> None:
         self.stats["levels"].append((k, h, status))
 
@@ -551,7 +542,7 @@ def _learn_decomposed(run: _Run, neg: np.ndarray) -> Formula | None:
     while queue:
         idx = queue.pop(0)
         remaining = budget.wall_left()
-        ran_out = run.over()
+        ran_out = budget.over()
         if ran_out:
             run.level(None, None, "timeout")
             st["limit"] = ran_out

@@ -175,7 +175,9 @@ def _learn_one_area(task: dict) -> dict:
     for hop in hist:
         merge_ends(ends, hop.get("ends"))
     out = {"index": task["index"], "seconds": time.monotonic() - t0, "history": hist, "n_candidates": len(cands),
-           "scores": scores, "theta": theta, "ends": ends, "work": int(sum(hop.get("work", 0) for hop in hist))}
+           "scores": scores, "theta": theta, "ends": ends, "work": int(sum(hop.get("work", 0) for hop in hist)),
+           # the safety net ended a hop: inside a solve (ends) or between two (the hop's limit)
+           "wall_limited": any(hop.get("limit") == "wall" or (hop.get("ends") or {}).get("wall") for hop in hist)}
     out["part"] = None if f is None else f.restricted(area).parts[0].to_dict()
     out["meta"] = None if f is None else {k: v for k, v in f.meta.items() if isinstance(v, (int, float, str, list))}
     return out
@@ -376,7 +378,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
                             **({} if r is None else {k: r[k] for k in ("seconds", "history", "n_candidates",
                                                                         "scores", "theta", "meta")})})
     solve_ends = {str(j): results[j].get("ends", {}) for j in sorted(results)}
-    wall_limited = [int(j) for j, e in solve_ends.items() if e.get("wall")]
+    wall_limited = [int(j) for j in sorted(results) if results[j].get("wall_limited")]
     if wall_limited and (rlimit is not None or mip_nodes is not None):
         warnings.warn(
             f"the wall-clock safety net (timeout={float(timeout):g} s per hop) ended {len(wall_limited)} "
