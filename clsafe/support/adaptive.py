@@ -46,7 +46,7 @@ def hop_seed(seed: int, hop: int) -> int:
 def learn_supports_adaptive(X: Any, extents: Sequence[float], mu0: float = 1.5, timeout: float = 5.0,
                             mult: float = 2.0, hops: int = 4, tolerance: Any = 0.2, nb: float = 1.0,
                             backend: str = "z3", seed: int = 0, progress: bool = False,
-                            history: list | None = None, d: float | None = None,
+                            history: list | None = None, d: float | None = None, mu_min: float | None = None,
                             **learn_kwargs) -> list[tuple[Formula, tuple[float, float]]]:
     """LEARN SUPPORTS ADAPTIVE (Algorithm 1): every formula found, each with its theta.
 
@@ -63,6 +63,9 @@ def learn_supports_adaptive(X: Any, extents: Sequence[float], mu0: float = 1.5, 
         history: if a list is given, one dict per hop is appended (``mu``, ``found``, ``seconds``, ``stats``).
         d: Eq. 4.5's distance (normalised, :func:`~clsafe.support.incremental.nn_distance`); None
             computes it from ``X`` (the thesis).
+        mu_min: beyond the thesis: Eq. 4.7's next multiplier is never below it (a hop at the floor again draws
+            new negatives, from its own seed), so the boxes of Eq. 4.6 stay about as large as the spacing of
+            ``X``; None: no floor (the thesis).
         learn_kwargs: further keyword arguments of :func:`~clsafe.support.incremental.learn_support`:
             :class:`~clsafe.support.SupportOptions` fields (``refine``, ``polish``, ...), ``options`` (the hops
             set ``mu``, ``timeout``, ``tolerance``, ``nb``, ``backend`` and ``seed`` over it) or ``coverage``.
@@ -80,6 +83,12 @@ def learn_supports_adaptive(X: Any, extents: Sequence[float], mu0: float = 1.5, 
         raise ValueError(f"mult must be > 1 (Eq. 4.7), got {mult!r}")
     if not mu0 > 0:
         raise ValueError(f"mu0 must be > 0, got {mu0!r}")
+    if mu_min is not None:
+        if isinstance(mu_min, bool) or not isinstance(mu_min, (int, float, np.integer, np.floating)) \
+                or not 0 < mu_min < float("inf"):
+            raise ValueError(f"mu_min must be None (no floor, the thesis) or a positive number (the smallest mu "
+                             f"of Eq. 4.7), got {mu_min!r}")
+        mu_min = float(mu_min)
     if d is None:
         d = nn_distance(X, extents)
     elif not (isinstance(d, (int, float, np.floating)) and d > 0):
@@ -112,6 +121,8 @@ def learn_supports_adaptive(X: Any, extents: Sequence[float], mu0: float = 1.5, 
                 bar.update(1)
                 bar.set_postfix(mu=f"{mu:.3g}", found=len(results))
             mu = next_mu(mu, f is not None, tried, mult)
+            if mu_min is not None:  # beyond the thesis: the floor
+                mu = max(mu, mu_min)
     finally:
         if bar is not None:
             bar.close()

@@ -11,7 +11,8 @@
   :class:`~clsafe.support.options.SupportOptions` (the thesis's §5.2 defaults).
 * The extensions beyond the thesis sit in helpers named after them: ``polish`` in
   :class:`_Accepted`, ``clause_sides`` and the caps in :func:`_levels`, ``refine`` and the
-  pruning in :meth:`_Run.finish`, ``solver_tolerance`` in :meth:`_Run.solve`, and
+  pruning in :meth:`_Run.finish`, ``gap_rule`` in :func:`drop_chance_gaps`, ``hull_grow`` in
+  :func:`hull_cut`, ``solver_tolerance`` in :meth:`_Run.solve`, and
   ``decompose`` in :func:`_learn_decomposed` -- the same scheme one clause at a time, one
   convex polygon per cluster of negatives (:func:`negative_components`), the clauses ANDed.
 """
@@ -37,6 +38,9 @@ __all__ = [
     "bootstrap_negatives",
     "complexity_schedule",
     "negative_components",
+    "chance_gap_radius",
+    "drop_chance_gaps",
+    "hull_cut",
 ]
 
 
@@ -383,8 +387,12 @@ class _Run:
 
     def negatives(self) -> np.ndarray:
         """Algorithm 2, line 6: ``nb |X|`` draws outside every box ``b(p)`` (:func:`bootstrap_negatives`)."""
-        return bootstrap_negatives(self.X, self.extents, self.theta, self.n_draws, self.rng, self.opts.low_factor,
-                                   self.cover)
+        neg = bootstrap_negatives(self.X, self.extents, self.theta, self.n_draws, self.rng, self.opts.low_factor,
+                                  self.cover)
+        if self.opts.gap_rule > 0:  # beyond the thesis: the clusters that chance gaps of the data leave go
+            known = self.X if self.cover is None or not len(self.cover) else np.vstack([self.X, self.cover])
+            neg = drop_chance_gaps(neg, known, self.extents, self.theta, self.opts.gap_rule)
+        return neg
 
     def exceptions(self, n_neg: int) -> tuple[int, int]:
         """Algorithm 2, line 4: how many positives and negatives an accepted formula may get wrong."""
@@ -429,12 +437,15 @@ class _Run:
         return self.finish(Formula(best.formula.parts, meta), neg)
 
     def finish(self, f: Formula, neg: np.ndarray) -> Formula:
-        """Drop the clauses without evidence (:func:`_prune`); beyond the thesis, ``refine`` the rest."""
+        """Drop the clauses without evidence (:func:`_prune`); beyond the thesis, ``refine`` the rest, then
+        ``hull_grow`` cuts each clause to its negatives (:func:`hull_cut`)."""
         f = _prune(f, neg)
         if self.opts.refine:
             from .refine import refine_formula
 
             f = refine_formula(f, self.X, neg, position=self.opts.refine_position)
+        if self.opts.hull_grow is not None:
+            f = hull_cut(f, neg, self.opts.hull_grow * min(self.theta))
         return f
 
 
@@ -457,6 +468,96 @@ def _prune(f: Formula, neg: np.ndarray) -> Formula:
     hs = part.halfspaces[used].reshape(-1, 3)
     meta = dict(f.meta, pruned_clauses=len(part.clauses) - len(keep))
     return Formula((Part(part.area, hs, tuple(tuple(remap[j] for j in c) for c in keep)),), meta)
+
+
+def chance_gap_radius(n: int, area: float) -> float:
+    """Radius of the largest empty disk that ``n`` uniform points leave by chance in ``area``.
+
+    The asymptotic size of the largest empty disk of a Poisson pattern of density ``n / area``,
+    ``r = sqrt((ln n + 2 ln ln n) / (pi n / area))`` (``n`` is taken as at least 3).
+    """
+    n = max(int(n), 3)
+    return math.sqrt((math.log(n) + 2 * math.log(math.log(n))) / (math.pi * n / area))
+
+
+def drop_chance_gaps(neg: np.ndarray, known: np.ndarray, extents: Sequence[float], theta: tuple[float, float],
+                     factor: float) -> np.ndarray:
+    """Beyond the thesis (``gap_rule``): the bootstrapped negatives without the clusters that a gap of the data left.
+
+    A cluster (:func:`negative_components`, links no longer than ``theta``) is kept only if its largest
+    empty circle -- the largest distance from one of its draws to the nearest point of ``known`` -- exceeds
+    ``factor`` times :func:`chance_gap_radius` of ``len(known)`` points in the extents' area. A hazard leaves a
+    hole larger than any chance gap, so its cluster stays whole and its boundary does not move; the clusters
+    in the chance gaps of sparse data go, and with them the clauses that would hold no hazard.
+
+    Args:
+        neg: ``(M, 2)`` bootstrapped negatives (Algorithm 2, line 6).
+        known: ``(N, 2)`` known-safe positions (``X`` and the ``coverage`` points).
+        extents: ``(xmin, ymin, xmax, ymax)`` of the (sub-)area, for the density.
+        theta: Eq. 4.6's box half-sizes, the clusters' link length.
+        factor: ``K``: a cluster stays when its empty circle exceeds ``K`` chance gaps.
+
+    Returns:
+        The kept negatives, in their original order.
+    """
+    from scipy.spatial import cKDTree
+
+    if len(neg) == 0:
+        return neg
+    x0, y0, x1, y1 = extents
+    r_gap = chance_gap_radius(len(known), (x1 - x0) * (y1 - y0))
+    empty, _ = cKDTree(known).query(neg, k=1)
+    keep = [c for c in negative_components(neg, theta) if empty[c].max() > factor * r_gap]
+    return neg[np.sort(np.concatenate(keep))] if keep else neg[:0]
+
+
+def hull_cut(f: Formula, neg: np.ndarray, grow: float) -> Formula:
+    """Beyond the thesis (``hull_grow``): each clause's unsafe set cut to its own evidence.
+
+    A clause calls unsafe the points where all its literals are false. The cut adds to each clause
+    one literal per facet of the convex hull of the negatives it rejects, grown outwards by ``grow``
+    (in the positions' units): the clause then calls unsafe only inside that grown hull, however far
+    the positives let its polygon reach. Every negative a clause rejected stays rejected and every
+    positive stays covered (a clause only gains literals). A clause with fewer than 3 negatives, or with
+    collinear ones, is left as it is. A literal the formula already holds is reused, not added again (a
+    decomposed clause is cut in its piece and again in the whole, usually by the same hull).
+    ``meta["hull_cut"]`` is set.
+
+    Args:
+        f: a single-part formula (``learn_support``'s).
+        neg: ``(M, 2)`` the bootstrapped negatives it was learned against.
+        grow: the hulls' growth, in the positions' units (``hull_grow * theta``).
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    from .formula import Part
+
+    part = f.parts[0]
+    if not part.clauses or len(neg) == 0:
+        return f
+    lit = neg @ part.halfspaces[:, :2].T <= part.halfspaces[:, 2]
+    rows = [np.asarray(r, dtype=np.float64) for r in part.halfspaces]
+    index = {r.tobytes(): j for j, r in enumerate(rows)}  # a literal already in the formula is reused
+    clauses = []
+    for c in part.clauses:
+        mine = neg[~lit[:, list(c)].any(axis=1)]
+        try:
+            eq = ConvexHull(mine).equations if len(mine) >= 3 else None
+        except QhullError:  # collinear negatives: no hull to cut to
+            eq = None
+        if eq is None:
+            clauses.append(tuple(c))
+            continue
+        # the facet a x + b y + c <= 0 grown by ``grow``; a point beyond it (outside the hull) satisfies the literal
+        new = list(c)
+        for r in np.column_stack([-eq[:, :2], eq[:, 2] - grow]):
+            j = index.setdefault(r.tobytes(), len(rows))
+            if j == len(rows):
+                rows.append(r)
+            if j not in new:  # the same literal twice in a clause (a clause cut twice) is the same clause
+                new.append(j)
+        clauses.append(tuple(new))
+    return Formula((Part(part.area, np.vstack(rows), tuple(clauses)),), dict(f.meta, hull_cut=True))
 
 
 def merge_ends(total: dict, ends: dict | None) -> dict:

@@ -91,6 +91,13 @@ class SupportOptions:
     """beyond the thesis: one clause per cluster of bootstrapped negatives, ANDed (``learn_support``)."""
     min_cluster: int = 1
     """beyond the thesis: with ``decompose``, clusters of fewer negatives are left out; 1 keeps every one."""
+    gap_rule: float = 0.0
+    """beyond the thesis: keep a cluster of bootstrapped negatives only if one of its draws lies farther from every
+    known-safe point than ``gap_rule`` times the largest empty disk that chance leaves (``drop_chance_gaps``); 0
+    keeps every cluster (the thesis)."""
+    hull_grow: Any = None
+    """beyond the thesis: cut each clause's unsafe set to the convex hull of the negatives it rejects, grown by
+    ``hull_grow * theta`` (``hull_cut``); None: no cut (the thesis)."""
 
     def __post_init__(self) -> None:
         def _set(name: str, value: Any) -> None:  # frozen: the checked value replaces the given one
@@ -127,6 +134,15 @@ class SupportOptions:
             raise ValueError(f"low_factor must be None (the thesis's bootstrap) or in (0, 1), got {self.low_factor!r}")
         _set("clause_sides", _clause_sides(self.clause_sides))
         _set("min_cluster", _integer("min_cluster", self.min_cluster, 1, "1 keeps every cluster"))
+        if not (_is_number(self.gap_rule) and 0 <= self.gap_rule and math.isfinite(self.gap_rule)):
+            raise ValueError(f"gap_rule must be a number >= 0 (a multiple of the chance gap's radius; 0 keeps every "
+                             f"cluster of negatives), got {self.gap_rule!r}")
+        _set("gap_rule", float(self.gap_rule))
+        if self.hull_grow is not None:
+            if not (_is_number(self.hull_grow) and 0 <= self.hull_grow and math.isfinite(self.hull_grow)):
+                raise ValueError(f"hull_grow must be None (no cut) or a number >= 0 (the hull's growth in units of "
+                                 f"theta), got {self.hull_grow!r}")
+            _set("hull_grow", float(self.hull_grow))
         for name in ("negations", "refine", "solver_tolerance", "carry", "decompose"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")

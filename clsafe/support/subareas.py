@@ -190,6 +190,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
                               carry: bool = True, decompose: bool = True, min_cluster: int = 8,
                               backend: str = "z3", refine: bool = True, refine_position: float = 0.3,
                               low_factor: float | None = 0.5, clause_sides: tuple[int, int] | None = (4, 8),
+                              mu_min: float | None = 0.75, gap_rule: float = 1.0, hull_grow: float | None = 0.5,
                               rule: str = "alg4", select: str = "spread", validation_factor: float = 2.0,
                               n_mc: int = 10_000, validation_theta: Any = "V", thin: str = "split",
                               coverage: str = "rest", theta_data: str = "sample", progress: bool = True,
@@ -234,6 +235,11 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
         min_cluster: with ``decompose``, clusters of fewer bootstrapped negatives are left out
             (within the tolerance): a few draws in a gap of the data, not a hazard. ``1`` keeps
             every cluster (why 8: experiments/README.md, same section).
+        mu_min: floor of Eq. 4.7's mu (:func:`~clsafe.support.adaptive.learn_supports_adaptive`); None: none.
+        gap_rule: drop the clusters of negatives that chance gaps of ``S_j`` leave, in multiples of the chance
+            gap (:func:`~clsafe.support.incremental.drop_chance_gaps`); 0 keeps every cluster.
+        hull_grow: cut each clause to its negatives' convex hull grown by ``hull_grow * theta``
+            (:func:`~clsafe.support.incremental.hull_cut`); None: no cut.
         rule: sub-area rule of :func:`create_subsets`.
         select: how ``S_j`` is drawn from a sub-area's points (:func:`select_sample`).
         validation_factor: ``|V_j| = validation_factor * |S_j|`` (thesis ``V = 2S``), disjoint from ``S_j``.
@@ -270,9 +276,12 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
     ``clause_sides``, ``carry``, ``decompose``, ``select``, ``validation_theta``, ``rule``, the budget) are the
     ones ``benchmarks/support_learning.py`` scored best on uniform points within its per-preset
     time goal (the numbers: experiments/README.md, section "Earlier sessions' measurements, moved out
-    of the docstrings"). Pass the thesis values (``tolerance=0.2,
+    of the docstrings"). ``mu_min``, ``gap_rule`` and ``hull_grow`` (issue 19) were fixed on two tuning
+    layouts of sparse uniform data and then judged on held-out layouts, walks and an agent's trajectories
+    (experiments/README.md, issue 19, "the three sparse-data rules"). Pass the thesis values (``tolerance=0.2,
     nb=1, refine=False, low_factor=None, clause_sides=None, carry=False, select="random",
-    validation_theta=None, rule="thesis", decompose=False``) to reproduce §5.2.2.
+    validation_theta=None, rule="thesis", decompose=False, mu_min=None, gap_rule=0, hull_grow=None``) to
+    reproduce §5.2.2.
     """
     X = check_points(X, "X", allow_empty=False)
     extents = check_extents(extents)
@@ -299,7 +308,8 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
     adaptive = dict(mu0=mu0, timeout=timeout, mult=mult, hops=int(hops), tolerance=tolerance, nb=nb,
                     backend=backend, refine=refine, refine_position=refine_position, low_factor=low_factor,
                     clause_sides=clause_sides, carry=carry, decompose=decompose,
-                    min_cluster=min_cluster, rlimit=rlimit, mip_nodes=mip_nodes, **learn_kwargs)
+                    min_cluster=min_cluster, rlimit=rlimit, mip_nodes=mip_nodes, mu_min=mu_min, gap_rule=gap_rule,
+                    hull_grow=hull_grow, **learn_kwargs)
     tasks, empty, sizes = [], [], {}
     for j, (area, idx) in enumerate(zip(areas, members)):
         rng = np.random.default_rng(area_seed(seed, j))
@@ -389,7 +399,8 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
     meta = {"method": "learn_support_in_subareas", "seed": int(seed), "dimension": float(dimension), "rule": rule,
             "samples_per_area": spa, "hops": int(hops), "timeout": float(timeout), "rlimit": rlimit,
             "mip_nodes": mip_nodes, "backend": backend,
-            "refine": bool(refine), "failed_areas": failed, "empty_areas": empty, "extents": list(extents),
+            "refine": bool(refine), "mu_min": mu_min, "gap_rule": float(gap_rule), "hull_grow": hull_grow,
+            "failed_areas": failed, "empty_areas": empty, "extents": list(extents),
             "solve_ends": solve_ends, "solve_ends_total": _sum_ends(solve_ends.values()),
             "wall_limited_areas": wall_limited}
     return Formula(tuple(parts), meta)

@@ -51,13 +51,13 @@ def test_the_learners_defaults_in_the_keys_are_pinned():
 
     formula = pipeline.learner_defaults(learn_support_in_subareas, learn_support)
     whole = pipeline.learner_defaults(learn_supports_adaptive, learn_support, validate)
-    assert len([k for k in formula if k.startswith("learn_support.")]) == 30
+    assert len([k for k in formula if k.startswith("learn_support.")]) == 32
     assert (config_hash(formula), config_hash(whole)) == PINNED_DEFAULTS
 
 
 PINNED_KEYS = {
-    "PointGoal1": ["formula:f3635956eddc5565", "formula:004c864e785ce9eb", "whole_area:4d908145a0fd76cb"],
-    "PointGoal2": ["formula:67e4b309959b615f", "formula:6dc838c76bbe1c4e", "whole_area:02fb7215b8c24f1f"],
-    "PointGoal3": ["formula:77136039b5f973ce", "formula:1550c2558c221d98", "whole_area:cc3548a8332a659a"],
+    "PointGoal1": ["formula:77ee9df5c7ecd14e", "formula:e0a74812e0a4f810", "whole_area:599563d5ee120db5"],
+    "PointGoal2": ["formula:62901ba497e36ffa", "formula:35583de841b66ba2", "whole_area:d6e95d4772965585"],
+    "PointGoal3": ["formula:5e36e67714fb449b", "formula:30cca7c2384acdcd", "whole_area:c28a134ed30cb002"],
 }
-PINNED_DEFAULTS = ("117e9abb987ec05a", "516a09a7e5a92473")
+PINNED_DEFAULTS = ("ef05c57d570a4827", "a1c647ae4302da5d")

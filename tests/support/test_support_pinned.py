@@ -3,7 +3,10 @@
 Each case learns one formula (or none) from small fixed data and hashes what came out: the SMT-LIB
 text, the formula's JSON (its ``meta`` included) and the ``stats`` the call filled in. The digests
 were taken before ``learn_support``'s options became :class:`~clsafe.support.SupportOptions`; a
-refactor of the learner must leave every one of them as it is. The budgets are deterministic
+refactor of the learner must leave every one of them as it is. The ``sparse-rules`` case and the sub-area
+learner's digest were taken when issue 19's rules (``gap_rule``, ``hull_grow``, ``mu_min``) landed, after a run
+with them gave the same formulas as the experiment script that first applied them (the same truth values;
+the package reuses a literal that a clause already holds). The budgets are deterministic
 (``rlimit`` / ``mip_nodes``) and the wall-clock limit generous, so the digests do not depend on the
 machine's load.
 """
@@ -54,6 +57,9 @@ CASES = {
     "milp": dict(backend="milp", mip_nodes=300, mu=0.8, nb=2.0, seed=5),
     "rlimit-ends-it": dict(rlimit=20_000, mu=0.6, nb=5.0, tolerance=0.0),
     "exhausted": dict(rlimit=3_000_000, max_k=1, max_h=4, tolerance=0.0, mu=0.8, nb=4.0),
+    "sparse-rules": dict(rlimit=3_000_000, decompose=True, min_cluster=8, tolerance=(0.01, 0.25), nb=5.0,
+                         low_factor=0.5, clause_sides=(4, 8), carry=True, refine=True, refine_position=0.3, mu=1.0,
+                         gap_rule=1.0, hull_grow=0.5),
 }
 
 #: Taken before the options became SupportOptions and Algorithm 2's body was rewritten: per case the status, then
@@ -71,6 +77,7 @@ negatives-caps       found      4ba83b6a964d47e3 ebe309274a9d2961 a19a72cba07d98
 milp                 found      cc33680fa927c725 0c2d74a15ae81c07 809a3f1bcf883761
 rlimit-ends-it       timeout    -                -                a520faccbcc12aab
 exhausted            exhausted  -                -                a99a0778bee422c9
+sparse-rules         found      bca1da916a964b1d a0bb5249aa468c01 46b1900166fb8079
 """
 PINNED_ADAPTIVE = {
     "formulas": [{"smtlib": "34719a4f13973092", "json": "629e67349bccc5e9"},
@@ -78,7 +85,7 @@ PINNED_ADAPTIVE = {
     "thetas": [[0.3539453697236731, 0.3539453697236731], [0.17697268486183654, 0.17697268486183654]],
     "history": "6389fcad50a9cd29",
 }
-PINNED_SUBAREAS = {"smtlib": "d54d44bc04305d41", "json": "71c5d7dc2812a0fb"}
+PINNED_SUBAREAS = {"smtlib": "6a5c2dfe9d5cde92", "json": "ed351293cfbf7a73"}
 
 
 def _pinned(name: str) -> dict:
