@@ -29,6 +29,11 @@ the sub-area (``r = sqrt(area / pi)``), since no points are known beyond the sub
 hull of the bootstrapped negatives it rejects, grown by ``G * theta``: one more literal per facet of the hull, so
 a clause calls unsafe only around its own evidence.
 
+Since 2026-12-21 the three rules are the package's own defaults (``learn_support_in_subareas(mu_min=0.75,
+gap_rule=1.0, hull_grow=0.5)``), so this script without rule flags runs them; the lab notes' "defaults" are
+``--set mu_min=null --set gap_rule=0 --set hull_grow=null``, and their "all three" adds
+``--mu-min 0.75 --gap-rule 1 --hull 0.5`` to that (the same truth values as the package's rules).
+
 Prints one JSON line per run: F1, the data's ceiling (:func:`clsafe.support.coverage_ceiling`), the ratio,
 negative precision / recall, clauses, the mu tried and chosen per sub-area, which limit ended the solves, wall
 seconds, and with ``--clauses`` how many clauses hold no hazard point (gap clauses) and the share of the extents
