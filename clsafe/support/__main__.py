@@ -141,6 +141,8 @@ def _learn(args) -> int:
     for name in ("workers", "hops", "rlimit", "timeout"):
         if getattr(args, name) is not None:
             kwargs[name] = getattr(args, name)
+    if args.no_sparse_rules:
+        kwargs.update(mu_min=None, gap_rule=0.0, hull_grow=None)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -200,6 +202,8 @@ def main(argv=None) -> int:
                     help="z3 resource budget per hop, deterministic (default: the learner's)")
     lp.add_argument("--timeout", type=float, default=None,
                     help="wall-clock safety net per hop in seconds (default: the learner's)")
+    lp.add_argument("--no-sparse-rules", action="store_true",
+                    help="the thesis's mu search and negatives: no mu floor, no chance-gap rule, no hull cut")
     lp.add_argument("--quiet", action="store_true", help="no progress bar and no warnings")
     cp_ = sub.add_parser("check", help="say for each point whether a formula calls it safe")
     cp_.add_argument("formula", help="SMT-LIB file written by 'learn'")

@@ -64,6 +64,22 @@ def test_learn_then_check_csv_and_npz(tmp_path, layout):
     assert np.array_equal(xs, P)
 
 
+@pytest.mark.timeout(300)
+def test_learn_with_and_without_the_sparse_rules(tmp_path, layout):
+    X = layout.sample_safe(9 * 3 * 20, rng=1)
+    np.savez(tmp_path / "pos.npz", positions=X)
+    ext = [str(v) for v in layout.extents]
+    common = ["--extents", *ext, "--json", "--samples-per-area", 20, "--hops", 2, "--rlimit", 100_000,
+              "--timeout", 600, "--quiet"]
+    r = _cli("learn", tmp_path / "pos.npz", "-o", tmp_path / "on.smt2", *common, cwd=tmp_path)
+    r2 = _cli("learn", tmp_path / "pos.npz", "-o", tmp_path / "off.smt2", *common, "--no-sparse-rules", cwd=tmp_path)
+    assert r.returncode == 0 and r2.returncode == 0, (r.stderr[-2000:], r2.stderr[-2000:])
+    on, off = Formula.load(tmp_path / "on.json"), Formula.load(tmp_path / "off.json")
+    assert (on.meta["mu_min"], on.meta["gap_rule"], on.meta["hull_grow"]) == (0.75, 1.0, 0.5)
+    assert (off.meta["mu_min"], off.meta["gap_rule"], off.meta["hull_grow"]) == (None, 0.0, None)
+    assert (tmp_path / "on.smt2").read_text() != (tmp_path / "off.smt2").read_text()
+
+
 def _one_line_error(r, *needles):
     assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
     err = r.stderr.strip().splitlines()
