@@ -146,3 +146,10 @@ def test_the_rules_are_the_subarea_learners_defaults_and_the_thesis_values_turn_
     P = np.random.default_rng(0).uniform((0, 0), (2, 1), (20_000, 2))
     hazard = np.linalg.norm(np.column_stack([P[:, 0] % 1, P[:, 1]]) - HOLE, axis=1) < R_HOLE
     assert ((~on(P)) & ~hazard).mean() <= ((~off(P)) & ~hazard).mean()
+
+
+@pytest.mark.parametrize("kw,match", [(dict(gap_rule=-1), "gap_rule must be"), (dict(hull_grow="wide"), "hull_grow must"),
+                                      (dict(mu_min=0), "mu_min must be"), (dict(low_factor=2.0), "low_factor must")])
+def test_the_subarea_learner_rejects_bad_rule_options_before_any_worker_starts(kw, match):
+    with pytest.raises(ValueError, match=match):
+        learn_support_in_subareas(holed_points(100, 0), UNIT, samples_per_area=20, progress=False, **kw)
