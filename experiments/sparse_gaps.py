@@ -5,9 +5,10 @@ ground unsafe. Plots of the learned formulas show why: besides the hazards' poly
 no hazard at all -- thin slivers and spiky polygons between the 66 points -- from bootstrapped negatives that
 fall in the chance gaps of the sample, mostly at the small theta that Algorithm 1's mu search reaches, and a
 clause's polygon reaches as far as the positives let it, beyond its own negatives. Three rules against that,
-each applied by wrapping one function of :mod:`clsafe.support` in this process (so the script learns with
-``workers=1``; the formula does not depend on the workers), beside the package's defaults, on the benchmark's
-data (``benchmarks/support_learning.py``'s ``regime_a`` and ``benchmarks/walk_data.py``'s walks, same seeds):
+first tried here as wrappers of :mod:`clsafe.support` functions and now options of the package
+(``learn_support_in_subareas``' ``mu_min``, ``gap_rule``, ``hull_grow``), on the benchmark's data
+(``benchmarks/support_learning.py``'s ``regime_a`` and ``benchmarks/walk_data.py``'s walks, same seeds; one
+worker, the formula does not depend on the workers):
 
 ``--mu-min M``: Algorithm 1's Eq. 4.7 never goes below ``mu = M`` (a hop at the floor again draws new
 negatives), so the boxes of Eq. 4.6 stay about as large as the spacing of ``S_j`` (``d``, Eq. 4.5, is its
@@ -29,10 +30,10 @@ the sub-area (``r = sqrt(area / pi)``), since no points are known beyond the sub
 hull of the bootstrapped negatives it rejects, grown by ``G * theta``: one more literal per facet of the hull, so
 a clause calls unsafe only around its own evidence.
 
-Since 2026-12-21 the three rules are the package's own defaults (``learn_support_in_subareas(mu_min=0.75,
-gap_rule=1.0, hull_grow=0.5)``), so this script without rule flags runs them; the lab notes' "defaults" are
-``--set mu_min=null --set gap_rule=0 --set hull_grow=null``, and their "all three" adds
-``--mu-min 0.75 --gap-rule 1 --hull 0.5`` to that (the same truth values as the package's rules).
+Since 2026-12-21 the three rules are the package's defaults (``mu_min=0.75, gap_rule=1.0, hull_grow=0.5``), so
+the script without rule flags runs them; the lab notes' earlier "defaults" are ``--mu-min 0 --gap-rule 0 --hull 0``
+(the wrappers of the first trials gave the same truth values as these options: lab notes, 2026-12-21). Only
+``--clip`` still wraps a package function (``drop_chance_gaps``).
 
 Prints one JSON line per run: F1, the data's ceiling (:func:`clsafe.support.coverage_ceiling`), the ratio,
 negative precision / recall, clauses, the mu tried and chosen per sub-area, which limit ended the solves, wall
@@ -40,8 +41,8 @@ seconds, and with ``--clauses`` how many clauses hold no hazard point (gap claus
 they call unsafe. The hop's wall-clock safety net is 600 s, so z3's rlimit alone ends the solves and a loaded
 machine gives the same formula. Lab notes: experiments/README.md, issue 19.
 
+    python experiments/sparse_gaps.py --preset PointGoal2 --seeds 10,11 --per-area 200 --mu-min 0 --gap-rule 0 --hull 0
     python experiments/sparse_gaps.py --preset PointGoal2 --seeds 10,11 --per-area 200
-    python experiments/sparse_gaps.py --preset PointGoal2 --seeds 10,11 --per-area 200 --mu-min 0.75 --gap-rule 1 --hull 0.5
     python experiments/sparse_gaps.py --preset PointGoal1 --seeds 20 --regime walk --per-area 600 --margin 0.15
     python experiments/sparse_gaps.py --preset PointGoal1 --seeds 0 --dataset STORE/test/HASH/evaluation.npz --set samples_per_area=200
 """
@@ -49,6 +50,7 @@ machine gives the same formula. Lab notes: experiments/README.md, issue 19.
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import math
 import sys
@@ -64,19 +66,9 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from support_learning import regime_a  # noqa: E402
 from walk_data import smooth_walk  # noqa: E402
 
-import clsafe.support.adaptive as adaptive  # noqa: E402
 import clsafe.support.incremental as incremental  # noqa: E402
 from clsafe.envs import make_layout  # noqa: E402
 from clsafe.support import coverage_ceiling, create_subsets, learn_support_in_subareas, score  # noqa: E402
-
-_ORIGINAL = incremental.bootstrap_negatives
-
-
-def chance_gap_radius(n: int, area: float) -> float:
-    """Radius of the largest empty disk that ``n`` uniform points leave by chance in ``area``."""
-    n = max(int(n), 3)
-    return math.sqrt((math.log(n) + 2 * math.log(math.log(n))) / (math.pi * n / area))
-
 
 #: a fixed pattern of points filling the unit disk evenly (sunflower), to measure a disk's part inside a rectangle
 _DISK = (lambda i: np.column_stack([np.sqrt((i + 0.5) / 256) * np.cos(i * 2.399963),
@@ -91,25 +83,22 @@ def clipped_disk_area(centres: np.ndarray, radii: np.ndarray, extents) -> np.nda
     return math.pi * radii ** 2 * inside.mean(axis=1)
 
 
-def gap_rule(factor: float, clip: bool = False):
-    """``bootstrap_negatives`` that drops the clusters whose largest empty circle is a chance gap's
-    (``clip``: the empty disk measured by its area inside the sub-area, an edge correction)."""
+def clipped_gap_rule():
+    """``drop_chance_gaps`` with the edge correction: each draw's empty disk counts by its area inside the
+    sub-area (``r = sqrt(area / pi)``), since no points are known beyond the sub-area's edges."""
     from scipy.spatial import cKDTree
 
-    def bootstrap(X, extents, theta, n_draws, rng, low_factor=None, coverage=None):
-        neg = _ORIGINAL(X, extents, theta, n_draws, rng, low_factor, coverage)
+    def drop(neg, known, extents, theta, factor):
         if len(neg) == 0:
             return neg
-        known = X if coverage is None or not len(coverage) else np.vstack([X, coverage])
         x0, y0, x1, y1 = extents
-        r_gap = chance_gap_radius(len(known), (x1 - x0) * (y1 - y0))
+        r_gap = incremental.chance_gap_radius(len(known), (x1 - x0) * (y1 - y0))
         empty, _ = cKDTree(known).query(neg, k=1)
-        if clip:  # the part of each empty disk inside the sub-area: no points are known beyond its edges
-            empty = np.sqrt(clipped_disk_area(neg, empty, extents) / math.pi)
+        empty = np.sqrt(clipped_disk_area(neg, empty, extents) / math.pi)
         keep = [c for c in incremental.negative_components(neg, theta) if empty[c].max() > factor * r_gap]
         return neg[np.sort(np.concatenate(keep))] if keep else neg[:0]
 
-    return bootstrap
+    return drop
 
 
 def gap_clauses(f, layout, n: int = 20_000) -> dict:
@@ -139,54 +128,6 @@ def gap_clauses(f, layout, n: int = 20_000) -> dict:
             "false_unsafe_share": round(all_wrong, 4)}
 
 
-_FINISH = incremental._Run.finish
-
-
-def hull_clip(grow: float):
-    """``learn_support``'s last step, then each clause's unsafe set cut to the convex hull of the negatives it
-    rejects, grown by ``grow * theta``: the clause calls unsafe only where it has evidence."""
-    from scipy.spatial import ConvexHull, QhullError
-
-    from clsafe.support.formula import Formula, Part
-
-    def finish(self, f, neg):
-        f = _FINISH(self, f, neg)
-        part = f.parts[0]
-        if not part.clauses or len(neg) == 0:
-            return f
-        delta = grow * min(self.theta)
-        lit = neg @ part.halfspaces[:, :2].T <= part.halfspaces[:, 2]
-        rows, clauses = [part.halfspaces], []
-        n_rows = len(part.halfspaces)
-        for c in part.clauses:
-            mine = neg[~lit[:, list(c)].any(axis=1)]
-            try:
-                eq = ConvexHull(mine).equations if len(mine) >= 3 else None
-            except QhullError:  # collinear negatives: leave the clause as it is
-                eq = None
-            if eq is None:
-                clauses.append(tuple(c))
-                continue
-            extra = np.column_stack([-eq[:, :2], eq[:, 2] - delta])  # outside a grown facet: a literal
-            rows.append(extra)
-            clauses.append(tuple(c) + tuple(range(n_rows, n_rows + len(extra))))
-            n_rows += len(extra)
-        meta = dict(f.meta, hull_clipped=True)
-        return Formula((Part(part.area, np.vstack(rows), tuple(clauses)),), meta)
-
-    return finish
-
-
-def mu_floor(mu_min: float):
-    """Eq. 4.7's next multiplier, never below ``mu_min`` (a hop at the floor again draws new negatives)."""
-    original = adaptive.next_mu
-
-    def next_mu(mu, found, history, mult=2.0):
-        return max(original(mu, found, history, mult), mu_min)
-
-    return next_mu
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--preset", default="PointGoal2")
@@ -194,12 +135,14 @@ def main(argv=None) -> int:
     ap.add_argument("--regime", default="uniform", choices=["uniform", "walk"])
     ap.add_argument("--per-area", type=int, default=200)
     ap.add_argument("--margin", type=float, default=0.15, help="walk regime: the walks' margin from the hazards")
-    ap.add_argument("--gap-rule", type=float, default=0.0, help="K of the rule; 0: the package as it is")
+    ap.add_argument("--gap-rule", type=float, default=None, help="K of the chance-gap rule (gap_rule; 0: off); "
+                    "default: the package's")
     ap.add_argument("--clip", action="store_true", help="edge correction of the rule: the empty disk's area "
                     "inside the sub-area")
-    ap.add_argument("--hull", type=float, default=0.0, help="cut each clause to its negatives' hull grown by "
-                    "HULL * theta (0: no cut)")
-    ap.add_argument("--mu-min", type=float, default=0.0, help="floor of Algorithm 1's mu (0: none)")
+    ap.add_argument("--hull", type=float, default=None, help="cut each clause to its negatives' hull grown by "
+                    "HULL * theta (hull_grow; 0: no cut); default: the package's")
+    ap.add_argument("--mu-min", type=float, default=None, help="floor of Algorithm 1's mu (mu_min; 0: none); "
+                    "default: the package's")
     ap.add_argument("--dataset", default="", help="an agent's test episodes (a store's evaluation.npz): learn from "
                     "the clean episodes' positions inside the extents, as the book does, on --preset at --seeds' "
                     "first seed (the agent's layout)")
@@ -210,12 +153,16 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     # the wall clock only as a far safety net, so z3's rlimit alone ends the solves: the same formula at any load
     extra = {"timeout": 600.0, **{k: json.loads(v) for k, _, v in (s.partition("=") for s in args.set)}}
-    if args.gap_rule:
-        incremental.bootstrap_negatives = gap_rule(args.gap_rule, args.clip)
-    if args.hull:
-        incremental._Run.finish = hull_clip(args.hull)
-    if args.mu_min:
-        adaptive.next_mu = mu_floor(args.mu_min)
+    if args.gap_rule is not None:
+        extra["gap_rule"] = args.gap_rule
+    if args.hull is not None:
+        extra["hull_grow"] = args.hull or None
+    if args.mu_min is not None:
+        extra["mu_min"] = args.mu_min or None
+    if args.clip:
+        incremental.drop_chance_gaps = clipped_gap_rule()
+    defaults = inspect.signature(learn_support_in_subareas).parameters
+    rules = {k: extra.get(k, defaults[k].default) for k in ("mu_min", "gap_rule", "hull_grow")}
     for s in [int(v) for v in args.seeds.split(",") if v]:
         layout = make_layout(args.preset, s)
         areas = create_subsets(layout.extents, 1.0, "alg4")
@@ -241,7 +188,7 @@ def main(argv=None) -> int:
         rec = {"preset": args.preset, "layout_seed": s, "data_seed": 1000 + s,
                "regime": "agent" if args.dataset else args.regime, "n_points": int(len(X)),
                "per_area": args.per_area, "margin": args.margin if args.regime == "walk" else None,
-               "gap_rule": args.gap_rule, "clip": args.clip, "mu_min": args.mu_min, "hull": args.hull, "set": extra, "f1": round(sc["f1"], 4), "ceiling": round(ceiling, 4),
+               **rules, "clip": args.clip, "set": extra, "f1": round(sc["f1"], 4), "ceiling": round(ceiling, 4),
                "ratio": round(sc["f1"] / ceiling, 4), "precision_neg": round(sc["precision_neg"], 4),
                "recall_neg": round(sc["recall_neg"], 4), "k": f.k, "wall_s_idle_priority": round(wall, 1),
                "solve_ends": f.meta.get("solve_ends_total", {}),
@@ -251,7 +198,7 @@ def main(argv=None) -> int:
             rec.update(gap_clauses(f, layout))
         if args.save:
             Path(args.save).mkdir(parents=True, exist_ok=True)
-            f.save(Path(args.save) / f"{args.preset}_{s}_{args.regime}{args.per_area}_g{args.gap_rule}_m{args.mu_min}_h{args.hull}.json")
+            f.save(Path(args.save) / f"{args.preset}_{s}_{args.regime}{args.per_area}_g{rules['gap_rule']}_m{rules['mu_min']}_h{rules['hull_grow']}.json")
         print(json.dumps(rec), flush=True)
     return 0
 

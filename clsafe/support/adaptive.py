@@ -24,7 +24,7 @@ import numpy as np
 
 from .formula import Formula, check_extents, check_points
 from .incremental import check_inside, learn_support, nn_distance
-from .options import check_timeout
+from .options import check_mu_min, check_timeout
 
 __all__ = ["learn_supports_adaptive", "next_mu", "hop_seed"]
 
@@ -83,12 +83,7 @@ def learn_supports_adaptive(X: Any, extents: Sequence[float], mu0: float = 1.5, 
         raise ValueError(f"mult must be > 1 (Eq. 4.7), got {mult!r}")
     if not mu0 > 0:
         raise ValueError(f"mu0 must be > 0, got {mu0!r}")
-    if mu_min is not None:
-        if isinstance(mu_min, bool) or not isinstance(mu_min, (int, float, np.integer, np.floating)) \
-                or not 0 < mu_min < float("inf"):
-            raise ValueError(f"mu_min must be None (no floor, the thesis) or a positive number (the smallest mu "
-                             f"of Eq. 4.7), got {mu_min!r}")
-        mu_min = float(mu_min)
+    mu_min = check_mu_min(mu_min)
     if d is None:
         d = nn_distance(X, extents)
     elif not (isinstance(d, (int, float, np.floating)) and d > 0):

@@ -185,6 +185,16 @@ def check_timeout(timeout: Any, name: str = "timeout") -> float:
     return check_positive(timeout, name, "number of seconds")
 
 
+def check_mu_min(value: Any) -> float | None:
+    """The floor of Eq. 4.7's mu: None (no floor, the thesis) or a positive, finite number, else a ValueError."""
+    if value is None:
+        return None
+    if not (_is_number(value) and 0 < value < math.inf):
+        raise ValueError(f"mu_min must be None (no floor, the thesis) or a positive number (the smallest mu of "
+                         f"Eq. 4.7), got {value!r}")
+    return float(value)
+
+
 def check_work(value: Any, name: str) -> int | None:
     """A deterministic budget: None (none) or an integer >= 1, else a ValueError naming ``name``."""
     if value is None:

@@ -46,7 +46,7 @@ import numpy as np
 from .adaptive import learn_supports_adaptive
 from .formula import Formula, Part, check_extents, check_points
 from .incremental import check_inside, merge_ends
-from .options import SupportOptions, check_positive, check_timeout, check_work
+from .options import SupportOptions, check_mu_min, check_positive, check_timeout, check_work
 from .validation import validate
 
 __all__ = ["create_subsets", "learn_support_in_subareas", "SafetyNetWarning", "area_seed", "select_sample",
@@ -312,10 +312,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
                     hull_grow=hull_grow, **learn_kwargs)
     # this function's own options fail here, naming the field, not later in a worker as a sub-area's failure
     SupportOptions(**{k: v for k, v in adaptive.items() if k in SupportOptions.names() and k not in learn_kwargs})
-    if mu_min is not None and not (isinstance(mu_min, (int, float, np.integer, np.floating))
-                                   and not isinstance(mu_min, bool) and 0 < mu_min < math.inf):
-        raise ValueError(f"mu_min must be None (no floor, the thesis) or a positive number (the smallest mu of "
-                         f"Eq. 4.7), got {mu_min!r}")
+    check_mu_min(mu_min)
     tasks, empty, sizes = [], [], {}
     for j, (area, idx) in enumerate(zip(areas, members)):
         rng = np.random.default_rng(area_seed(seed, j))
