@@ -160,6 +160,8 @@ def main(argv=None) -> int:
     if args.mu_min is not None:
         extra["mu_min"] = args.mu_min or None
     if args.clip:
+        if args.gap_rule == 0:
+            ap.error("--clip corrects the chance-gap rule: it needs --gap-rule > 0 (or the package's default)")
         incremental.drop_chance_gaps = clipped_gap_rule()
     defaults = inspect.signature(learn_support_in_subareas).parameters
     rules = {k: extra.get(k, defaults[k].default) for k in ("mu_min", "gap_rule", "hull_grow")}

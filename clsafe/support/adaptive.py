@@ -65,7 +65,7 @@ def learn_supports_adaptive(X: Any, extents: Sequence[float], mu0: float = 1.5, 
             computes it from ``X`` (the thesis).
         mu_min: beyond the thesis: Eq. 4.7's next multiplier is never below it (a hop at the floor again draws
             new negatives, from its own seed), so the boxes of Eq. 4.6 stay about as large as the spacing of
-            ``X``; None: no floor (the thesis).
+            ``X``; the first hop keeps ``mu0`` even below it. None: no floor (the thesis).
         learn_kwargs: further keyword arguments of :func:`~clsafe.support.incremental.learn_support`:
             :class:`~clsafe.support.SupportOptions` fields (``refine``, ``polish``, ...), ``options`` (the hops
             set ``mu``, ``timeout``, ``tolerance``, ``nb``, ``backend`` and ``seed`` over it) or ``coverage``.

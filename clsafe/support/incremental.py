@@ -471,11 +471,15 @@ def _prune(f: Formula, neg: np.ndarray) -> Formula:
 
 
 def chance_gap_radius(n: int, area: float) -> float:
-    """Radius of the largest empty disk that ``n`` uniform points leave by chance in ``area``.
+    """Radius of the largest empty disk that ``n`` uniform points leave by chance in ``area`` (a heuristic).
 
-    The asymptotic size of the largest empty disk of a Poisson pattern of density ``n / area``,
-    ``r = sqrt((ln n + 2 ln ln n) / (pi n / area))`` (``n`` is taken as at least 3).
+    ``r = sqrt((ln n + 2 ln ln n) / (pi n / area))``, ``n`` taken as at least 3. It is of the order of the
+    asymptotic largest empty disk of a Poisson pattern of density ``n / area`` (the coverage threshold of
+    Janson's theorem, ``ln n + ln ln n``, with a larger second term); ``gap_rule``'s factor ``K = 1`` was tuned
+    with this form, so it is kept as it is (``experiments/README.md``, issue 19).
     """
+    if not area > 0:
+        raise ValueError(f"area must be > 0 (the extents' area, for the points' density), got {area!r}")
     n = max(int(n), 3)
     return math.sqrt((math.log(n) + 2 * math.log(math.log(n))) / (math.pi * n / area))
 
@@ -515,23 +519,31 @@ def hull_cut(f: Formula, neg: np.ndarray, grow: float) -> Formula:
     """Beyond the thesis (``hull_grow``): each clause's unsafe set cut to its own evidence.
 
     A clause calls unsafe the points where all its literals are false. The cut adds to each clause
-    one literal per facet of the convex hull of the negatives it rejects, grown outwards by ``grow``
-    (in the positions' units): the clause then calls unsafe only inside that grown hull, however far
-    the positives let its polygon reach. Every negative a clause rejected stays rejected and every
+    one literal per facet of the convex hull of the negatives it rejects, each facet moved outwards by
+    ``grow`` (in the positions' units): the clause then calls unsafe only inside that grown hull, however
+    far the positives let its polygon reach. (Moving the facets out grows a vertex of angle ``a`` by
+    ``grow / sin(a / 2)``, so a thin hull reaches farther along its length than ``grow``.) Every negative a clause rejected stays rejected and every
     positive stays covered (a clause only gains literals). A clause with fewer than 3 negatives, or with
     collinear ones, is left as it is. A literal the formula already holds is reused, not added again (a
     decomposed clause is cut in its piece and again in the whole, usually by the same hull).
-    ``meta["hull_cut"]`` is set.
+    ``meta["hull_cut"]`` is set; ``meta``'s ``k`` and ``h`` stay those of Eq. 4.8's level, as after pruning
+    (``Formula.h`` counts the halfspaces).
 
     Args:
-        f: a single-part formula (``learn_support``'s).
+        f: a single-part formula (``learn_support``'s; cut a sub-area formula part by part).
         neg: ``(M, 2)`` the bootstrapped negatives it was learned against.
-        grow: the hulls' growth, in the positions' units (``hull_grow * theta``).
+        grow: the facets' outward move, in the positions' units (``hull_grow * theta``), > 0: at 0 the
+            negatives on the hull would satisfy the new literals and count as safe.
     """
     from scipy.spatial import ConvexHull, QhullError
 
     from .formula import Part
 
+    if len(f.parts) != 1:
+        raise ValueError(f"hull_cut takes a single-part formula (learn_support's), got {len(f.parts)} parts; cut "
+                         "each part's own formula")
+    if not (isinstance(grow, (int, float, np.integer, np.floating)) and 0 < grow < math.inf):
+        raise ValueError(f"grow must be a positive, finite distance (hull_grow * theta), got {grow!r}")
     part = f.parts[0]
     if not part.clauses or len(neg) == 0:
         return f

@@ -96,8 +96,8 @@ class SupportOptions:
     known-safe point than ``gap_rule`` times the largest empty disk that chance leaves (``drop_chance_gaps``); 0
     keeps every cluster (the thesis)."""
     hull_grow: Any = None
-    """beyond the thesis: cut each clause's unsafe set to the convex hull of the negatives it rejects, grown by
-    ``hull_grow * theta`` (``hull_cut``); None: no cut (the thesis)."""
+    """beyond the thesis: cut each clause's unsafe set to the convex hull of the negatives it rejects, its facets moved
+    out by ``hull_grow * theta`` (``hull_cut``; > 0); None: no cut (the thesis)."""
 
     def __post_init__(self) -> None:
         def _set(name: str, value: Any) -> None:  # frozen: the checked value replaces the given one
@@ -135,13 +135,14 @@ class SupportOptions:
         _set("clause_sides", _clause_sides(self.clause_sides))
         _set("min_cluster", _integer("min_cluster", self.min_cluster, 1, "1 keeps every cluster"))
         if not (_is_number(self.gap_rule) and 0 <= self.gap_rule and math.isfinite(self.gap_rule)):
-            raise ValueError(f"gap_rule must be a number >= 0 (a multiple of the chance gap's radius; 0 keeps every "
-                             f"cluster of negatives), got {self.gap_rule!r}")
+            raise ValueError(f"gap_rule must be a finite number >= 0 (a multiple of the chance gap's radius; 0 keeps "
+                             f"every cluster of negatives), got {self.gap_rule!r}")
         _set("gap_rule", float(self.gap_rule))
         if self.hull_grow is not None:
-            if not (_is_number(self.hull_grow) and 0 <= self.hull_grow and math.isfinite(self.hull_grow)):
-                raise ValueError(f"hull_grow must be None (no cut) or a number >= 0 (the hull's growth in units of "
-                                 f"theta), got {self.hull_grow!r}")
+            if not (_is_number(self.hull_grow) and 0 < self.hull_grow and math.isfinite(self.hull_grow)):
+                raise ValueError(f"hull_grow must be None (no cut) or a positive, finite number (the hull's growth "
+                                 f"in units of theta; at 0 the negatives on the hull would count as safe), got "
+                                 f"{self.hull_grow!r}")
             _set("hull_grow", float(self.hull_grow))
         for name in ("negations", "refine", "solver_tolerance", "carry", "decompose"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
@@ -190,8 +191,8 @@ def check_mu_min(value: Any) -> float | None:
     if value is None:
         return None
     if not (_is_number(value) and 0 < value < math.inf):
-        raise ValueError(f"mu_min must be None (no floor, the thesis) or a positive number (the smallest mu of "
-                         f"Eq. 4.7), got {value!r}")
+        raise ValueError(f"mu_min must be None (no floor, the thesis) or a positive, finite number (the smallest mu "
+                         f"of Eq. 4.7), got {value!r}")
     return float(value)
 
 

@@ -312,7 +312,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
                     hull_grow=hull_grow, **learn_kwargs)
     # this function's own options fail here, naming the field, not later in a worker as a sub-area's failure
     SupportOptions(**{k: v for k, v in adaptive.items() if k in SupportOptions.names() and k not in learn_kwargs})
-    check_mu_min(mu_min)
+    mu_min = check_mu_min(mu_min)
     tasks, empty, sizes = [], [], {}
     for j, (area, idx) in enumerate(zip(areas, members)):
         rng = np.random.default_rng(area_seed(seed, j))
@@ -402,7 +402,8 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
     meta = {"method": "learn_support_in_subareas", "seed": int(seed), "dimension": float(dimension), "rule": rule,
             "samples_per_area": spa, "hops": int(hops), "timeout": float(timeout), "rlimit": rlimit,
             "mip_nodes": mip_nodes, "backend": backend,
-            "refine": bool(refine), "mu_min": mu_min, "gap_rule": float(gap_rule), "hull_grow": hull_grow,
+            "refine": bool(refine), "mu_min": mu_min, "gap_rule": float(gap_rule),
+            "hull_grow": None if hull_grow is None else float(hull_grow),
             "failed_areas": failed, "empty_areas": empty, "extents": list(extents),
             "solve_ends": solve_ends, "solve_ends_total": _sum_ends(solve_ends.values()),
             "wall_limited_areas": wall_limited}

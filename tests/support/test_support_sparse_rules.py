@@ -41,6 +41,8 @@ def test_chance_gap_radius_is_the_size_of_the_gaps_uniform_data_leave():
     assert chance_gap_radius(800, 1.0) < r  # denser data, smaller gaps
     assert chance_gap_radius(200, 4.0) == pytest.approx(2 * r)  # the radius scales with the area's side
     assert chance_gap_radius(0, 1.0) == chance_gap_radius(3, 1.0)  # small n is clamped, no log of 0
+    with pytest.raises(ValueError, match="area must be > 0"):
+        chance_gap_radius(100, 0.0)
 
 
 def test_gap_rule_keeps_the_hazards_cluster_whole_and_drops_the_chance_gaps():
@@ -84,7 +86,31 @@ def test_hull_cut_limits_each_clause_to_its_evidence():
     assert wider(P).mean() < cut(P).mean()  # a larger growth calls more unsafe
     few = hull_cut(f, neg[:2], 0.02)  # no hull from 2 negatives: the clause stays as it was
     assert np.array_equal(few(P), f(P))
+    line = np.column_stack([np.linspace(0.2, 0.6, 5), np.linspace(0.2, 0.6, 5)])  # collinear: no hull either
+    assert np.array_equal(hull_cut(f, line, 0.02)(P), f(P))
     assert hull_cut(f, neg[:0], 0.02) is f
+    for bad in (0.0, -0.1, float("nan")):
+        with pytest.raises(ValueError, match="grow must be a positive"):
+            hull_cut(f, neg, bad)
+    with pytest.raises(ValueError, match="single-part formula"):
+        hull_cut(Formula.union([Formula.cnf(hs, [(0, 1, 2, 3)], area=(0, 0, 0.5, 1)),
+                                Formula.cnf(hs, [(0, 1, 2, 3)], area=(0.5, 0, 1, 1))]), neg, 0.02)
+
+
+def test_hull_cut_cuts_each_clause_to_its_own_negatives():
+    # two clauses, each a box: the left one calls (0.05, 0.45) x (0.1, 0.9) unsafe, the right one (0.55, 0.95) x ...
+    hs = np.array([[1.0, 0.0, 0.05], [-1.0, 0.0, -0.45], [0.0, 1.0, 0.1], [0.0, -1.0, -0.9],
+                   [1.0, 0.0, 0.55], [-1.0, 0.0, -0.95]])
+    f = Formula.cnf(hs, [(0, 1, 2, 3), (4, 5, 2, 3)])
+    rng = np.random.default_rng(3)
+    left = rng.uniform((0.1, 0.1), (0.2, 0.2), (30, 2))  # evidence of the left clause: its lower corner
+    right = rng.uniform((0.8, 0.8), (0.9, 0.9), (30, 2))  # of the right clause: its upper corner
+    cut = hull_cut(f, np.vstack([left, right]), 0.02)
+    assert not cut(left).any() and not cut(right).any()
+    # each clause keeps only its own corner: the left box's top and the right box's bottom are safe now, and so
+    # is the diagonal between the two corners (inside the hull of all the negatives, outside each clause's own)
+    away = np.array([[0.15, 0.8], [0.85, 0.15], [0.4, 0.4], [0.6, 0.6]])
+    assert cut(away).all() and not f(away).any()
 
 
 def test_learn_support_with_the_rules_calls_less_safe_ground_unsafe():
@@ -92,7 +118,7 @@ def test_learn_support_with_the_rules_calls_less_safe_ground_unsafe():
     rng = np.random.default_rng(3)
     P = rng.uniform(0, 1, (20_000, 2))
     hazard = np.linalg.norm(P - HOLE, axis=1) < R_HOLE
-    kw = dict(mu=0.375, timeout=60, seed=0, rlimit=3_000_000, decompose=True, min_cluster=3, nb=5,
+    kw = dict(mu=0.375, timeout=600, seed=0, rlimit=3_000_000, decompose=True, min_cluster=3, nb=5,
               clause_sides=(4, 8), tolerance=(0.01, 0.25))
     plain = learn_support(X, UNIT, **kw)
     ruled = learn_support(X, UNIT, gap_rule=1.0, hull_grow=0.5, **kw)
@@ -106,7 +132,7 @@ def test_learn_support_with_the_rules_calls_less_safe_ground_unsafe():
 
 def test_mu_floor_bounds_the_adaptive_search():
     X = holed_points(66, seed=1)
-    kw = dict(mu0=1.5, hops=4, timeout=30, rlimit=2_000_000, seed=0)
+    kw = dict(mu0=1.5, hops=4, timeout=600, rlimit=2_000_000, seed=0)  # the rlimit alone ends the solves
     free, floored = [], []
     learn_supports_adaptive(X, UNIT, history=free, **kw)
     learn_supports_adaptive(X, UNIT, history=floored, mu_min=0.75, **kw)
@@ -116,10 +142,11 @@ def test_mu_floor_bounds_the_adaptive_search():
 
 
 @pytest.mark.parametrize("field,value,match", [
-    ("gap_rule", -1.0, "gap_rule must be a number >= 0"),
-    ("gap_rule", "one", "gap_rule must be a number >= 0"),
-    ("gap_rule", float("nan"), "gap_rule must be a number >= 0"),
+    ("gap_rule", -1.0, "gap_rule must be a finite number >= 0"),
+    ("gap_rule", "one", "gap_rule must be a finite number >= 0"),
+    ("gap_rule", float("nan"), "gap_rule must be a finite number >= 0"),
     ("hull_grow", -0.5, "hull_grow must be None"),
+    ("hull_grow", 0.0, "hull_grow must be None"),
     ("hull_grow", True, "hull_grow must be None"),
 ])
 def test_bad_rule_options_name_the_field(field, value, match):
@@ -135,7 +162,7 @@ def test_bad_mu_min_names_the_field(bad):
 
 def test_the_rules_are_the_subarea_learners_defaults_and_the_thesis_values_turn_them_off():
     X = np.vstack([holed_points(200, seed=s) + (i, 0) for i, s in enumerate((11, 12))])  # two sub-areas
-    kw = dict(samples_per_area=66, workers=1, hops=2, timeout=60, progress=False, seed=0)
+    kw = dict(samples_per_area=66, workers=1, hops=2, timeout=600, progress=False, seed=0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         on = learn_support_in_subareas(X, (0, 0, 2, 1), **kw)
