@@ -200,7 +200,9 @@ def main(argv=None) -> int:
             rec.update(gap_clauses(f, layout))
         if args.save:
             Path(args.save).mkdir(parents=True, exist_ok=True)
-            f.save(Path(args.save) / f"{args.preset}_{s}_{args.regime}{args.per_area}_g{rules['gap_rule']}_m{rules['mu_min']}_h{rules['hull_grow']}.json")
+            name = (f"{args.preset}_{s}_{args.regime}{args.per_area}_g{rules['gap_rule']}_m{rules['mu_min']}"
+                    f"_h{rules['hull_grow']}.json")
+            f.save(Path(args.save) / name)
         print(json.dumps(rec), flush=True)
     return 0
 

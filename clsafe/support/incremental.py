@@ -522,8 +522,8 @@ def hull_cut(f: Formula, neg: np.ndarray, grow: float) -> Formula:
     one literal per facet of the convex hull of the negatives it rejects, each facet moved outwards by
     ``grow`` (in the positions' units): the clause then calls unsafe only inside that grown hull, however
     far the positives let its polygon reach. (Moving the facets out grows a vertex of angle ``a`` by
-    ``grow / sin(a / 2)``, so a thin hull reaches farther along its length than ``grow``.) Every negative a clause rejected stays rejected and every
-    positive stays covered (a clause only gains literals). A clause with fewer than 3 negatives, or with
+    ``grow / sin(a / 2)``, so a thin hull reaches farther along its length than ``grow``.) Every negative
+    a clause rejected stays rejected and every positive stays covered (a clause only gains literals). A clause with fewer than 3 negatives, or with
     collinear ones, is left as it is. A literal the formula already holds is reused, not added again (a
     decomposed clause is cut in its piece and again in the whole, usually by the same hull).
     ``meta["hull_cut"]`` is set; ``meta``'s ``k`` and ``h`` stay those of Eq. 4.8's level, as after pruning

@@ -65,7 +65,8 @@ def test_gap_rule_keeps_the_hazards_cluster_whole_and_drops_the_chance_gaps():
 
 
 def test_hull_cut_limits_each_clause_to_its_evidence():
-    # one clause, x <= 0.1 or x >= 0.9 or y <= 0.1 or y >= 0.9: it calls (0.1, 0.9)^2 unsafe; the evidence is in a corner
+    # one clause, x <= 0.1 or x >= 0.9 or y <= 0.1 or y >= 0.9: it calls (0.1, 0.9)^2 unsafe;
+    # the evidence is in a corner
     hs = np.array([[1.0, 0.0, 0.1], [-1.0, 0.0, -0.9], [0.0, 1.0, 0.1], [0.0, -1.0, -0.9]])
     f = Formula.cnf(hs, [(0, 1, 2, 3)])
     neg = np.random.default_rng(1).uniform((0.15, 0.15), (0.35, 0.35), size=(40, 2))
@@ -175,7 +176,8 @@ def test_the_rules_are_the_subarea_learners_defaults_and_the_thesis_values_turn_
     assert ((~on(P)) & ~hazard).mean() <= ((~off(P)) & ~hazard).mean()
 
 
-@pytest.mark.parametrize("kw,match", [(dict(gap_rule=-1), "gap_rule must be"), (dict(hull_grow="wide"), "hull_grow must"),
+@pytest.mark.parametrize("kw,match", [(dict(gap_rule=-1), "gap_rule must be"),
+                                      (dict(hull_grow="wide"), "hull_grow must"),
                                       (dict(mu_min=0), "mu_min must be"), (dict(low_factor=2.0), "low_factor must")])
 def test_the_subarea_learner_rejects_bad_rule_options_before_any_worker_starts(kw, match):
     with pytest.raises(ValueError, match=match):
