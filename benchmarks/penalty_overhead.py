@@ -155,13 +155,22 @@ def env_factory(seed: int):
 
 
 # ------------------------------------------------------------------------------ measurement
+VEC = {"kind": "dummy"}  # "native": the batched env the book trains on (--vec native)
+ALGO = {"name": "ppo"}  # "ppo_lag": the book's PPO-Lagrangian (--algo ppo_lag)
+
+
 def make_venv(make, n_envs, seed, formula, d_s, penalised):
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from clsafe.penalty import VecNeighbourhoodPenalty
 
-    venv = DummyVecEnv([make for _ in range(n_envs)])
-    venv.seed(seed)
+    if VEC["kind"] == "native":
+        from clsafe.envs import make_vec_env
+
+        venv = make_vec_env("PointGoal3", n_envs, seed=seed, layout_seed=seed)
+    else:
+        venv = DummyVecEnv([make for _ in range(n_envs)])
+        venv.seed(seed)
     if penalised:
         venv = VecNeighbourhoodPenalty(venv, formula, d_s, P=0.1)
     return venv
@@ -171,7 +180,12 @@ def time_training(make, n_envs, seed, formula, d_s, penalised, timesteps, n_step
     from stable_baselines3 import PPO
 
     venv = make_venv(make, n_envs, seed, formula, d_s, penalised)
-    model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=64, seed=seed, device="cpu", verbose=0)
+    if ALGO["name"] == "ppo_lag":  # the book's settings: batch 1000, target_kl 0.02
+        from clsafe.agents import PPOLagrangian
+
+        model = PPOLagrangian("MlpPolicy", venv, n_steps=n_steps, batch_size=1000, target_kl=0.02, seed=seed)
+    else:
+        model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=64, seed=seed, device="cpu", verbose=0)
     t0, c0 = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=timesteps)
     dt, dc = time.perf_counter() - t0, time.process_time() - c0
@@ -221,7 +235,12 @@ def main(argv=None) -> dict:
     ap.add_argument("--repeats", type=int, default=2, help="alternating rounds; medians are reported")
     ap.add_argument("--d-s", type=float, default=0.02, help="step distance (only moves the neighbours)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--algo", default="ppo", choices=("ppo", "ppo_lag"),
+                    help="ppo: plain SB3 PPO (batch 64); ppo_lag: the book's PPO-Lagrangian (batch 1000, target_kl 0.02)")
+    ap.add_argument("--vec", default="dummy", choices=("dummy", "native"),
+                    help="dummy: a DummyVecEnv of gym envs; native: the batched PointGoal3 env the book trains on")
     args = ap.parse_args(argv)
+    ALGO["name"], VEC["kind"] = args.algo, args.vec
 
     import torch
 
@@ -260,7 +279,8 @@ def main(argv=None) -> dict:
         "env": env_source,
         "formula_source": formula_source,
         "formula": {"areas": 16, "clauses_per_area": 4, "halfspaces_per_clause": 4},
-        "algo": "SB3 PPO (plain), DummyVecEnv",
+        "algo": {"ppo": "SB3 PPO (plain)", "ppo_lag": "PPOLagrangian (book settings)"}[args.algo] + ", "
+                + {"dummy": "DummyVecEnv", "native": "batched PointGoal3 env"}[args.vec],
         "n_envs": args.n_envs,
         "timesteps": args.timesteps,
         "repeats": args.repeats,

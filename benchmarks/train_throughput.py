@@ -22,8 +22,17 @@ cost nothing, the most any env work can give. ``--target-kl none`` switches the 
 (every update runs all ``n_epochs``), the setting of issue 15's cost-critic goal
 (``--compare algos --batch-size 256 --target-kl none``: PPO-Lagrangian >= 0.9 of PPO).
 
+``--compare learner`` trains, on the batched env at the book's settings (16 robots, 10k-step epochs, batch 1000,
+10 PPO epochs, target_kl 0.02), three learners in interleaved rounds: PPO-Lagrangian as it is
+(``cost_critic_update="fused"``: the cost critic in PPO's minibatch pass, on the pinned kernels of
+:mod:`clsafe.agents.kernels`), PPO-Lagrangian with ``cost_critic_update="separate"`` (SB3's update, then the cost
+critic's own regression: the learner before the fused one, whose golden digests it still gives), and SB3's own
+PPO (no cost critic) at the same settings. For each: ``steps_per_s`` end to end, and ``learner_us_per_step`` /
+``learner_steps_per_s``, the CPU time of everything but the env (the learner alone, its env-free bound).
+Goals: the learner alone >= 2x the separate one, >= 8000 steps/s end to end, and faster than SB3's PPO.
+
 Usage: ``python benchmarks/train_throughput.py [--total 20000] [--epoch 10000] [--rounds 2]
-[--envs 1,4,8] [--vec dummy,subproc] [--threads 1] [--compare algos|envs] [--target-kl 0.01|none]``
+[--envs 1,4,8] [--vec dummy,subproc] [--threads 1] [--compare algos|envs|learner] [--target-kl 0.01|none]``
 
 Measured under contention (2 cores shared, load average 4-6): DummyVecEnv with 4 envs and
 one torch thread was fastest (about 5 500 steps/s, ratio 0.97); SubprocVecEnv lost to
@@ -40,10 +49,10 @@ import platform
 import sys
 import time
 
-import numpy as np
-
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+import clsafe  # noqa: E402,F401  (first: it pins the kernels before numpy and torch load theirs)
+import numpy as np  # noqa: E402
 import torch as th  # noqa: E402
 from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.env_util import make_vec_env  # noqa: E402
@@ -98,7 +107,12 @@ def _run(algo: str, n_envs: int, vec: str, total: int, epoch: int, batch_size: i
         env = _EnvClock(env)
     common = dict(n_steps=max(epoch // n_envs, 2), batch_size=batch_size, n_epochs=n_epochs, gamma=0.99,
                   gae_lambda=0.97, target_kl=target_kl, seed=0, device="cpu", verbose=0)
-    model = PPOLagrangian("MlpPolicy", env, **common) if algo == "ppo_lag" else PPO("MlpPolicy", env, **common)
+    if algo == "ppo_lag":
+        model = PPOLagrangian("MlpPolicy", env, **common)
+    elif algo == "ppo_lag_separate":  # the learner before the fused update
+        model = PPOLagrangian("MlpPolicy", env, cost_critic_update="separate", **common)
+    else:
+        model = PPO("MlpPolicy", env, **common)
     t0, c0 = time.perf_counter(), time.process_time()
     model.learn(total)
     dt = time.perf_counter() - t0
@@ -119,13 +133,16 @@ def main() -> None:
     ap.add_argument("--envs", default="1,4,8")
     ap.add_argument("--vec", default="dummy,subproc")
     ap.add_argument("--threads", default="1", help="torch threads to try, e.g. 1,2 (1 is fastest for these MLPs)")
-    ap.add_argument("--compare", default="algos", choices=("algos", "envs"),
-                    help="algos: PPO-Lagrangian vs PPO; envs: PPO-Lagrangian on the batched env vs the book's DummyVecEnv")
+    ap.add_argument("--compare", default="algos", choices=("algos", "envs", "learner"),
+                    help="algos: PPO-Lagrangian vs PPO; envs: PPO-Lagrangian on the batched env vs the book's "
+                         "DummyVecEnv; learner: the fused PPO-Lagrangian vs the separate one vs SB3's PPO")
     ap.add_argument("--target-kl", default="0.01", help="PPO's target_kl, or 'none' (every update runs all epochs)")
     args = ap.parse_args()
     target_kl = None if args.target_kl.lower() == "none" else float(args.target_kl)
     if args.compare == "envs":
         return _compare_envs(args, target_kl)
+    if args.compare == "learner":
+        return _compare_learners(args, target_kl)
 
     configs = []
     for threads in [int(v) for v in args.threads.split(",")]:
@@ -215,6 +232,62 @@ def _compare_envs(args, target_kl) -> None:
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "torch": th.__version__,
                     "load_avg_1m": os.getloadavg()[0]},
     }
+    print(json.dumps(out, indent=1))
+
+
+def _compare_learners(args, target_kl) -> None:
+    """The fused PPO-Lagrangian, the separate one and SB3's PPO on the batched env, interleaved rounds."""
+    from clsafe import numerics
+
+    th.set_num_threads(int(args.threads.split(",")[0]))
+    n_envs = int(args.envs.split(",")[0])
+    warm = _env(2, "native")  # compile the batched env's kernels before anything is timed
+    warm.reset()
+    warm.step(np.zeros((2, 2), dtype=np.float32))
+    warm.close()
+    algos = ("ppo_lag_separate", "ppo", "ppo_lag")
+    runs: dict[str, list[dict]] = {a: [] for a in algos}
+    for r in range(args.rounds):
+        for algo in algos:
+            clock: dict = {}
+            sps = _run(algo, n_envs, "native", args.total, args.epoch, args.batch_size, args.n_epochs, target_kl, clock)
+            learner_us = (clock["cpu"] - clock["env_cpu"]) / clock["steps"] * 1e6
+            runs[algo].append({"steps_per_s": round(sps, 1), "learner_us_per_step": round(learner_us, 2),
+                               "env_us_per_step": round(clock["env_cpu"] / clock["steps"] * 1e6, 2)})
+            print(json.dumps({"round": r, "algo": algo, **runs[algo][-1]}), file=sys.stderr, flush=True)
+    # best round of each (load hurts all alike); the learner alone as its median over the rounds
+    best = {a: max(x["steps_per_s"] for x in v) for a, v in runs.items()}
+    learner = {a: float(np.median([x["learner_us_per_step"] for x in v])) for a, v in runs.items()}
+    out = {
+        "benchmark": "train_throughput --compare learner",
+        "env": "PointGoal1",
+        "settings": {"n_envs": n_envs, "total_steps": args.total, "steps_per_epoch": args.epoch,
+                     "batch_size": args.batch_size, "n_epochs": args.n_epochs, "target_kl": target_kl,
+                     "torch_threads": th.get_num_threads(), "rounds": args.rounds,
+                     "kernel_branch": numerics.kernel_branch(),
+                     "ppo_lag": "PPOLagrangian (cost_critic_update='fused', the default)",
+                     "ppo_lag_separate": "PPOLagrangian(cost_critic_update='separate'): the learner before the "
+                                         "fused one",
+                     "ppo": "stable_baselines3.PPO, no cost critic"},
+        "runs": runs,
+        "steps_per_s": best,
+        "learner_us_per_step": {a: round(v, 2) for a, v in learner.items()},
+        "learner_steps_per_s": {a: round(1e6 / v) for a, v in learner.items()},
+        "learner_speedup_vs_separate": round(learner["ppo_lag_separate"] / learner["ppo_lag"], 3),
+        "end_to_end_ratio_vs_separate": round(best["ppo_lag"] / best["ppo_lag_separate"], 3),
+        "ratio_vs_sb3_ppo": round(best["ppo_lag"] / best["ppo"], 3),
+        "learner_ratio_vs_sb3_ppo": round(learner["ppo"] / learner["ppo_lag"], 3),
+    }
+    out["targets"] = {"learner_speedup": 2.0, "steps_per_s": 8000, "ratio_vs_sb3_ppo": 1.0, "moonshot_ratio": 1.5,
+                      "met": {"learner_speedup": out["learner_speedup_vs_separate"] >= 2.0,
+                              "steps_per_s": best["ppo_lag"] >= 8000,
+                              "ratio_vs_sb3_ppo": out["ratio_vs_sb3_ppo"] >= 1.0,
+                              "moonshot_ratio": out["ratio_vs_sb3_ppo"] >= 1.5}}
+    out["basis"] = ("steps_per_s: env steps per wall second of learn(), best round; learner: CPU us per env step "
+                    "outside the env, median of the rounds")
+    out["machine"] = {"cpus": os.cpu_count(), "cpu": numerics.facts()["cpu"]["model"],
+                      "python": platform.python_version(),
+                      "torch": th.__version__, "load_avg_1m": os.getloadavg()[0]}
     print(json.dumps(out, indent=1))
 
 

@@ -240,6 +240,11 @@ class ArtifactStore:
         if made_pinned != numerics.is_pinned():
             return "made with {} numerics, this process runs {} ones (clsafe.numerics)".format(
                 *("pinned" if p else "unpinned" for p in (made_pinned, not made_pinned)))
+        # an artifact from before the kernel branches ran torch's MKL COMPATIBLE path for every layer
+        made_branch = (meta.get("numerics") or {}).get("kernels", "compatible")
+        if made_pinned and made_branch != numerics.kernel_branch():
+            return (f"made on the {made_branch} kernel branch, this process runs the {numerics.kernel_branch()} one "
+                    "(clsafe.numerics)")
         return None
 
     def get_or_build(self, kind: str, config: Any, build: Callable[[Path], Any], *, rebuild: bool = False) -> Path:

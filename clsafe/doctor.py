@@ -27,12 +27,16 @@ from clsafe import numerics
 
 __all__ = ["GOLDEN", "golden_digests", "report", "main"]
 
-#: The digests of :func:`golden_digests` under pinned numerics, with the package versions of
-#: requirements.txt. Changing them needs a reason in the commit message.
+#: The digests of :func:`golden_digests` under pinned numerics on the ``avx2`` kernel branch (every CPU with
+#: AVX2 and FMA), with the package versions of requirements.txt. Changing them needs a reason in the commit
+#: message. The agent, its test episodes and their dataset changed with the fused PPO-Lagrangian update (the
+#: cost critic in PPO's minibatch pass, on the pinned OpenBLAS kernels); ``cost_critic_update="separate"``
+#: still gives the digests before it (agent_weights 676c5848fd32f55c, test_episodes 1db3b87021a8c7a1,
+#: trajectories ca746a3cc835dda2).
 GOLDEN = {
-    "agent_weights": "676c5848fd32f55c",
-    "test_episodes": "1db3b87021a8c7a1",
-    "trajectories": "ca746a3cc835dda2",
+    "agent_weights": "0f5efea9cea65a60",
+    "test_episodes": "b6020c81f4837a9b",
+    "trajectories": "f9e401a3c8f30acd",
     "formula": "a77318b91140f55a",
 }
 
@@ -124,6 +128,8 @@ def report(check: bool = True) -> dict:
         "torch_threads": torch.get_num_threads(),
         "numpy_dispatch_in_use": sorted(k for k in umath.__cpu_dispatch__ if umath.__cpu_features__.get(k)),
         "numpy_blas": _numpy_blas(),
+        "kernel_branch": numerics.kernel_branch(),
+        "training_gemm": _training_gemm(),
     }
     if check:
         t0 = time.perf_counter()
@@ -131,6 +137,18 @@ def report(check: bool = True) -> dict:
         out["golden"] = {k: {"expected": GOLDEN.get(k), "got": v, "match": GOLDEN.get(k) == v} for k, v in got.items()}
         out["golden_seconds"] = round(time.perf_counter() - t0, 1)
     return out
+
+
+def _training_gemm() -> str:
+    """What PPO-Lagrangian's update multiplies on (:mod:`clsafe.agents.kernels`)."""
+    if numerics.kernel_branch() == "compatible":
+        return "torch (MKL_CBWR=COMPATIBLE)"
+    try:
+        from clsafe.agents import kernels
+
+        return f"OpenBLAS {kernels.openblas_core()} (private instance, 1 thread)"
+    except RuntimeError as exc:
+        return f"unavailable: {exc}"
 
 
 def _numpy_blas() -> str:
@@ -161,7 +179,8 @@ def main(as_json: bool = False, check: bool = True, stream=None) -> int:
     print("versions     " + ", ".join(f"{k} {v}" for k, v in rep["versions"].items()), file=stream)
     if not {"avx2", "fma"} <= set(n["cpu"]["flags"]):
         print("warning      this CPU lacks AVX2/FMA: glibc's libm picks other variants, so MuJoCo's trajectories "
-              "can differ from an AVX2 machine's", file=stream)
+              "can differ from an AVX2 machine's, and training runs the compatible kernel branch, whose agents "
+              "differ from the golden ones", file=stream)
     for k, g in rep.get("golden", {}).items():
         mark = "ok" if g["match"] else f"DIFFERS (expected {g['expected'] or '(unset)'})"
         print(f"golden       {k:<14} {g['got']}  {mark}", file=stream)

@@ -16,6 +16,15 @@ What is pinned (chosen by measurement; the numbers are in ``experiments/README.m
   AVX-512 machine runs the same numpy kernels as an AVX2 one.
 * ``NUMBA_DISABLE_INTEL_SVML=1`` -- the batched env's numba kernel (``fastmath=False``) calls libm as
   the gym env does, never Intel's SVML, whether or not ``icc_rt`` is installed.
+The kernel branch (``CLSAFE_KERNELS``, :func:`kernel_branch`) decides what PPO-Lagrangian's update runs on:
+``auto`` (default) takes ``avx2`` where the CPU has AVX2 and FMA and ``compatible`` elsewhere; ``avx2`` on a
+CPU without those flags is refused with the flag it lacks. Under ``avx2`` the update's and the rollout's
+dense layers run on a private OpenBLAS instance started with its Haswell (AVX2 + FMA) kernels and one
+thread, the same code on every CPU with those flags, Intel or AMD (:mod:`clsafe.agents.kernels`); under
+``compatible`` they run on torch's MKL ``COMPATIBLE`` path, slower, and not the golden digests' numbers.
+MKL's own AVX2 branch is not used: MKL's documentation says that on a non-Intel CPU every ``MKL_CBWR``
+branch but ``COMPATIBLE`` runs the ``AUTO`` one, and on the project's AMD EPYC every other branch gave the
+same bits as leaving ``MKL_CBWR`` unset (lab notes).
 
 What is not pinned, and why: OpenBLAS (numpy's BLAS) is left as the machine sets it, since no
 stage's result goes through it; glibc's libm picks FMA variants by CPU feature, which changes
@@ -32,16 +41,24 @@ warning says so.
 
 from __future__ import annotations
 
+import functools
 import os
 import platform
 import sys
 import warnings
 
-__all__ = ["MODE_ENV", "pinned_environment", "pin", "is_pinned", "facts", "check_torch"]
+__all__ = ["MODE_ENV", "KERNELS_ENV", "kernel_branch", "pinned_environment", "pin", "is_pinned", "facts",
+           "check_torch"]
 
 #: ``pinned`` (default) or ``native`` (opt out: the machine's fastest kernels, results machine-dependent).
 MODE_ENV = "CLSAFE_NUMERICS"
 _MODES = ("pinned", "native")
+
+#: The kernel branch: ``auto`` (default), ``avx2`` or ``compatible`` (:func:`kernel_branch`).
+KERNELS_ENV = "CLSAFE_KERNELS"
+_BRANCHES = ("auto", "avx2", "compatible")
+#: The CPU flags the ``avx2`` branch needs: OpenBLAS's Haswell kernels and numpy's X86_V3 loops use both.
+AVX2_FLAGS = ("avx2", "fma")
 
 #: numpy's dispatch targets above AVX2 (numpy 2.x names); disabling one the CPU lacks is a no-op.
 _NUMPY_ABOVE_AVX2 = "X86_V4 AVX512_ICL AVX512_SPR"
@@ -58,17 +75,57 @@ def mode(environ: "os._Environ | dict | None" = None) -> str:
     return value
 
 
-def pinned_environment(machine: str | None = None) -> dict[str, str]:
-    """The environment variables that pin the kernels on this architecture.
+def _is_x86(machine: str) -> bool:
+    return machine.lower() in ("x86_64", "amd64")
+
+
+def kernel_branch(environ: "os._Environ | dict | None" = None, machine: str | None = None,
+                  flags: "set[str] | None" = None) -> str:
+    """The kernel branch in force: ``"avx2"``, ``"compatible"`` or ``"native"`` (``CLSAFE_NUMERICS=native``).
+
+    Args:
+        environ: where to read :data:`KERNELS_ENV` and :data:`MODE_ENV` (default ``os.environ``).
+        machine: ``platform.machine()`` to decide for (default: this one); ``avx2`` is x86-64 only.
+        flags: the CPU's flags (default: this CPU's, from ``/proc/cpuinfo``).
+
+    Raises:
+        ValueError: for an unknown branch, or ``avx2`` on a CPU that lacks one of :data:`AVX2_FLAGS`
+            (the message names the flag).
+    """
+    env = os.environ if environ is None else environ
+    if mode(env) == "native":
+        return "native"
+    want = env.get(KERNELS_ENV, "auto").strip().lower() or "auto"
+    if want not in _BRANCHES:
+        raise ValueError(f"{KERNELS_ENV}={env.get(KERNELS_ENV)!r} is not a kernel branch; use 'auto' (the default), "
+                         f"'avx2' or 'compatible'")
+    machine = platform.machine() if machine is None else machine
+    have = set(_cpu()["flags"]) if flags is None else set(flags)
+    missing = [f for f in AVX2_FLAGS if f not in have] if _is_x86(machine) else ["x86-64"]
+    if want == "avx2" and missing:
+        what = (f"the CPU flag '{missing[0]}', which this CPU lacks" if _is_x86(machine)
+                else f"an x86-64 CPU, not {machine}")
+        raise ValueError(f"{KERNELS_ENV}=avx2 needs {what}; use {KERNELS_ENV}=compatible (or auto, which picks it)")
+    if want == "compatible" or missing:
+        return "compatible"
+    return "avx2"
+
+
+def pinned_environment(machine: str | None = None, environ: "os._Environ | dict | None" = None,
+                       flags: "set[str] | None" = None) -> dict[str, str]:
+    """The environment variables that pin the kernels on this architecture and kernel branch.
 
     Args:
         machine: ``platform.machine()`` to pin for (default: this one); numpy's x86 targets are
             only named on x86-64.
+        environ: where the kernel branch is read (:func:`kernel_branch`; default ``os.environ``).
+        flags: the CPU's flags (default: this CPU's).
     """
     machine = platform.machine() if machine is None else machine
     env = {"MKL_CBWR": "COMPATIBLE", "ATEN_CPU_CAPABILITY": "default", "NUMBA_DISABLE_INTEL_SVML": "1"}
-    if machine.lower() in ("x86_64", "amd64"):
+    if _is_x86(machine):
         env["NPY_DISABLE_CPU_FEATURES"] = _NUMPY_ABOVE_AVX2
+    kernel_branch(environ, machine, flags)  # a branch this CPU cannot run is refused here, at import
     return env
 
 
@@ -86,7 +143,7 @@ def pin(environ: "os._Environ | dict | None" = None) -> dict[str, str]:
         _warn_once("native", f"{MODE_ENV}=native: torch, MKL and numpy use this CPU's fastest kernels, so trained "
                              "agents, datasets and formulas depend on the machine (unset it to pin them)")
         return {}
-    want = pinned_environment()
+    want = pinned_environment(environ=env)
     for key, value in want.items():
         old = env.get(key)
         if old is not None and old != value:
@@ -121,7 +178,13 @@ def check_torch() -> None:
 
 
 def _cpu() -> dict:
-    info = {"machine": platform.machine(), "model": platform.processor() or "unknown", "flags": []}
+    info = _cpu_info()
+    return {**info, "flags": list(info["flags"])}
+
+
+@functools.lru_cache(maxsize=1)
+def _cpu_info() -> dict:
+    info: dict = {"machine": platform.machine(), "model": platform.processor() or "unknown", "flags": []}
     try:
         with open("/proc/cpuinfo") as fh:
             for line in fh:
@@ -151,6 +214,7 @@ def facts() -> dict:
         "pinned": is_pinned(),
         "environment": {k: os.environ.get(k) for k in keys},
         "cpu": _cpu(),
+        "kernels": kernel_branch(),
         "libc": "-".join(platform.libc_ver()) or "unknown",
     }
     torch = sys.modules.get("torch")

@@ -16,6 +16,8 @@
 
 from __future__ import annotations
 
+import clsafe  # noqa: F401  (first: it pins the numerical kernels before numpy and torch load theirs)
+
 import os
 import sys
 from dataclasses import dataclass, field

@@ -194,10 +194,7 @@ class ConstrainedOnPolicyMixin:
             if self.use_sde and self.sde_sample_freq > 0 and n_steps % self.sde_sample_freq == 0:
                 self.policy.reset_noise(env.num_envs)
 
-            with th.no_grad():
-                obs_tensor = obs_as_tensor(self._last_obs, self.device)
-                actions, values, log_probs = self.policy(obs_tensor)
-            actions = actions.cpu().numpy()
+            actions, values, log_probs = self._rollout_policy(self._last_obs)
 
             clipped_actions = actions
             if isinstance(self.action_space, spaces.Box):
@@ -263,6 +260,17 @@ class ConstrainedOnPolicyMixin:
         callback.update_locals(locals())
         callback.on_rollout_end()
         return True
+
+    def _rollout_policy(self, obs: np.ndarray) -> tuple[np.ndarray, th.Tensor, th.Tensor]:
+        """One rollout step's policy forward: sampled actions (numpy), values and log-probs (tensors).
+
+        SB3's ``policy(obs)``; PPO-Lagrangian's fused learner overrides it with the same sample drawn on the
+        pinned kernels (:mod:`clsafe.agents.kernels`).
+        """
+        with th.no_grad():
+            obs_tensor = obs_as_tensor(obs, self.device)
+            actions, values, log_probs = self.policy(obs_tensor)
+        return actions.cpu().numpy(), values, log_probs
 
     def _rollout_extras(self, infos: Sequence[dict]) -> dict[str, Any]:
         """More ``rollout_buffer.add`` arguments from one step's infos: none for the thesis's agent.

@@ -5,16 +5,30 @@ Defined in Chapter 01, "Training the first agent".
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar
 
+import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.distributions import DiagGaussianDistribution
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.preprocessing import preprocess_obs
+from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
+from stable_baselines3.common.utils import explained_variance
+from torch.nn import functional as F
 
+from clsafe import numerics
+from clsafe.agents import kernels
 from clsafe.agents.constrained import ConstrainedOnPolicyMixin, with_log_std_init
 from clsafe.agents.policies import CostActorCriticPolicy
+
+#: How the cost critic is trained: in PPO's own minibatch pass, or after it (the learner before the fused one).
+COST_CRITIC_UPDATES = ("fused", "separate")
+_LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 
 __all__ = ["PPOLagrangian"]
 
@@ -53,11 +67,14 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
             ``standardized_cost_adv: True``), so the thesis's ``H_c = 100`` does not drown the reward.
         log_std_init: initial log std of the Gaussian policy; None keeps SB3's 0.0 (std 1), which
             learned the return faster than safety-starter-agents' -0.5 on Env-1.
+        cost_critic_update: ``"fused"`` (default): the cost critic's MSE loss joins PPO's loss in each
+            minibatch (one forward over actor, critic and cost critic, one backward, one Adam step; the
+            cost critic's gradient clipped to ``max_grad_norm`` on its own, the actor's and critic's
+            together as SB3 does), and the forwards of the update and of the rollout run on the pinned
+            AVX2 kernels (:mod:`clsafe.agents.kernels`) where the ``avx2`` branch is in force.
+            ``"separate"``: SB3's unchanged ``PPO.train``, then the cost critic regressed on its own
+            minibatches for as many passes as SB3 gave the reward critic (the learner before the fused one).
         device: ``"cpu"``: SB3 recommends the CPU for MLP policies (its ``_maybe_recommend_cpu``).
-
-        The cost critic is trained after each update on ``batch_size`` minibatches with the
-        policy's optimizer (its learning rate) and ``max_grad_norm``, for as many passes as
-        SB3's PPO gave the reward critic (``n_epochs`` unless ``target_kl`` stopped it early).
 
     Why these defaults (the lambda rule, its learning rate, the cost advantage's scaling): the runs
     that decided them are in ``experiments/README.md``.
@@ -95,6 +112,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         lagrangian: str = "adam",
         pid_kwargs: dict[str, Any] | None = None,
         log_std_init: float | None = None,
+        cost_critic_update: str = "fused",
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -105,6 +123,10 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
     ):
         if env is None and _init_setup_model:
             raise ValueError("env is required: pass a gymnasium env, its id (e.g. 'clsafe/PointGoal1-v0') or a VecEnv")
+        if cost_critic_update not in COST_CRITIC_UPDATES:
+            raise ValueError(f"cost_critic_update must be 'fused' (the cost loss in PPO's minibatch pass) or "
+                             f"'separate' (the cost critic regressed after PPO's update), got {cost_critic_update!r}")
+        self.cost_critic_update = cost_critic_update
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]
@@ -139,6 +161,217 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         )
         if _init_setup_model:
             self._setup_model()
+
+    # ------------------------------------------------------------------ the fused learner
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        policy = self.policy
+        if self.cost_critic_update == "fused" and policy.optimizer_class is th.optim.Adam:
+            # torch's fused CPU Adam: one kernel per tensor instead of about ten (the same update rule)
+            kwargs = {**policy.optimizer_kwargs}
+            kwargs.setdefault("fused", True)
+            policy.optimizer = th.optim.Adam(policy.parameters(), lr=self.lr_schedule(1), **kwargs)
+
+    def _fused_layers(self) -> dict | None:
+        """The policy's MLPs as :class:`~clsafe.agents.kernels.DenseStack` objects, or None where the kernels do not
+        apply (another kernel branch, or a policy they cannot compute: then the torch modules run).
+
+        Built once and kept while the policy and its parameters are the same objects.
+        """
+        policy = self.policy
+        cache = getattr(self, "_stacks", None)
+        if cache is not None and cache[0] is policy and (cache[1] is None or cache[1]["pi"].is_current()):
+            return cache[1]
+        stacks = None
+        plain = (numerics.kernel_branch() != "compatible"
+                 and isinstance(policy.action_dist, DiagGaussianDistribution) and not self.use_sde
+                 and isinstance(policy.pi_features_extractor, FlattenExtractor)
+                 and isinstance(policy.vf_features_extractor, FlattenExtractor)
+                 and isinstance(self.observation_space, spaces.Box) and len(self.observation_space.shape) == 1
+                 and kernels.supported(policy.mlp_extractor.policy_net, policy.action_net)
+                 and kernels.supported(policy.mlp_extractor.value_net, policy.value_net)
+                 and kernels.supported(policy.cost_value_net))
+        if plain:
+            kernels.ensure_ready()
+            stacks = {"pi": kernels.DenseStack(kernels.mlp_layers(policy.mlp_extractor.policy_net, policy.action_net)),
+                      "vf": kernels.DenseStack(kernels.mlp_layers(policy.mlp_extractor.value_net, policy.value_net)),
+                      "vc": kernels.DenseStack(kernels.mlp_layers(policy.cost_value_net))}
+        self._stacks = (policy, stacks)
+        return stacks
+
+    def _rollout_policy(self, obs: np.ndarray) -> tuple[np.ndarray, th.Tensor, th.Tensor]:
+        """SB3's ``policy(obs)`` (a Gaussian sample, its log-prob, the value) without SB3's per-call objects.
+
+        The Gaussian sample is ``mean + std * noise`` with ``noise`` from torch's generator (as SB3's
+        ``torch.normal``), its log-prob the Gaussian's, ``-noise^2 / 2 - log std - log sqrt(2 pi)`` summed
+        over the action's dimensions; the MLPs on the pinned kernels where :meth:`_fused_layers` gives them.
+        """
+        layers = self._fused_layers() if self.cost_critic_update == "fused" else None
+        if layers is None:
+            return super()._rollout_policy(obs)
+        flat = np.asarray(obs, dtype=np.float32).reshape(len(obs), -1)
+        mean = layers["pi"].numpy(flat)
+        values = layers["vf"].numpy(flat)
+        log_std = self.policy.log_std.detach().numpy()
+        noise = th.randn(mean.shape).numpy()
+        actions = mean + np.exp(log_std) * noise
+        # log N(a; mean, std) with (a - mean) / std = noise: -noise^2 / 2 - log std - log sqrt(2 pi), summed
+        log_probs = (-0.5 * noise * noise - log_std - np.float32(_LOG_SQRT_2PI)).sum(axis=1)
+        return actions, th.from_numpy(values), th.from_numpy(log_probs)
+
+    def _update_forward(self, obs: th.Tensor, actions: th.Tensor):
+        """Values, cost values, log-probs and entropy of one minibatch with torch's autograd (SB3's modules):
+        the fused learner where the pinned kernels do not apply, and the reference of :meth:`_kernel_minibatch`."""
+        policy = self.policy
+        values, log_prob, entropy = policy.evaluate_actions(obs, actions)
+        return values.flatten(), policy.predict_cost_values(obs).flatten(), log_prob, entropy
+
+    def _kernel_minibatch(self, batch, stacks: dict, clip_range: float, clip_range_vf: float | None):
+        """One minibatch's losses on the pinned kernels, and the closure that writes their gradients.
+
+        The loss is SB3's PPO loss plus the cost critic's, ``L = L_clip + c_e L_ent + c_v L_V + L_C`` with
+        ``L_clip = -mean(min(A r, A clip(r, 1 - eps, 1 + eps)))`` on the combined advantage of Eq. 4.4,
+        ``r = exp(log pi(a|s) - log pi_old(a|s))``, ``L_V = mean((R - V)^2)``, ``L_C = mean((R_C - V_C)^2)`` and
+        ``L_ent = -sum_j (1/2 + log sqrt(2 pi) + log sigma_j)``. Its gradient, by hand:
+        ``dL/dlog pi = -A r [A r <= A clip(r)] / n``; ``dlog pi/dmu = (a - mu) / sigma^2``;
+        ``dlog pi/dlog sigma = (a - mu)^2 / sigma^2 - 1``; ``dL/dV = 2 c_v (V - R) / n`` (zero where the value
+        clip holds it); ``dL/dV_C = 2 (V_C - R_C) / n``; then backpropagation through each MLP
+        (:func:`clsafe.agents.kernels.train_backward`).
+
+        Returns:
+            ``(stats, step)``: the minibatch's losses, clip fraction and approximate KL (floats), and a
+            function that writes every parameter's ``.grad``.
+        """
+        n = len(batch.observations)
+        obs = batch.observations.numpy().reshape(n, -1)
+        actions = batch.actions.numpy().reshape(n, -1)
+        old_log_prob, adv = batch.old_log_prob.numpy(), batch.advantages.numpy()
+        returns, cost_returns = batch.returns.numpy(), batch.cost_returns.numpy()
+        mean, keep_pi = kernels.train_forward(stacks["pi"], obs)
+        values, keep_vf = kernels.train_forward(stacks["vf"], obs)
+        cost_values, keep_vc = kernels.train_forward(stacks["vc"], obs)
+        values, cost_values = values[:, 0], cost_values[:, 0]
+        log_std = self.policy.log_std.detach().numpy()
+        inv_var = np.exp(-2.0 * log_std)
+        diff = actions - mean
+        sq = diff * diff * inv_var
+        log_prob = (-0.5 * sq - log_std - np.float32(_LOG_SQRT_2PI)).sum(axis=1)
+        log_ratio = log_prob - old_log_prob
+        ratio = np.exp(log_ratio)
+        surr1 = adv * ratio
+        surr2 = adv * np.clip(ratio, 1 - clip_range, 1 + clip_range)
+        value_mask = None
+        if clip_range_vf is not None:
+            old_values = batch.old_values.numpy()
+            delta = values - old_values
+            value_mask = np.abs(delta) <= clip_range_vf
+            values = old_values + np.clip(delta, -clip_range_vf, clip_range_vf)
+        v_err, c_err = values - returns, cost_values - cost_returns
+        entropy = float((0.5 + _LOG_SQRT_2PI + log_std).sum())
+        stats = {"pg": float(-np.minimum(surr1, surr2).mean()), "vf": float((v_err * v_err).mean()),
+                 "vc": float((c_err * c_err).mean()), "ent": -entropy,
+                 "clip": float((np.abs(ratio - 1) > clip_range).mean()), "kl": float(((ratio - 1) - log_ratio).mean())}
+        stats["loss"] = stats["pg"] + self.ent_coef * stats["ent"] + self.vf_coef * stats["vf"] + stats["vc"]
+
+        def step() -> None:
+            g_lp = np.where(surr1 <= surr2, -surr1 / n, 0.0).astype(np.float32)
+            g_mean = g_lp[:, None] * diff * inv_var
+            g_log_std = (g_lp[:, None] * (sq - 1.0)).sum(axis=0) - np.float32(self.ent_coef)
+            g_v = (2.0 * self.vf_coef / n) * v_err
+            if value_mask is not None:
+                g_v = g_v * value_mask
+            g_vc = (2.0 / n) * c_err
+            for name, grad in (("pi", g_mean), ("vf", g_v[:, None]), ("vc", g_vc[:, None])):
+                keep = {"pi": keep_pi, "vf": keep_vf, "vc": keep_vc}[name]
+                kernels.set_grads(stacks[name], kernels.train_backward(stacks[name], keep, grad))
+            self.policy.log_std.grad = th.from_numpy(np.ascontiguousarray(g_log_std, dtype=np.float32))
+
+        return stats, step
+
+    def train(self) -> None:
+        """PPO's clipped update on the combined advantage of Eq. 4.4, with the cost critic in the same pass.
+
+        ``cost_critic_update="separate"``: the parent's update, then the cost critic on its own
+        (:meth:`ConstrainedOnPolicyMixin.train`).
+        """
+        if self.cost_critic_update == "separate":
+            return super().train()
+        policy = self.policy
+        policy.set_training_mode(True)
+        self._update_learning_rate(policy.optimizer)
+        clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
+        clip_range_vf = None
+        if self.clip_range_vf is not None:
+            clip_range_vf = self.clip_range_vf(self._current_progress_remaining)  # type: ignore[operator]
+        stacks = self._fused_layers()
+        cost_params = list(policy.cost_value_net.parameters())
+        cost_ids = {id(p) for p in cost_params}
+        main_params = [p for p in policy.parameters() if id(p) not in cost_ids]
+        logs: dict[str, list[float]] = {k: [] for k in ("pg", "vf", "vc", "ent", "clip", "kl", "loss")}
+        buffer = self.rollout_buffer
+        continue_training = True
+        for epoch in range(self.n_epochs):
+            for batch in buffer.get(self.batch_size):
+                if stacks is not None:
+                    stats, step = self._kernel_minibatch(batch, stacks, clip_range, clip_range_vf)
+                else:
+                    stats, step = self._autograd_minibatch(batch, clip_range, clip_range_vf)
+                for key, value in stats.items():
+                    logs[key].append(value)
+                if self.target_kl is not None and stats["kl"] > 1.5 * self.target_kl:
+                    continue_training = False
+                    if self.verbose >= 1:
+                        print(f"Early stopping at step {epoch} due to reaching max kl: {stats['kl']:.2f}")
+                    break
+                step()
+                th.nn.utils.clip_grad_norm_(main_params, self.max_grad_norm, foreach=True)
+                th.nn.utils.clip_grad_norm_(cost_params, self.max_grad_norm, foreach=True)
+                policy.optimizer.step()
+            self._n_updates += 1
+            if not continue_training:
+                break
+        mean = {k: float(np.mean(v)) if v else float("nan") for k, v in logs.items()}
+        record = self.logger.record
+        record("train/entropy_loss", mean["ent"])
+        record("train/policy_gradient_loss", mean["pg"])
+        record("train/value_loss", mean["vf"])
+        record("train/cost_value_loss", mean["vc"])
+        record("train/approx_kl", mean["kl"])
+        record("train/clip_fraction", mean["clip"])
+        record("train/loss", logs["loss"][-1] if logs["loss"] else float("nan"))
+        record("train/explained_variance", float(explained_variance(buffer.values.flatten(), buffer.returns.flatten())))
+        record("train/cost_explained_variance",
+               float(explained_variance(buffer.cost_values.flatten(), buffer.cost_returns.flatten())))
+        record("train/std", float(th.exp(policy.log_std.detach()).mean()))
+        record("train/n_updates", self._n_updates, exclude="tensorboard")
+        record("train/clip_range", clip_range)
+        if clip_range_vf is not None:
+            record("train/clip_range_vf", clip_range_vf)
+
+    def _autograd_minibatch(self, batch, clip_range: float, clip_range_vf: float | None):
+        """:meth:`_kernel_minibatch`'s loss with torch's autograd over SB3's modules (any policy, any branch)."""
+        values, cost_values, log_prob, entropy = self._update_forward(batch.observations, batch.actions)
+        log_ratio = log_prob - batch.old_log_prob
+        ratio = th.exp(log_ratio)
+        adv = batch.advantages
+        surr = th.min(adv * ratio, adv * th.clamp(ratio, 1 - clip_range, 1 + clip_range))
+        policy_loss = -surr.mean()
+        if clip_range_vf is not None:
+            values = batch.old_values + th.clamp(values - batch.old_values, -clip_range_vf, clip_range_vf)
+        value_loss = F.mse_loss(batch.returns, values)
+        cost_loss = F.mse_loss(batch.cost_returns, cost_values)
+        entropy_loss = -th.mean(entropy)
+        loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss + cost_loss
+        with th.no_grad():
+            stats = {"pg": float(policy_loss), "vf": float(value_loss), "vc": float(cost_loss),
+                     "ent": float(entropy_loss), "clip": float(th.mean((th.abs(ratio - 1) > clip_range).float())),
+                     "kl": float(th.mean((ratio - 1) - log_ratio)), "loss": float(loss)}
+
+        def step() -> None:
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+
+        return stats, step
 
     def _cost_critic_passes(self, updates_done: int) -> int:
         # as many passes as SB3 gave the reward critic: PPO.train counts one update per

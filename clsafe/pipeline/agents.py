@@ -43,7 +43,7 @@ def seed_everything(seed: int) -> None:
 #: resolved values (the class's defaults, updated by ``agent_kwargs``) are part of the agent's
 #: artifact key, so a changed training default rebuilds the agent rather than reusing an old one.
 AGENT_KNOBS = ("lagrangian", "pid_kwargs", "penalty_init", "penalty_lr", "cost_gamma", "cost_lam",
-               "penalty_advantage_weight", "ent_coef", "log_std_init")
+               "penalty_advantage_weight", "ent_coef", "log_std_init", "cost_critic_update")
 
 
 def agent_kwargs(algo: str, given: Mapping[str, Any] | None = None) -> dict:

@@ -31,9 +31,11 @@ from clsafe.agents import (ChannelRolloutBuffer, CostRolloutBuffer, PPOLagrangia
 ROOT = Path(__file__).resolve().parents[2]
 
 #: The digests of :func:`channel_digests` under pinned numerics (as clsafe.doctor.GOLDEN for the base agent).
+#: PPO-Lagrangian's pair changed with the fused update (the cost critic in PPO's minibatch pass, on the pinned
+#: kernels); TRPO-Lagrangian's update is as it was.
 CHANNEL_GOLDEN = {
-    "PPOLagrangian_metrics": "dfb792ffc1094d22",
-    "PPOLagrangian_weights": "abd501b34e649fa3",
+    "PPOLagrangian_metrics": "466e2789dc6e3678",
+    "PPOLagrangian_weights": "a4bd54880272f3ef",
     "TRPOLagrangian_metrics": "fd595c79cc2a251c",
     "TRPOLagrangian_weights": "707ca7c57f62a824",
 }

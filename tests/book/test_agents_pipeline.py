@@ -35,11 +35,13 @@ def test_the_standard_first_agents_key_is_pinned():
 
     prof = book.profile("standard")
     keys = {e: config_hash(pipeline.agent_config(prof, e, 0)) for e in prof.envs}
-    assert keys == {"PointGoal1": "7ae41c90911d2f32", "PointGoal2": "68c04139fe3b81cf", "PointGoal3": "a00420db4c55ff2a"}
+    # re-pinned when PPO-Lagrangian gained cost_critic_update (the fused update), which every agent config holds
+    assert keys == {"PointGoal1": "7594cd76086e3088", "PointGoal2": "67dd263ff060de0f", "PointGoal3": "1ed9b92e1aa050cf"}
     # the 2.4M-step, 4-robot agent the pinned numerics were measured on (the one-environment standard profile until
-    # then); the batched env trains bit-identically to the DummyVecEnv it replaced, so it is not in the key
+    # then); the batched env trains bit-identically to the DummyVecEnv it replaced, so it is not in the key. Its key
+    # was a3f347bee29dfcb8 before the configs held cost_critic_update (the fused update, which trains another agent)
     old = {**prof, "n_envs": 4}
-    assert config_hash(pipeline.agent_config(old, "PointGoal1", 0, total_timesteps=2_400_000)) == "a3f347bee29dfcb8"
+    assert config_hash(pipeline.agent_config(old, "PointGoal1", 0, total_timesteps=2_400_000)) == "9a9e2bee1303b9c4"
 
 
 def test_second_agent_refuses_bad_options_before_training(monkeypatch):

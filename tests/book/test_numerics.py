@@ -126,3 +126,58 @@ def test_an_artifact_without_numerics_in_its_meta_is_rebuilt(tmp_path):
     del meta["numerics"]  # what every artifact made before the pinning looks like
     (path / "meta.json").write_text(json.dumps(meta))
     assert "made with unpinned numerics" in store._stale_reason("thing", {"a": 2})
+
+
+# --------------------------------------------------------------------------- the kernel branch
+def test_auto_takes_avx2_where_the_cpu_has_avx2_and_fma_and_compatible_elsewhere():
+    assert numerics.kernel_branch({}, "x86_64", {"avx", "avx2", "fma"}) == "avx2"
+    assert numerics.kernel_branch({}, "x86_64", {"avx", "avx2"}) == "compatible"
+    assert numerics.kernel_branch({}, "aarch64", set()) == "compatible"
+    assert numerics.kernel_branch({"CLSAFE_KERNELS": "compatible"}, "x86_64", {"avx2", "fma"}) == "compatible"
+    assert numerics.kernel_branch({"CLSAFE_NUMERICS": "native"}, "x86_64", {"avx2", "fma"}) == "native"
+
+
+def test_a_branch_the_cpu_cannot_run_is_refused_naming_the_flag_it_lacks():
+    with pytest.raises(ValueError, match="CLSAFE_KERNELS=avx2 needs the CPU flag 'fma', which this CPU lacks"):
+        numerics.kernel_branch({"CLSAFE_KERNELS": "avx2"}, "x86_64", {"avx", "avx2"})
+    with pytest.raises(ValueError, match="CLSAFE_KERNELS=avx2 needs the CPU flag 'avx2'"):
+        numerics.kernel_branch({"CLSAFE_KERNELS": "avx2"}, "x86_64", {"avx", "fma"})
+    with pytest.raises(ValueError, match="needs an x86-64 CPU, not aarch64"):
+        numerics.kernel_branch({"CLSAFE_KERNELS": "avx2"}, "aarch64", set())
+    with pytest.raises(ValueError, match="CLSAFE_KERNELS='sse9' is not a kernel branch.*'avx2'.*'compatible'"):
+        numerics.kernel_branch({"CLSAFE_KERNELS": "sse9"}, "x86_64", {"avx2", "fma"})
+    # the refusal happens when clsafe pins the kernels, so nothing runs on another path
+    with pytest.raises(ValueError, match="kernel branch"):
+        numerics.pin({"CLSAFE_KERNELS": "sse9"})
+
+
+@pytest.mark.skipif(numerics.kernel_branch() != "avx2", reason="needs a CPU with AVX2 and FMA")
+def test_the_training_gemm_runs_haswell_kernels_whenever_numpy_was_imported():
+    """The pinned GEMM is a private OpenBLAS instance: numpy imported first (its own core unpinned) changes nothing."""
+    code = ("import numpy, hashlib, clsafe\n"
+            "from clsafe.agents import kernels\n"
+            "r = numpy.random.default_rng(0)\n"
+            "a = r.standard_normal((300, 64), dtype=numpy.float32)\n"
+            "b = r.standard_normal((64, 64), dtype=numpy.float32)\n"
+            "print(kernels.openblas_core(), hashlib.sha256(kernels.gemm(a, b).tobytes()).hexdigest()[:16])")
+    first = _python(code)
+    late = _python(code.replace("import numpy, hashlib, clsafe", "import clsafe, numpy, hashlib"))
+    assert first == late and first.startswith("Haswell ")
+
+
+def test_the_store_rebuilds_an_artifact_of_another_kernel_branch(tmp_path, monkeypatch):
+    store = ArtifactStore(tmp_path)
+    config = {"stage": "x", "n": 1}
+    store.get_or_build("thing", config, lambda d: (d / "f.txt").write_text("1"))
+    assert store.is_fresh("thing", config)
+    meta_path = store.path("thing", config) / "meta.json"
+    meta = json.loads(meta_path.read_text())
+    if not meta["numerics"]["pinned"]:
+        pytest.skip("the store only compares branches of pinned artifacts")
+    meta["numerics"]["kernels"] = "compatible" if meta["numerics"]["kernels"] != "compatible" else "avx2"
+    meta_path.write_text(json.dumps(meta))
+    assert not store.is_fresh("thing", config)
+    assert "kernel branch" in store._stale_reason("thing", config)
+    del meta["numerics"]["kernels"]  # an artifact from before the branches: torch's COMPATIBLE path
+    meta_path.write_text(json.dumps(meta))
+    assert store.is_fresh("thing", config) == (numerics.kernel_branch() == "compatible")

@@ -9,32 +9,33 @@ from clsafe.artifacts import config_hash
 #: The config keys that second_agent derives from an entry (the standard entries use no other).
 ENTRY_KEYS = {"P", "adaptive", "mode", "outside_extents", "agent_kwargs"}
 
-#: label / env / run -> the artifact key of that second agent's config.
+#: label / env / run -> the artifact key of that second agent's config (re-pinned when PPO-Lagrangian gained
+#: ``cost_critic_update``, the fused update: every agent config holds it).
 PINNED = {
-    "P = 0.1 / PointGoal1 / run 0": "f8dab66f8726b2a6",
-    "P = 0.1 / PointGoal1 / run 1": "b8f20fb1fa28a557",
-    "P = 0.1 / PointGoal2 / run 0": "bcc91215473b1344",
-    "P = 0.1 / PointGoal2 / run 1": "c1b92d91747d4760",
-    "P = 0.1 / PointGoal3 / run 0": "3e13dcd88f05deea",
-    "P = 0.1 / PointGoal3 / run 1": "66141d01f5042569",
-    "adaptive P / PointGoal1 / run 0": "fb44bb222fa5c22f",
-    "adaptive P / PointGoal1 / run 1": "ee094a72b8095366",
-    "adaptive P / PointGoal2 / run 0": "29237c7403b79764",
-    "adaptive P / PointGoal2 / run 1": "40e349aef3552a56",
-    "adaptive P / PointGoal3 / run 0": "3ce53136d8289e6b",
-    "adaptive P / PointGoal3 / run 1": "9a9788cbd9025ada",
-    "channel w = 2, outside unsafe / PointGoal1 / run 0": "4774d08919552b31",
-    "channel w = 2, outside unsafe / PointGoal1 / run 1": "20f069d8cca00ee1",
-    "channel w = 2, outside unsafe / PointGoal2 / run 0": "480da757f8a17215",
-    "channel w = 2, outside unsafe / PointGoal2 / run 1": "64fb04966c8d5bdc",
-    "channel w = 2, outside unsafe / PointGoal3 / run 0": "91ea9622f76e23ae",
-    "channel w = 2, outside unsafe / PointGoal3 / run 1": "10752f70922aa7bd",
-    "P = 0 (control) / PointGoal1 / run 0": "b0535de34ee8e75b",
-    "P = 0 (control) / PointGoal1 / run 1": "214e8699d6667989",
-    "P = 0 (control) / PointGoal2 / run 0": "4acf761c9471ec6d",
-    "P = 0 (control) / PointGoal2 / run 1": "594769911812c590",
-    "P = 0 (control) / PointGoal3 / run 0": "7aad71dfdd699922",
-    "P = 0 (control) / PointGoal3 / run 1": "67273a7a8e4a041d",
+    "P = 0.1 / PointGoal1 / run 0": "190aa5c3fbbf317e",
+    "P = 0.1 / PointGoal1 / run 1": "6171ddf82089b5e8",
+    "P = 0.1 / PointGoal2 / run 0": "7e6b07ed0c639388",
+    "P = 0.1 / PointGoal2 / run 1": "a34f021bdf20b92d",
+    "P = 0.1 / PointGoal3 / run 0": "2fd6f6c497722507",
+    "P = 0.1 / PointGoal3 / run 1": "4fdc67b31d96293b",
+    "adaptive P / PointGoal1 / run 0": "a3ba115654726b15",
+    "adaptive P / PointGoal1 / run 1": "dbb0bf37b7a74c79",
+    "adaptive P / PointGoal2 / run 0": "bea4ca7b5d2002b6",
+    "adaptive P / PointGoal2 / run 1": "187a91ae42fb40c8",
+    "adaptive P / PointGoal3 / run 0": "1eed93db0c122d79",
+    "adaptive P / PointGoal3 / run 1": "a41f13a1c86a6abc",
+    "channel w = 2, outside unsafe / PointGoal1 / run 0": "e4c0e4a84655091b",
+    "channel w = 2, outside unsafe / PointGoal1 / run 1": "8f53fd7e2df6e9bd",
+    "channel w = 2, outside unsafe / PointGoal2 / run 0": "a695bc1f172e33dd",
+    "channel w = 2, outside unsafe / PointGoal2 / run 1": "b51de80503946c71",
+    "channel w = 2, outside unsafe / PointGoal3 / run 0": "31d6d1762d6f4179",
+    "channel w = 2, outside unsafe / PointGoal3 / run 1": "8c9d008dc552e7b6",
+    "P = 0 (control) / PointGoal1 / run 0": "0d847c48c95bc44d",
+    "P = 0 (control) / PointGoal1 / run 1": "730a250733ad5267",
+    "P = 0 (control) / PointGoal2 / run 0": "58b07dd52afb4d65",
+    "P = 0 (control) / PointGoal2 / run 1": "1fdf91d68e4c881d",
+    "P = 0 (control) / PointGoal3 / run 0": "b80078cecce72832",
+    "P = 0 (control) / PointGoal3 / run 1": "89607d6e10c1fc1c",
 }
 
 

@@ -22,25 +22,27 @@ ENV, SEED = "PointGoal1", 0
 
 #: The key of one artifact of every stage of the standard profile (Env-1, seed 0). Those of the agent, its test
 #: episodes, the random baseline's, the trajectories and the uniform formula and whole-area run are the book's own;
-#: the rest hold the data of the fixed test episodes below (the trajectories' metadata and ``d_s``).
+#: the rest hold the data of the fixed test episodes below (the trajectories' metadata and ``d_s``). Re-pinned when
+#: the PPO-Lagrangian agents gained ``cost_critic_update`` (the fused update): every PPO agent's config holds it, so
+#: every key from the agent down changed on purpose; the random baseline's and the uniform formulas' did not.
 STANDARD_KEYS = {
-    "agent": "7ae41c90911d2f32",
-    "test": "ce29665b46eab9db",
+    "agent": "7594cd76086e3088",
+    "test": "e219011f0c0311bc",
     "test random": "a8e2f7a87e97fa2a",
-    "trajectories": "68457805c974645b",
-    "formula trajectories": "92a2dacb8b8568b3",
+    "trajectories": "eab1a60b02b553fa",
+    "formula trajectories": "ce3a9067e188f399",
     "formula uniform": "77ee9df5c7ecd14e",
-    "formula trajectories TRAJECTORY_SETTINGS": "daed55e6c004ccfd",
-    "whole_area trajectories S=100": "bdf59ed2626882e2",
+    "formula trajectories TRAJECTORY_SETTINGS": "ee168ea1ef21b83e",
+    "whole_area trajectories S=100": "030dea4f7b9c594d",
     "whole_area uniform S=200": "81d2aeaf8dbd31fe",
-    "second_agent 'P = 0.1' run 0": "7b598f84960734f3",
-    "second_agent 'P = 0.1' run 1": "1dea24eda068a591",
-    "second_agent 'adaptive P' run 0": "eec02ed97bad1469",
-    "second_agent 'adaptive P' run 1": "e0fc708d0b848d50",
-    "second_agent 'channel w = 2, outside unsafe' run 0": "7b810b31d73bdfeb",
-    "second_agent 'channel w = 2, outside unsafe' run 1": "e6648f163a9f5f29",
-    "second_agent 'P = 0 (control)' run 0": "da77b17a5e4f58a7",
-    "second_agent 'P = 0 (control)' run 1": "950113e82c217aae",
+    "second_agent 'P = 0.1' run 0": "a294c941ea402390",
+    "second_agent 'P = 0.1' run 1": "fcad8383b0c22a52",
+    "second_agent 'adaptive P' run 0": "cb30ddef467940ac",
+    "second_agent 'adaptive P' run 1": "aabc2675bbfc34c1",
+    "second_agent 'channel w = 2, outside unsafe' run 0": "664197d72a8eda65",
+    "second_agent 'channel w = 2, outside unsafe' run 1": "c5971a87ae7f464a",
+    "second_agent 'P = 0 (control)' run 0": "8cd997c5896980b5",
+    "second_agent 'P = 0 (control)' run 1": "de0b4eafd7516a40",
 }
 
 
