@@ -46,9 +46,10 @@ import statistics
 import sys
 import time
 
-import numpy as np
-
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import clsafe  # noqa: E402,F401  (first: it pins the kernels before numpy and torch load theirs)
+import numpy as np  # noqa: E402
 
 EXTENTS = (-2.5, -2.5, 2.5, 2.5)  # Env-3 placement extents (thesis Table 5.1)
 
@@ -276,7 +277,7 @@ def main(argv=None) -> dict:
     rcmed = {k: statistics.median(v) for k, v in rcpu.items()}
     out = {
         "benchmark": "penalty_overhead",
-        "env": env_source,
+        "env": env_source if args.vec == "dummy" else "clsafe.envs.make_vec_env('PointGoal3', n_envs, layout_seed=seed)",
         "formula_source": formula_source,
         "formula": {"areas": 16, "clauses_per_area": 4, "halfspaces_per_clause": 4},
         "algo": {"ppo": "SB3 PPO (plain)", "ppo_lag": "PPOLagrangian (book settings)"}[args.algo] + ", "

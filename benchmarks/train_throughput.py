@@ -27,8 +27,9 @@ cost nothing, the most any env work can give. ``--target-kl none`` switches the 
 (``cost_critic_update="fused"``: the cost critic in PPO's minibatch pass, on the pinned kernels of
 :mod:`clsafe.agents.kernels`), PPO-Lagrangian with ``cost_critic_update="separate"`` (SB3's update, then the cost
 critic's own regression: the learner before the fused one, whose golden digests it still gives), and SB3's own
-PPO (no cost critic) at the same settings. For each: ``steps_per_s`` end to end, and ``learner_us_per_step`` /
-``learner_steps_per_s``, the CPU time of everything but the env (the learner alone, its env-free bound).
+PPO (no cost critic) at the same settings. For each, medians over the rounds: ``steps_per_s`` end to end, and
+``learner_us_per_step`` / ``learner_steps_per_s``, the wall time of everything but the env's reset and step (the
+learner alone, its env-free bound).
 Goals: the learner alone >= 2x the separate one, >= 8000 steps/s end to end, and faster than SB3's PPO.
 
 Usage: ``python benchmarks/train_throughput.py [--total 20000] [--epoch 10000] [--rounds 2]
@@ -86,17 +87,20 @@ class _EnvClock(VecEnvWrapper):
     def __init__(self, venv):
         super().__init__(venv)
         self.seconds = 0.0
+        self.wall = 0.0
 
     def reset(self):
-        c0 = time.process_time()
+        c0, w0 = time.process_time(), time.perf_counter()
         out = self.venv.reset()
         self.seconds += time.process_time() - c0
+        self.wall += time.perf_counter() - w0
         return out
 
     def step_wait(self):
-        c0 = time.process_time()
+        c0, w0 = time.process_time(), time.perf_counter()
         out = self.venv.step_wait()
         self.seconds += time.process_time() - c0
+        self.wall += time.perf_counter() - w0
         return out
 
 
@@ -118,7 +122,7 @@ def _run(algo: str, n_envs: int, vec: str, total: int, epoch: int, batch_size: i
     dt = time.perf_counter() - t0
     steps = model.num_timesteps
     if clock is not None:
-        clock.update(steps=steps, cpu=time.process_time() - c0, env_cpu=env.seconds)
+        clock.update(steps=steps, cpu=time.process_time() - c0, env_cpu=env.seconds, wall=dt, env_wall=env.wall)
     env.close()
     return steps / dt
 
@@ -251,12 +255,16 @@ def _compare_learners(args, target_kl) -> None:
         for algo in algos:
             clock: dict = {}
             sps = _run(algo, n_envs, "native", args.total, args.epoch, args.batch_size, args.n_epochs, target_kl, clock)
-            learner_us = (clock["cpu"] - clock["env_cpu"]) / clock["steps"] * 1e6
+            # the learner alone: the wall time of learn() outside the env's reset/step (CPU time would also count
+            # helper threads that spin, e.g. numpy's OpenBLAS pool, which do not delay training on a free core)
+            learner_us = (clock["wall"] - clock["env_wall"]) / clock["steps"] * 1e6
             runs[algo].append({"steps_per_s": round(sps, 1), "learner_us_per_step": round(learner_us, 2),
-                               "env_us_per_step": round(clock["env_cpu"] / clock["steps"] * 1e6, 2)})
+                               "env_us_per_step": round(clock["env_wall"] / clock["steps"] * 1e6, 2),
+                               "learner_cpu_us_per_step": round((clock["cpu"] - clock["env_cpu"]) / clock["steps"] * 1e6,
+                                                                2)})
             print(json.dumps({"round": r, "algo": algo, **runs[algo][-1]}), file=sys.stderr, flush=True)
-    # best round of each (load hurts all alike); the learner alone as its median over the rounds
-    best = {a: max(x["steps_per_s"] for x in v) for a, v in runs.items()}
+    # the median round of each (rounds interleaved, so load hurts all alike); the learner alone likewise
+    best = {a: float(np.median([x["steps_per_s"] for x in v])) for a, v in runs.items()}
     learner = {a: float(np.median([x["learner_us_per_step"] for x in v])) for a, v in runs.items()}
     out = {
         "benchmark": "train_throughput --compare learner",
@@ -283,8 +291,8 @@ def _compare_learners(args, target_kl) -> None:
                               "steps_per_s": best["ppo_lag"] >= 8000,
                               "ratio_vs_sb3_ppo": out["ratio_vs_sb3_ppo"] >= 1.0,
                               "moonshot_ratio": out["ratio_vs_sb3_ppo"] >= 1.5}}
-    out["basis"] = ("steps_per_s: env steps per wall second of learn(), best round; learner: CPU us per env step "
-                    "outside the env, median of the rounds")
+    out["basis"] = ("steps_per_s: env steps per wall second of learn(), median of the rounds; learner: wall us per "
+                    "env step outside the env's reset and step, median of the rounds")
     out["machine"] = {"cpus": os.cpu_count(), "cpu": numerics.facts()["cpu"]["model"],
                       "python": platform.python_version(),
                       "torch": th.__version__, "load_avg_1m": os.getloadavg()[0]}
