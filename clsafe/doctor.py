@@ -3,13 +3,13 @@
 :func:`golden_digests` runs each stage small, on the code paths the pipeline uses -- a short
 PPO-Lagrangian training run on the batched env (thesis §4.1.3), its deterministic test episodes
 run as one batch (§4.2.1), the trajectory dataset they record (§5.2) and a
-learned support formula (Algorithm 2) -- and hashes what each produced. :data:`GOLDEN` holds the
-digests of the pinned numerics (:mod:`clsafe.numerics`); a machine whose kernels give other
+learned support formula (Algorithm 2) -- and hashes what each produced. :data:`GOLDEN_BY_BRANCH` holds the
+digests of the pinned numerics, one set per kernel branch (:mod:`clsafe.numerics`); a machine whose kernels give other
 numbers gives other digests, and ``tests/book/test_golden.py`` fails there.
 
 When the code changes what a stage computes, the digests change on purpose: run
-``python -m clsafe.book doctor --json`` and copy the new values into :data:`GOLDEN` in the same
-commit, saying why.
+``python -m clsafe.book doctor --json`` on each branch (``CLSAFE_KERNELS=compatible`` for the second) and copy
+the new values into :data:`GOLDEN_BY_BRANCH` in the same commit, saying why.
 """
 
 from __future__ import annotations
@@ -25,20 +25,31 @@ import numpy as np
 
 from clsafe import numerics
 
-__all__ = ["GOLDEN", "golden_digests", "report", "main"]
+__all__ = ["GOLDEN", "GOLDEN_BY_BRANCH", "golden", "golden_digests", "report", "main"]
 
-#: The digests of :func:`golden_digests` under pinned numerics on the ``avx2`` kernel branch (every CPU with
-#: AVX2 and FMA), with the package versions of requirements.txt. Changing them needs a reason in the commit
-#: message. The agent, its test episodes and their dataset changed with the fused PPO-Lagrangian update (the
-#: cost critic in PPO's minibatch pass, on the pinned OpenBLAS kernels); ``cost_critic_update="separate"``
-#: still gives the digests before it (agent_weights 676c5848fd32f55c, test_episodes 1db3b87021a8c7a1,
-#: trajectories ca746a3cc835dda2).
-GOLDEN = {
-    "agent_weights": "0f5efea9cea65a60",
-    "test_episodes": "b6020c81f4837a9b",
-    "trajectories": "f9e401a3c8f30acd",
-    "formula": "a77318b91140f55a",
+#: The digests of :func:`golden_digests` under pinned numerics, for each kernel branch
+#: (:func:`clsafe.numerics.kernel_branch`): ``avx2`` on every CPU with AVX2 and FMA, ``compatible`` where
+#: ``CLSAFE_KERNELS=compatible`` is set (or, with the libm caveat of the module docstring, on a CPU without them),
+#: with the package versions of requirements.txt. Changing them needs a reason in the commit message. The
+#: agent, its test episodes and their dataset changed with the fused PPO-Lagrangian update (the cost critic in
+#: PPO's minibatch pass); ``cost_critic_update="separate"`` still gives the digests before it on either branch
+#: (agent_weights 676c5848fd32f55c, test_episodes 1db3b87021a8c7a1, trajectories ca746a3cc835dda2).
+GOLDEN_BY_BRANCH = {
+    "avx2": {
+        "agent_weights": "0f5efea9cea65a60",
+        "test_episodes": "b6020c81f4837a9b",
+        "trajectories": "f9e401a3c8f30acd",
+        "formula": "a77318b91140f55a",
+    },
+    "compatible": {
+        "agent_weights": "d26f1b699c6c5c38",
+        "test_episodes": "e783c42765a6fbd2",
+        "trajectories": "8d181e611685fbb3",
+        "formula": "a77318b91140f55a",
+    },
 }
+#: The digests of the default branch on the project's machines (``avx2``).
+GOLDEN = GOLDEN_BY_BRANCH["avx2"]
 
 #: The small run behind the digests (kept small: the test runs it in a few seconds).
 GOLDEN_RUN = {"env": "PointGoal1", "layout_seed": 0, "seed": 0, "n_envs": 2, "n_steps": 500, "batch_size": 500,
@@ -62,6 +73,11 @@ def _formula_points(n: int) -> tuple[np.ndarray, tuple]:
         if np.hypot(*(p - 0.5)) > 0.3:
             pts.append(p)
     return np.array(pts), (0.0, 0.0, 1.0, 1.0)
+
+
+def golden(branch: str | None = None) -> dict[str, str]:
+    """The pinned digests of ``branch`` (default: the branch in force); empty for ``native`` (nothing is pinned)."""
+    return dict(GOLDEN_BY_BRANCH.get(branch or numerics.kernel_branch(), {}))
 
 
 def golden_digests(run: dict | None = None) -> dict[str, str]:
@@ -134,7 +150,9 @@ def report(check: bool = True) -> dict:
     if check:
         t0 = time.perf_counter()
         got = golden_digests()
-        out["golden"] = {k: {"expected": GOLDEN.get(k), "got": v, "match": GOLDEN.get(k) == v} for k, v in got.items()}
+        want = golden()
+        out["golden"] = {k: {"expected": want.get(k), "got": v, "match": want.get(k) == v} for k, v in got.items()}
+        out["golden_branch"] = numerics.kernel_branch()
         out["golden_seconds"] = round(time.perf_counter() - t0, 1)
     return out
 
@@ -185,6 +203,7 @@ def main(as_json: bool = False, check: bool = True, stream=None) -> int:
         mark = "ok" if g["match"] else f"DIFFERS (expected {g['expected'] or '(unset)'})"
         print(f"golden       {k:<14} {g['got']}  {mark}", file=stream)
     if "golden" in rep:
+        print(f"golden       the {rep['golden_branch']} kernel branch's digests", file=stream)
         print(f"golden       {'all match' if ok else 'some differ: this machine gives other numbers'} "
               f"({rep['golden_seconds']} s)", file=stream)
     return 0 if ok else 1

@@ -33,11 +33,22 @@ def pinned_report():
 
 def test_golden_digests_match_on_this_machine(pinned_report):
     got = {k: g["got"] for k, g in pinned_report["golden"].items()}
-    assert got == doctor.GOLDEN, (
+    assert got == doctor.golden(pinned_report["golden_branch"]), (
         "this machine's pinned numerics give other digests than clsafe.doctor.GOLDEN; "
         "`python -m clsafe.book doctor` shows the CPU and kernels in use")
     assert pinned_report["numerics"]["pinned"] is True
     assert pinned_report["kernels"]["torch_cpu_capability"] == "DEFAULT"
+
+
+def test_the_compatible_branch_has_golden_digests_of_its_own(pinned_report):
+    """Both kernel branches the doctor allows are pinned: each gives its own digests (torch's path, or OpenBLAS's)."""
+    compatible = _doctor_json(CLSAFE_KERNELS="compatible")
+    assert compatible["golden_branch"] == "compatible"
+    assert compatible["kernels"]["training_gemm"].startswith("torch")
+    assert {k: g["got"] for k, g in compatible["golden"].items()} == doctor.GOLDEN_BY_BRANCH["compatible"]
+    if pinned_report["golden_branch"] == "avx2":
+        assert compatible["golden"]["agent_weights"]["got"] != pinned_report["golden"]["agent_weights"]["got"]
+        assert compatible["golden"]["formula"]["got"] == pinned_report["golden"]["formula"]["got"]
 
 
 def test_doctor_reports_what_decides_reproducibility(pinned_report):
