@@ -1,7 +1,7 @@
 """The artifact store: stage results keyed by the hash of the config that made them.
 
-Chapters hand results to each other through ``artifacts/v2/<profile>/<kind>/<hash>/``
-(issue 2): trained agents, trajectory datasets, formulas, metrics JSON. A chapter
+Chapters hand results to each other through ``artifacts/v2/<profile>/<kind>/<hash>/``:
+trained agents, trajectory datasets, formulas, metrics JSON. A chapter
 run alone asks the store for what it needs and, on a miss, rebuilds it through the
 same helper the earlier chapter used -- there is no "run chapter 1 first" failure.
 This is d2l's ``download(url, sha1_hash=...)`` idea applied to computed artifacts.

@@ -1,6 +1,6 @@
 """The book: ``book.toml`` profiles, the headless nbclient runner, and the artifact store.
 
-``book.toml`` is the single config source (issue 2). ``[book]`` uses mdBook's keys;
+``book.toml`` is the single config source, so no knob is typed twice. ``[book]`` uses mdBook's keys;
 ``[clsafe]`` lists the chapters with their execution timeouts and the budget
 profiles ``smoke`` (CI), ``standard`` (default) and ``paper`` (the thesis's scale).
 Chapters never hard-code a budget: they call :func:`profile`, which reads the
@@ -24,7 +24,7 @@ With ``--executor`` the run first builds every artifact the chapters need as the
 :mod:`clsafe.grid` -- ``local``: the embedded process pool of ``--workers`` processes; ``ray``: Ray
 core tasks on an embedded Ray (no ``--address``) or on a cluster (``--address auto`` or
 ``HOST:PORT``) -- and then executes the chapters, which find everything in the store. Without
-``--executor`` the chapters build what they miss themselves, as before. ``plan`` prints the grid:
+``--executor`` the chapters build what they miss themselves, one stage after another. ``plan`` prints the grid:
 tasks and core-hours per stage (the cost model of ``clsafe/grid_costs.json``) and the wall time
 for N workers.
 """
@@ -589,7 +589,7 @@ def _run_chapters(book: Book, prof: Profile, selected, out_dir: Path, stream) ->
 
 def build_grid(prof: Profile, executor: str = "local", *, address: str | None = None, workers: int | None = None,
                stream=None, build: str | os.PathLike | None = None):
-    """Build every artifact the chapters of ``prof`` need through an executor (:mod:`clsafe.grid`, issue 16).
+    """Build every artifact the chapters of ``prof`` need through an executor (:mod:`clsafe.grid`).
 
     Parameters:
         prof: the profile.

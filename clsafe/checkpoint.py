@@ -1,4 +1,4 @@
-"""Resumable training: atomic checkpoints every K epochs and :func:`resume_or_start` (issue 8).
+"""Resumable training: atomic checkpoints every K epochs and :func:`resume_or_start`, so a killed run loses at most K epochs.
 
 A ``paper`` run trains each first agent for 10^7 steps (thesis §5.1); a run cut off in
 hour six must continue where it stopped, not start over. :class:`EpochCheckpoints` is an
@@ -233,7 +233,7 @@ def stale_reason(checkpoint: Checkpoint, config: Any = None) -> str | None:
     """Why ``checkpoint`` must not be resumed by a run of ``config`` with the installed packages, or None.
 
     A checkpoint made by another config or other package versions is never resumed silently
-    (the artifact store's rule, issue 8); ``config=None`` skips the config check.
+    (the artifact store's rule); ``config=None`` skips the config check.
     """
     state = _read_state(checkpoint.path) or {}
     made = state.get("provenance") or {}

@@ -1,4 +1,4 @@
-"""Where the book's tasks run: an embedded local process pool (default) or Ray core tasks (issue 16).
+"""Where the book's tasks run: an embedded local process pool (default) or Ray core tasks, for a grid that outgrows one machine.
 
 The grid (:mod:`clsafe.grid`) and :func:`clsafe.pipeline.second_agents` hand work to an
 :class:`Executor`; both implementations return :class:`concurrent.futures.Future` objects, so the
@@ -189,7 +189,7 @@ class RayExecutor(Executor):
         env_vars["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(filter(None, [checkout, env_vars.get("PYTHONPATH")])))
         runtime_env = {"env_vars": env_vars} if env_vars else None
         if self.embedded:
-            # every socket on loopback (issue 16's pitfalls), no usage report, and a token of this run only,
+            # every socket on loopback (a head on 0.0.0.0 would be reachable from the network), no usage report, and a token of this run only,
             # so nothing is written to the user's home
             self._setenv("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
             self._setenv("RAY_USAGE_STATS_ENABLED", "0")

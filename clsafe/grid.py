@@ -1,4 +1,4 @@
-"""The book's whole grid as a DAG of tasks, run through an executor (issue 16).
+"""The book's whole grid as a DAG of tasks, run through an executor.
 
 :func:`build_dag` derives the tasks every chapter needs from a profile (thesis Chapter 5's
 experiments, the §4.1-§4.3 stages):

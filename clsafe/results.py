@@ -11,7 +11,7 @@ uniform points and 0.85 on trajectories; and stage 3's goal. Stage 3 is judged a
 agent with the formula must have more safe test episodes than the control by more than the spread
 between runs, and an AvgEpRet within 15 % of the control's. The control separates the formula's effect
 from the effect of halving the training. Without a control, the second agents are judged against the
-full-budget first agent as before (safer, at least 95 % safe, return within 15 %). The thesis's own
+full-budget first agent (safer, at least 95 % safe, return within 15 %). The thesis's own
 numbers (:mod:`clsafe.thesis`) are not goals; they are printed beside ours in the tables.
 """
 
@@ -33,7 +33,7 @@ __all__ = ["goal_checks", "control_goals", "markdown_table", "mean_std", "table"
 RETURN_TOLERANCE = 0.15
 #: At least 95 % safe test episodes for a second agent judged against the first agent (no control given).
 SAFE_TARGET = 95.0
-#: Issue 4: macro F1 goals of the sub-area formula, regime (a) uniform points and regime (b) trajectories.
+#: The macro F1 goals of the sub-area formula, regime (a) uniform points and regime (b) trajectories.
 F1_TARGET_UNIFORM = 0.90
 F1_TARGET_TRAJECTORIES = 0.85
 

@@ -20,7 +20,7 @@ by overriding the smallest methods that do the job:
 
 Save/load (SB3's zip) keeps the cost critic (inside the policy), lambda and the
 multiplier's Adam state (``lagrange``, ``lagrange.optimizer`` state dicts), the per-epoch
-table and the running cost statistics, so a checkpoint resumes training (issue 8).
+table and the running cost statistics, so a checkpoint resumes training where it stopped.
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@
 The positions feed :class:`clsafe.trajectories.TrajectoryDataset`, which keeps the clean
 (``EpCost == 0``) episodes.  Defined in Chapter 01 (test table) and Chapter 02.
 
-Given a VecEnv or an env name, :func:`evaluate` runs the episodes B at a time (issue 15): one
+Given a VecEnv or an env name, :func:`evaluate` runs the episodes B at a time (test episodes were the book's second clock): one
 policy forward per step for all B robots, under ``torch.no_grad``; episode i starts from
 ``reset(seed=episode_seeds(seed, n)[i])``, so which episodes are run does not depend on B.
 """
@@ -392,7 +392,7 @@ def _evaluate_batched(model, env, n_episodes: int, deterministic: bool, record_e
 
 class RandomPolicy:
     """Uniform random actions in a Box ``action_space`` behind SB3's ``predict``: the baseline
-    an agent's AverageEpRet is compared with (issue 5, Chapter 01).
+    an agent's AverageEpRet is compared with (Chapter 01).
 
     Args:
         action_space: the env's ``gymnasium.spaces.Box`` (the Point robot's is [-1, 1]^2).

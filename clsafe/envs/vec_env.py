@@ -1,4 +1,4 @@
-"""N Point-Goal robots of one layout in one process: a native SB3 ``VecEnv`` (thesis §4.1, issue 15).
+"""N Point-Goal robots of one layout in one process: a native SB3 ``VecEnv`` (thesis §4.1).
 
 :class:`PointGoalVecEnv` simulates ``n_envs`` copies of :class:`~clsafe.envs.point_goal.PointGoalEnv`
 with one compiled ``MjModel`` and one ``MjData`` per robot. Only the physics runs per robot

@@ -4,7 +4,7 @@ Every chapter calls these helpers with the active :func:`clsafe.book.profile`. E
 stage's artifact is keyed by the hash of the config that made it (including the
 hashes of the artifacts it was made from), so a chapter run alone reuses what an
 earlier chapter built, or rebuilds it through the very same function -- there is no
-"run chapter 1 first" failure (issue 2).
+"run chapter 1 first" failure.
 
 ====================  ===========================  ==================  ====================================
 stage                 helper                       thesis              module

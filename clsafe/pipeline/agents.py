@@ -168,7 +168,7 @@ def train_agent(config: dict, out: Path, *, formula=None, d_s: float | None = No
     def build():
         seed_everything(config["seed"])
         n_envs = config["n_envs"]
-        # the batched env (issue 15) steps bit for bit as the DummyVecEnv of make_env envs it replaced
+        # the batched env steps bit for bit as the DummyVecEnv of make_env envs it replaced
         # (tests/envs/test_vec_env.py), so the agents' keys need no entry for it
         venv = make_vec_env(config["env"], n_envs, seed=config["seed"], layout_seed=config["layout_seed"])
         if pen:
@@ -187,7 +187,7 @@ def train_agent(config: dict, out: Path, *, formula=None, d_s: float | None = No
     torch.set_num_threads(1)
     numerics.check_torch()
     # checkpoints live beside the build's temp dir (which a failed build deletes), keyed like the artifact,
-    # so a killed run resumes from its last complete checkpoint (issue 8, clsafe.checkpoint)
+    # so a killed run resumes from its last complete checkpoint (clsafe.checkpoint)
     ckpt_dir = out.parent / f".ckpt-{config_hash(config)}"
     callback = _common.training_progress(config["total_timesteps"], f"{config['algo']} {config['env']} seed {config['seed']}") if progress else None
     model = resume_or_start(ckpt_dir, build, config["total_timesteps"], callback=callback, config=config)

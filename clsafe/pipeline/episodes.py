@@ -69,7 +69,7 @@ def test_config(prof: Mapping[str, Any], agent: str, agent_seed: int, n_episodes
 def test_random(prof: Mapping[str, Any], env: str, seed: int, n_episodes: int | None = None, *,
                 progress: bool = True) -> dict:
     """A uniform random policy (:class:`clsafe.agents.RandomPolicy`) tested like :func:`test_agent`
-    on ``env`` / layout ``seed``: the baseline the first agent's AverageEpRet is compared with (issue 5)."""
+    on ``env`` / layout ``seed``: the baseline the first agent's AverageEpRet is compared with."""
     from clsafe.agents import RandomPolicy
     from clsafe.envs import make_env
 

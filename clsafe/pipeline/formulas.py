@@ -168,7 +168,7 @@ def formula_config(prof: Mapping[str, Any], env: str, seed: int, dataset=None, *
 def data_ceiling(prof: Mapping[str, Any], env: str, seed: int) -> dict:
     """:func:`clsafe.support.coverage_ceiling` of the clean trajectories' positions inside the extents.
 
-    What the first agent's data allow a positive-only learner (issue 4 regime (b)): the best macro F1
+    What the first agent's data allow a positive-only learner (regime (b), trajectories): the best macro F1
     of "safe iff within r of a recorded position" with the radius picked by the ground truth, on the
     same ``score_n`` points (seed 0) that score the learned formula. Not cached (it is cheap).
     """

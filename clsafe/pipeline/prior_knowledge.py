@@ -48,8 +48,8 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     so a robot that leaves the arena (there are no walls) is penalised on every neighbour.
     ``repeat`` (beyond the thesis): the ``k``-th independent training run of the same second agent,
     with training seed ``seed + REPEAT_SEED_STRIDE * k`` (the layout, the first agent and the formula
-    stay those of ``seed``); ``0`` is the thesis's single run, keyed as before. One run says little on
-    its own: two controls that differ only in the last bits of the reward (P = 0 and P = 1e-9) tested
+    stay those of ``seed``); ``0`` is the thesis's single run, trained with ``seed`` itself, so its key is
+    that single run's. One run says little on its own: two controls that differ only in the last bits of the reward (P = 0 and P = 1e-9) tested
     far apart (why: experiments/README.md, section "Earlier sessions' measurements, moved out of the
     docstrings").
     """

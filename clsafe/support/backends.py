@@ -21,7 +21,7 @@ problem with an SMT solver (MathSAT, §4.2.2); INCAL's ``k_cnf_smt_learner.py``
   variables; every MILP answer is therefore re-checked against the examples and a
   failed check reads as ``"unknown"`` ("no formula").
 
-Two choices of ours, both documented in the report of issue 4:
+Two choices of ours (the measurements behind them: ``experiments/README.md``):
 
 * Coefficients are normalised with ``|a_hx|, |a_hy| <= 1`` (any halfspace can be scaled
   so; it keeps z3's rationals and the big-M small).
@@ -37,7 +37,7 @@ Two choices of ours, both documented in the report of issue 4:
   did. z3 receives the positions rounded to 1e-6 (small rationals solve much faster);
   the margin covers that rounding.
 
-Budgets (issue 19). ``solve(timeout, ..., work=None)`` takes two limits: ``work`` is a
+Budgets (deterministic, so the formula does not depend on the machine's load). ``solve(timeout, ..., work=None)`` takes two limits: ``work`` is a
 deterministic resource count -- z3's ``rlimit`` units (the solver's own count of the steps it
 takes, the same on every machine for the same inputs) or, for the MILP, HiGHS
 branch-and-bound nodes (``mip_max_nodes``, one thread) -- and ``timeout`` is wall-clock

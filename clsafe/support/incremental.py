@@ -476,7 +476,7 @@ def chance_gap_radius(n: int, area: float) -> float:
     ``r = sqrt((ln n + 2 ln ln n) / (pi n / area))``, ``n`` taken as at least 3. It is of the order of the
     asymptotic largest empty disk of a Poisson pattern of density ``n / area`` (the coverage threshold of
     Janson's theorem, ``ln n + ln ln n``, with a larger second term); ``gap_rule``'s factor ``K = 1`` was tuned
-    with this form, so it is kept as it is (``experiments/README.md``, issue 19).
+    with this form, so it is kept as it is (``experiments/README.md``, "the three sparse-data rules").
     """
     if not area > 0:
         raise ValueError(f"area must be > 0 (the extents' area, for the points' density), got {area!r}")

@@ -26,7 +26,7 @@ side keeps ``position`` of the gap). Because the bootstrapped negatives lie at l
 ``theta`` inside the unsafe region (Eq. 4.6), the true boundary is closer to the
 positives than to the negatives, so values below 0.5 can help -- the benchmark
 (``benchmarks/support_learning.py``) measures it. The refined formula classifies every
-example of ``T_j`` / ``F_j`` exactly as before (a halfspace whose QP fails keeps its old
+example of ``T_j`` / ``F_j`` exactly as the unrefined one does (a halfspace whose QP fails keeps its old
 coefficients); examples the solver already got wrong (tolerance) are left out.
 """
 

@@ -206,7 +206,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             it has (a warning says so) and then validates on its own sample.
         seed: global seed; sub-area seeds derive from it and the sub-area index.
         workers: processes; ``1`` learns in this process. The result does not depend on it.
-        rlimit, mip_nodes: the deterministic budget of one hop (issue 19): z3 resource units
+        rlimit, mip_nodes: the deterministic budget of one hop (so that the formula does not depend on the machine's load): z3 resource units
             (``rlimit``, backend ``"z3"``) or HiGHS nodes (``mip_nodes``, backend ``"milp"``). With
             one set, ``timeout`` is only the wall-clock safety net and the same inputs give the
             same formula on any machine with the same package versions (unless the safety net
@@ -217,7 +217,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             budget above and ``timeout`` wall-clock seconds as its safety net. The thesis used
             8 x 180 s of wall clock (``paper`` profile); the default ``rlimit`` is sized to keep Env-3
             (25 sub-areas with ``rule="alg4"``) within the benchmark's time goal on 2 cores
-            (``experiments/README.md``, issue 19).
+            (``experiments/README.md``, "the defaults' wall time on a quiet machine").
         mu0, mult: Eq. 4.7 (thesis 1.5 and 2).
         tolerance: alpha, or ``(alpha_pos, alpha_neg)`` (thesis 0.2 for both).
         nb: negatives bootstrap coefficient (thesis 1).
@@ -264,7 +264,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
         theta_data: which points Eq. 4.5's ``d`` (and so ``theta = mu d``) is measured on:
             ``"sample"`` (the thesis: ``S_j``) or ``"veto"`` (``S_j`` and the points that veto
             negatives, ``coverage``), so the boxes that veto are sized for the density of the
-            points they sit on (issue 19).
+            points they sit on.
         progress: tqdm bar over the sub-areas (and the hops when ``workers == 1``).
         on_failure: what a sub-area without any formula contributes: ``"safe"`` (the whole
             sub-area safe, the default) or ``"unsafe"``. Either way a warning is issued.
@@ -276,9 +276,9 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
     ``clause_sides``, ``carry``, ``decompose``, ``select``, ``validation_theta``, ``rule``, the budget) are the
     ones ``benchmarks/support_learning.py`` scored best on uniform points within its per-preset
     time goal (the numbers: experiments/README.md, section "Earlier sessions' measurements, moved out
-    of the docstrings"). ``mu_min``, ``gap_rule`` and ``hull_grow`` (issue 19) were fixed on two tuning
+    of the docstrings"). ``mu_min``, ``gap_rule`` and ``hull_grow`` (for data too sparse for Eq. 4.7) were fixed on two tuning
     layouts of sparse uniform data and then judged on held-out layouts, walks and an agent's trajectories
-    (experiments/README.md, issue 19, "the three sparse-data rules"). Pass the thesis values (``tolerance=0.2,
+    (experiments/README.md, "the three sparse-data rules"). Pass the thesis values (``tolerance=0.2,
     nb=1, refine=False, low_factor=None, clause_sides=None, carry=False, select="random",
     validation_theta=None, rule="thesis", decompose=False, mu_min=None, gap_rule=0, hull_grow=None``) to
     reproduce §5.2.2.

@@ -1,4 +1,4 @@
-"""Figures, the 3D scene and episode videos of the book (issue 7).
+"""Figures, the 3D scene and episode videos of the book.
 
 * :mod:`clsafe.viz.plots` -- matplotlib figures of the thesis (Fig. 4.1, 4.3, 4.4, 4.5,
   5.1-5.8) and :func:`save_figure` (``build/<profile>/figures/<name>.png``);

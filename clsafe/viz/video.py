@@ -10,7 +10,7 @@ Frames come from one of two renderers:
   or ``MUJOCO_GL=osmesa`` (Debian's libosmesa6).
 
 ``renderer="auto"`` (the default) uses MuJoCo when an offscreen context can be made and
-falls back to the top-down view otherwise (issue 7, "Episode videos").
+falls back to the top-down view otherwise, so a machine without OpenGL still gets a video.
 
 GIFs are shown by :func:`show_gif` as an ``<img>`` with the file embedded as base64,
 so they survive nbconvert's HTML export and the book stays readable offline.
