@@ -1,4 +1,5 @@
-"""Resumable training: atomic checkpoints every K epochs and :func:`resume_or_start`, so a killed run loses at most K epochs.
+"""Resumable training: atomic checkpoints every K epochs and :func:`resume_or_start` (a killed run loses at
+most K epochs).
 
 A ``paper`` run trains each first agent for 10^7 steps (thesis §5.1); a run cut off in
 hour six must continue where it stopped, not start over. :class:`EpochCheckpoints` is an

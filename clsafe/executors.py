@@ -1,4 +1,5 @@
-"""Where the book's tasks run: an embedded local process pool (default) or Ray core tasks, for a grid that outgrows one machine.
+"""Where the book's tasks run: an embedded local process pool (default) or Ray core tasks (for a grid that
+outgrows one machine).
 
 The grid (:mod:`clsafe.grid`) and :func:`clsafe.pipeline.second_agents` hand work to an
 :class:`Executor`; both implementations return :class:`concurrent.futures.Future` objects, so the
@@ -189,8 +190,8 @@ class RayExecutor(Executor):
         env_vars["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(filter(None, [checkout, env_vars.get("PYTHONPATH")])))
         runtime_env = {"env_vars": env_vars} if env_vars else None
         if self.embedded:
-            # every socket on loopback (a head on 0.0.0.0 would be reachable from the network), no usage report, and a token of this run only,
-            # so nothing is written to the user's home
+            # every socket on loopback (a head on 0.0.0.0 would be reachable from the network), no usage
+            # report, and a token of this run only, so nothing is written to the user's home
             self._setenv("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
             self._setenv("RAY_USAGE_STATS_ENABLED", "0")
             if not (os.environ.get("RAY_AUTH_TOKEN") or os.environ.get("RAY_AUTH_TOKEN_PATH")):

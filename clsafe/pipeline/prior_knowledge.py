@@ -49,9 +49,9 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     ``repeat`` (beyond the thesis): the ``k``-th independent training run of the same second agent,
     with training seed ``seed + REPEAT_SEED_STRIDE * k`` (the layout, the first agent and the formula
     stay those of ``seed``); ``0`` is the thesis's single run, trained with ``seed`` itself, so its key is
-    that single run's. One run says little on its own: two controls that differ only in the last bits of the reward (P = 0 and P = 1e-9) tested
-    far apart (why: experiments/README.md, section "Earlier sessions' measurements, moved out of the
-    docstrings").
+    that single run's. One run says little on its own: two controls that differ only in the last bits of
+    the reward (P = 0 and P = 1e-9) tested far apart (why: experiments/README.md, section "Earlier
+    sessions' measurements, moved out of the docstrings").
     """
     from clsafe.envs import make_layout
 

@@ -1,7 +1,7 @@
 """Command line: learn a safe-region formula from any robot's positions, and check points against it.
 
-Beyond the thesis (for positions from any robot, not only the book's agents): the sub-area learner of §5.2.1 (Algorithm 4, Eq. 5.2) for data
-from anywhere::
+Beyond the thesis: the sub-area learner of §5.2.1 (Algorithm 4, Eq. 5.2) for data from anywhere, any robot's
+positions, not only the book's agents::
 
     python -m clsafe.support learn POSITIONS --extents X0 Y0 X1 Y1 -o formula.smt2 [--json]
     python -m clsafe.support check formula.smt2 POINTS

@@ -37,8 +37,8 @@ Two choices of ours (the measurements behind them: ``experiments/README.md``):
   did. z3 receives the positions rounded to 1e-6 (small rationals solve much faster);
   the margin covers that rounding.
 
-Budgets (deterministic, so the formula does not depend on the machine's load). ``solve(timeout, ..., work=None)`` takes two limits: ``work`` is a
-deterministic resource count -- z3's ``rlimit`` units (the solver's own count of the steps it
+Budgets (deterministic, so the formula does not depend on the machine's load). ``solve(timeout, ...,
+work=None)`` takes two limits: ``work`` is a deterministic resource count -- z3's ``rlimit`` units (the solver's own count of the steps it
 takes, the same on every machine for the same inputs) or, for the MILP, HiGHS
 branch-and-bound nodes (``mip_max_nodes``, one thread) -- and ``timeout`` is wall-clock
 seconds, kept as a safety net. :class:`SolveResult` reports the ``work`` the call used and,

@@ -206,7 +206,8 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             it has (a warning says so) and then validates on its own sample.
         seed: global seed; sub-area seeds derive from it and the sub-area index.
         workers: processes; ``1`` learns in this process. The result does not depend on it.
-        rlimit, mip_nodes: the deterministic budget of one hop (so that the formula does not depend on the machine's load): z3 resource units
+        rlimit, mip_nodes: the deterministic budget of one hop, so that the formula does not depend on
+            the machine's load: z3 resource units
             (``rlimit``, backend ``"z3"``) or HiGHS nodes (``mip_nodes``, backend ``"milp"``). With
             one set, ``timeout`` is only the wall-clock safety net and the same inputs give the
             same formula on any machine with the same package versions (unless the safety net
@@ -276,9 +277,9 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
     ``clause_sides``, ``carry``, ``decompose``, ``select``, ``validation_theta``, ``rule``, the budget) are the
     ones ``benchmarks/support_learning.py`` scored best on uniform points within its per-preset
     time goal (the numbers: experiments/README.md, section "Earlier sessions' measurements, moved out
-    of the docstrings"). ``mu_min``, ``gap_rule`` and ``hull_grow`` (for data too sparse for Eq. 4.7) were fixed on two tuning
-    layouts of sparse uniform data and then judged on held-out layouts, walks and an agent's trajectories
-    (experiments/README.md, "the three sparse-data rules"). Pass the thesis values (``tolerance=0.2,
+    of the docstrings"). ``mu_min``, ``gap_rule`` and ``hull_grow`` (for data too sparse for Eq. 4.7) were
+    fixed on two tuning layouts of sparse uniform data and then judged on held-out layouts, walks and an
+    agent's trajectories (experiments/README.md, "the three sparse-data rules"). Pass the thesis values (``tolerance=0.2,
     nb=1, refine=False, low_factor=None, clause_sides=None, carry=False, select="random",
     validation_theta=None, rule="thesis", decompose=False, mu_min=None, gap_rule=0, hull_grow=None``) to
     reproduce §5.2.2.
