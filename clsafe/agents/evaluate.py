@@ -14,9 +14,8 @@
 The positions feed :class:`clsafe.trajectories.TrajectoryDataset`, which keeps the clean
 (``EpCost == 0``) episodes.  Defined in Chapter 01 (test table) and Chapter 02.
 
-Given a VecEnv or an env name, :func:`evaluate` runs the episodes B at a time (test episodes were the book's
-second clock): one
-policy forward per step for all B robots, under ``torch.no_grad``; episode i starts from
+Given a VecEnv or an env name, :func:`evaluate` runs the episodes B at a time (one at a time, the test
+episodes were the book's second clock): one policy forward per step for all B robots, under ``torch.no_grad``; episode i starts from
 ``reset(seed=episode_seeds(seed, n)[i])``, so which episodes are run does not depend on B.
 """
 
