@@ -90,7 +90,7 @@ def golden_digests(run: dict | None = None) -> dict[str, str]:
 
     from clsafe.agents import PPOLagrangian, evaluate
     from clsafe.envs import make_layout, make_vec_env
-    from clsafe.pipeline import seed_everything
+    from clsafe.seeding import seed_everything
     from clsafe.support import learn_support
     from clsafe.support import smtlib
     from clsafe.trajectories import TrajectoryDataset

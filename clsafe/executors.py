@@ -49,7 +49,7 @@ def _task_setup(seed: int | None = None, threads: int = 1) -> dict:
     Thesis: none (engineering; the seeds are those of §5.1's runs, set again by each stage).
 
     Parameters:
-        seed: seeds ``random``, NumPy and torch (:func:`clsafe.pipeline.seed_everything`); None leaves them.
+        seed: seeds ``random``, NumPy and torch (:func:`clsafe.seeding.seed_everything`); None leaves them.
         threads: torch intra-op threads; one per process, since two collapsed throughput on shared cores.
 
     Returns what was set, for the artifact's ``meta.json``.
@@ -61,7 +61,7 @@ def _task_setup(seed: int | None = None, threads: int = 1) -> dict:
     numerics.check_torch()
     torch.set_num_threads(int(threads))
     if seed is not None:
-        from clsafe.pipeline import seed_everything
+        from clsafe.seeding import seed_everything
 
         seed_everything(int(seed))
     return {"seed": None if seed is None else int(seed), "torch_threads": int(torch.get_num_threads()),

@@ -11,32 +11,21 @@ thesis trains one agent per random hazard layout.
 from __future__ import annotations
 
 import json
-import random
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 from typing import Any, Mapping
 
-import numpy as np
 
 from clsafe import numerics
 from clsafe.artifacts import atomic_write_json, config_hash
 from clsafe.pipeline import _common
 from clsafe.pipeline._common import env_name, store
+from clsafe.seeding import seed_everything  # re-exported: pipeline.seed_everything is the chapters' name for it
 
 __all__ = ["AgentRun", "agent_config", "agent_kwargs", "AGENT_KNOBS", "first_agent", "seed_everything"]
 
 ALGOS = ("PPOLagrangian", "TRPOLagrangian")
-
-
-def seed_everything(seed: int) -> None:
-    """Seed ``random``, NumPy and torch and make torch deterministic on the CPU (CleanRL's habit)."""
-    import torch
-
-    random.seed(seed)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
-    torch.use_deterministic_algorithms(True, warn_only=True)
 
 
 #: Constructor arguments of the agents that shape training beyond the profile's knobs. Their
