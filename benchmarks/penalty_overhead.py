@@ -240,6 +240,8 @@ def main(argv=None) -> dict:
                     help="ppo: plain SB3 PPO (batch 64); ppo_lag: the book's PPO-Lagrangian (batch 1000, target_kl 0.02)")
     ap.add_argument("--vec", default="dummy", choices=("dummy", "native"),
                     help="dummy: a DummyVecEnv of gym envs; native: the batched PointGoal3 env the book trains on")
+    ap.add_argument("--formula", default=None,
+                    help="an SMT-LIB formula (e.g. a PointGoal3 formula from the book's store) instead of the synthetic one")
     args = ap.parse_args(argv)
     ALGO["name"], VEC["kind"] = args.algo, args.vec
 
@@ -247,11 +249,16 @@ def main(argv=None) -> dict:
 
     torch.set_num_threads(1)
     formula, formula_source = build_formula(args.seed)
+    if args.formula:
+        from clsafe.support import smtlib
+
+        with open(args.formula) as fh:
+            formula, formula_source = smtlib.loads(fh.read()), f"smtlib: {args.formula}"
     make, env_source = env_factory(args.seed)
     stacked = StackedCNF(formula_parts(args.seed))
 
     pts = np.random.default_rng(args.seed).uniform(-2.5, 2.5, size=(args.n_envs * 32, 2))
-    agree = bool(np.array_equal(formula(pts), stacked(pts)))
+    agree = bool(np.array_equal(formula(pts), stacked(pts))) if not args.formula else None
     from clsafe.penalty import NeighbourhoodScorer
 
     scorer = NeighbourhoodScorer(formula, args.d_s)
@@ -279,7 +286,8 @@ def main(argv=None) -> dict:
         "benchmark": "penalty_overhead",
         "env": env_source if args.vec == "dummy" else "clsafe.envs.make_vec_env('PointGoal3', n_envs, layout_seed=seed)",
         "formula_source": formula_source,
-        "formula": {"areas": 16, "clauses_per_area": 4, "halfspaces_per_clause": 4},
+        "formula": ({"areas": 16, "clauses_per_area": 4, "halfspaces_per_clause": 4} if not args.formula
+                    else {"parts": len(formula.parts)}),
         "algo": {"ppo": "SB3 PPO (plain)", "ppo_lag": "PPOLagrangian (book settings)"}[args.algo] + ", "
                 + {"dummy": "DummyVecEnv", "native": "batched PointGoal3 env"}[args.vec],
         "n_envs": args.n_envs,

@@ -518,7 +518,9 @@ def _write_grid_timings(out_dir: Path, prof: Profile, result, executor: str, wor
             continue
         stage = by_stage.setdefault(name.split(" ", 1)[0], {"tasks": 0, "task_seconds": 0.0})
         stage["tasks"] += 1
-        stage["task_seconds"] = round(stage["task_seconds"] + float(result.seconds.get(name, 0.0)), 1)
+        stage["task_seconds"] += float(result.seconds.get(name, 0.0))
+    for stage in by_stage.values():  # summed unrounded: a stage of millisecond tasks must not record 0
+        stage["task_seconds"] = round(stage["task_seconds"], 3)
     old["grid"] = {"executor": executor, "workers": workers, "wall_seconds": round(result.wall_seconds, 1),
                    "built": sum(s["tasks"] for s in by_stage.values()),
                    "cached": sum(1 for st in result.status.values() if st != "built"), "stages": by_stage}

@@ -172,6 +172,10 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
             kwargs.setdefault("fused", True)
             policy.optimizer = th.optim.Adam(policy.parameters(), lr=self.lr_schedule(1), **kwargs)
 
+    def _excluded_save_params(self) -> list[str]:
+        # the kernels' views of the weights are rebuilt from the loaded policy, never saved
+        return [*super()._excluded_save_params(), "_stacks"]
+
     def _fused_layers(self) -> dict | None:
         """The policy's MLPs as :class:`~clsafe.agents.kernels.DenseStack` objects, or None where the kernels do not
         apply (another kernel branch, or a policy they cannot compute: then the torch modules run).
@@ -180,7 +184,8 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         """
         policy = self.policy
         cache = getattr(self, "_stacks", None)
-        if cache is not None and cache[0] is policy and (cache[1] is None or cache[1]["pi"].is_current()):
+        if cache is not None and cache[0] is policy and (cache[1] is None
+                                                         or all(s.is_current() for s in cache[1].values())):
             return cache[1]
         stacks = None
         plain = (numerics.kernel_branch() != "compatible"

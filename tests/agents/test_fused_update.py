@@ -204,3 +204,20 @@ def test_the_stack_follows_in_place_updates_and_notices_new_parameters():
     assert stack.is_current()
     net[0].weight = nn.Parameter(net[0].weight.detach().clone())
     assert not stack.is_current()
+
+
+def test_a_saved_fused_agent_keeps_no_kernel_views_and_trains_on_after_loading(tmp_path):
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    model = _model()
+    model.train()
+    model.save(tmp_path / "m.zip")
+    data, _, _ = load_from_zip_file(tmp_path / "m.zip")
+    assert "_stacks" not in data
+    loaded = PPOLagrangian.load(tmp_path / "m.zip", env=make_vec_env("PointGoal1", 4, seed=0, layout_seed=0))
+    assert loaded.cost_critic_update == "fused"
+    assert loaded.policy.optimizer.defaults.get("fused") is True
+    obs = model._last_obs
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+    loaded.learn(400)
+    assert loaded.num_timesteps >= 400
