@@ -7,8 +7,9 @@ not pinned on AMD CPUs (:mod:`clsafe.numerics`), but OpenBLAS's are: started wit
 ``OPENBLAS_CORETYPE=Haswell`` and one thread, its ``sgemm`` runs the same AVX2 + FMA code on every CPU
 that has those flags, Intel or AMD. numpy's float32 ``tanh`` runs its X86_V3 loop (numpy's AVX-512 targets
 are off, :mod:`clsafe.numerics`). This module computes ``Linear`` (+ ``Tanh``/``ReLU``) layers with them,
-forward and backward by hand (no autograd: its per-op overhead was a third of the update), and writes the
-gradients into the parameters' ``.grad``, so torch's optimiser, clipping and state dicts are used as they are.
+forward and backward by hand (no autograd, whose per-op overhead is large at these sizes: experiments/README.md),
+and writes the gradients into the parameters' ``.grad``, so torch's optimiser, clipping and state dicts are used
+as they are.
 
 * :func:`mlp_layers` -- an ``nn.Sequential`` (nested ones too) as ``(linear, activation)`` pairs.
 * :class:`DenseStack` -- the layers with numpy views of their weights; ``numpy`` runs them on an array
