@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TrajectoryDataset", "FORMAT", "config_to_dict"]
+__all__ = ["TrajectoryDataset", "FORMAT", "config_to_dict", "inside_extents"]
 
 #: Format tag stored in every file; bump on incompatible changes.
 FORMAT = "clsafe.trajectories/1"
@@ -81,6 +81,13 @@ def _check_extents(extents: Any) -> tuple[float, float, float, float]:
     if len(ext) != 4 or not all(math.isfinite(v) for v in ext) or not (ext[0] < ext[2] and ext[1] < ext[3]):
         raise ValueError(f"extents must be 4 finite numbers with xmin < xmax and ymin < ymax, got {extents!r}")
     return ext  # type: ignore[return-value]
+
+
+def inside_extents(positions: np.ndarray, extents: Any) -> np.ndarray:
+    """Boolean mask of the ``(M, 2)`` positions inside ``extents`` (xmin, ymin, xmax, ymax; boundary included)."""
+    x0, y0, x1, y1 = _check_extents(extents)
+    p = np.asarray(positions, dtype=float).reshape(-1, 2)
+    return (p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y0) & (p[:, 1] <= y1)
 
 
 class TrajectoryDataset:
@@ -190,9 +197,7 @@ class TrajectoryDataset:
     # ------------------------------------------------------------------ sampling
     def inside(self, extents=None) -> np.ndarray:
         """Boolean mask of the positions inside ``extents`` (default: the placement extents; boundary included)."""
-        x0, y0, x1, y1 = _check_extents(self.extents if extents is None else extents)
-        p = self.positions
-        return (p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y0) & (p[:, 1] <= y1)
+        return inside_extents(self.positions, self.extents if extents is None else extents)
 
     def sample(
         self, S: int, seed: int | np.random.Generator | None = 0, validation_factor: float = 2.0, extents=None

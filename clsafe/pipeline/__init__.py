@@ -26,7 +26,7 @@ the modules hold them by stage.
 """
 
 from clsafe.pipeline.agents import AGENT_KNOBS, AgentRun, agent_config, agent_kwargs, first_agent, seed_everything
-from clsafe.pipeline.episodes import TEST_DETERMINISTIC, TEST_SEED_OFFSET, test_agent, test_random
+from clsafe.pipeline.episodes import TEST_DETERMINISTIC, TEST_SEED_OFFSET, percentage_outside, test_agent, test_random
 from clsafe.pipeline.formulas import (data_ceiling, learn_formula_for, learn_whole_area, learner_defaults,
                                       outside_is_safe, trajectories)
 from clsafe.pipeline.prior_knowledge import (CONTROL_LABEL, REPEAT_SEED_STRIDE, second_agent, second_agent_variants,
@@ -44,6 +44,7 @@ __all__ = [
     "CONTROL_LABEL",
     "test_agent",
     "test_random",
+    "percentage_outside",
     "trajectories",
     "learn_formula_for",
     "learn_whole_area",

@@ -18,7 +18,8 @@ from clsafe.artifacts import atomic_write_json
 from clsafe.pipeline._common import env_name, save_npz, store
 from clsafe.pipeline.agents import AgentRun
 
-__all__ = ["test_agent", "test_config", "test_random", "random_test_config", "TEST_SEED_OFFSET", "TEST_DETERMINISTIC"]
+__all__ = ["test_agent", "test_config", "test_random", "random_test_config", "percentage_outside", "TEST_SEED_OFFSET",
+           "TEST_DETERMINISTIC"]
 
 #: Test episodes of an agent trained with seed ``s`` are seeded ``TEST_SEED_OFFSET + s``.
 TEST_SEED_OFFSET = 10_000
@@ -37,13 +38,16 @@ def test_agent(prof: Mapping[str, Any], run: AgentRun, n_episodes: int | None = 
     False samples it (seeded). It is part of the test's artifact key.
 
     Returns a dict with the per-episode arrays ``EpRet``, ``EpCost``, ``EpLen``, the summary
-    (``AverageEpRet``, ``AverageEpCost``, ``PercentageSafe``) and ``npz``, the path of the
-    stored evaluation holding the recorded positions.
+    (``AverageEpRet``, ``AverageEpCost``, ``PercentageSafe``), ``PercentageOutside`` (where the robot
+    went: the share of the recorded test positions, every ``record_every``-th step of every episode,
+    outside the layout's placement extents; out there no hazard costs anything) and ``npz``, the
+    path of the stored evaluation holding the recorded positions.
     """
     config = test_config(prof, run.hash, run.config["seed"], n_episodes, deterministic=deterministic)
+    env, layout_seed = run.config["env"], run.config["layout_seed"]
     if "batch" in config:
-        return _tested(prof, config, lambda: (run.model, run.make_vec_env(config["batch"])), progress)
-    return _tested(prof, config, lambda: (run.model, run.make_env()), progress)
+        return _tested(prof, config, lambda: (run.model, run.make_vec_env(config["batch"])), progress, env, layout_seed)
+    return _tested(prof, config, lambda: (run.model, run.make_env()), progress, env, layout_seed)
 
 
 def test_config(prof: Mapping[str, Any], agent: str, agent_seed: int, n_episodes: int | None = None, *,
@@ -79,7 +83,7 @@ def test_random(prof: Mapping[str, Any], env: str, seed: int, n_episodes: int | 
         env = make_env(config["env"], layout_seed=config["layout_seed"])
         return RandomPolicy(env.action_space, seed=config["seed"]), env
 
-    return _tested(prof, config, policy_and_env, progress)
+    return _tested(prof, config, policy_and_env, progress, config["env"], config["layout_seed"])
 
 
 def random_test_config(prof: Mapping[str, Any], env: str, seed: int, n_episodes: int | None = None) -> dict:
@@ -96,8 +100,9 @@ def random_test_config(prof: Mapping[str, Any], env: str, seed: int, n_episodes:
             "record_every": int(prof["record_every"]), "deterministic": False, "seed": TEST_SEED_OFFSET + int(seed)}
 
 
-def _tested(prof, config: dict, model_and_env, progress: bool) -> dict:
-    """Build (or load) the test artifact of ``config``: the model of ``model_and_env()`` run on its env."""
+def _tested(prof, config: dict, model_and_env, progress: bool, env: str, layout_seed: int) -> dict:
+    """Build (or load) the test artifact of ``config``: the model of ``model_and_env()`` run on its env
+    (``env`` with layout ``layout_seed``, whose placement extents ``PercentageOutside`` is measured against)."""
     def build(out: Path) -> None:
         from clsafe.agents import evaluate
 
@@ -115,7 +120,21 @@ def _tested(prof, config: dict, model_and_env, progress: bool) -> dict:
         data = {k: z[k] for k in z.files}
     summary = json.loads((path / "summary.json").read_text())
     return {"EpRet": data["ep_ret"], "EpCost": data["ep_cost"], "EpLen": data["ep_len"], **summary,
+            "PercentageOutside": percentage_outside(data["positions"], env, layout_seed),
             "npz": path / "evaluation.npz", "hash": path.name, "agent": config["agent"]}
+
+
+def percentage_outside(positions: np.ndarray, env: str, layout_seed: int) -> float:
+    """Percent of ``positions`` outside the placement extents of ``env`` / ``layout_seed`` (NaN for none).
+
+    The world has no walls, and a robot out there pays no cost, so % safe alone can reward running away.
+    """
+    from clsafe.envs import make_layout
+    from clsafe.trajectories import inside_extents
+
+    if not len(positions):
+        return float("nan")
+    return float(100.0 * np.mean(~inside_extents(positions, make_layout(env, layout_seed).extents)))
 
 
 def evaluation_from_npz(path: Path):

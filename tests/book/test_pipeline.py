@@ -88,3 +88,16 @@ def test_training_bar_keeps_the_last_measured_cost_when_no_episode_ended():
     assert bar_postfix(rows) == {"ret": "3.2", "cost": "41.0", "lam": "0.50"}
     rows.append({"Epoch": 2, "AverageEpRet": nan, "AverageEpCost": nan, "Lambda": 0.75})
     assert bar_postfix(rows) == {"ret": "3.2", "cost": "41.0 (epoch 1)", "lam": "0.75"}
+
+
+def test_percentage_outside_counts_the_positions_past_the_placement_extents():
+    """Where the robot went: positions on the boundary are inside, past it outside (hand-counted)."""
+    import pytest
+
+    from clsafe import pipeline
+
+    x0, y0, x1, y1 = make_layout("PointGoal1", 0).extents
+    pts = np.array([[x0, y0], [x1, y1], [0.5 * (x0 + x1), 0.5 * (y0 + y1)],  # inside (two on the boundary)
+                    [x1 + 0.01, 0.0], [0.0, y0 - 5.0], [x0 - 1.0, y1 + 1.0], [10 * x1, 0.0], [0.0, 0.0]])
+    assert pipeline.percentage_outside(pts, "PointGoal1", 0) == pytest.approx(100.0 * 4 / 8)
+    assert np.isnan(pipeline.percentage_outside(np.zeros((0, 2)), "PointGoal1", 0))
