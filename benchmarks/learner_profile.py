@@ -75,7 +75,6 @@ def _profile(epochs: int, n_envs: int, update: str) -> dict:
             spent["ppo_forward"] += time.perf_counter() - t0
             return stats, timed("ppo_backward", step)
         model._kernel_minibatch = kernel_minibatch
-        model._update_forward = timed("ppo_forward", model._update_forward)  # the autograd path, if it runs
     else:
         policy.evaluate_actions = timed("ppo_forward", policy.evaluate_actions, inner=True)
     buf = model.rollout_buffer

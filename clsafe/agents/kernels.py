@@ -212,13 +212,8 @@ class DenseStack:
         return self._pointers() == self._ptrs
 
     def numpy(self, x: np.ndarray) -> np.ndarray:
-        """The layers on ``x`` (``(batch, in)``), as numpy (the rollout's forward; the same kernels as the update's)."""
-        h = np.ascontiguousarray(x, dtype=np.float32)
-        for lin, wn, bn, act in self.layers:
-            z = gemm(h, wn, trans_b=True, b_ptr=lin.weight.data_ptr())
-            z += bn
-            h = _activate(z, act)
-        return h
+        """The layers on ``x`` (``(batch, in)``), as numpy (the rollout's forward: :func:`train_forward`'s output)."""
+        return train_forward(self, x)[0]
 
 
 def train_forward(stack: DenseStack, x: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:

@@ -224,13 +224,6 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         log_probs = (-0.5 * noise * noise - log_std - np.float32(_LOG_SQRT_2PI)).sum(axis=1)
         return actions, th.from_numpy(values), th.from_numpy(log_probs)
 
-    def _update_forward(self, obs: th.Tensor, actions: th.Tensor):
-        """Values, cost values, log-probs and entropy of one minibatch with torch's autograd (SB3's modules):
-        the fused learner where the pinned kernels do not apply, and the reference of :meth:`_kernel_minibatch`."""
-        policy = self.policy
-        values, log_prob, entropy = policy.evaluate_actions(obs, actions)
-        return values.flatten(), policy.predict_cost_values(obs).flatten(), log_prob, entropy
-
     def _kernel_minibatch(self, batch, stacks: dict, clip_range: float, clip_range_vf: float | None):
         """One minibatch's losses on the pinned kernels, and the closure that writes their gradients.
 
@@ -286,8 +279,8 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
             if value_mask is not None:
                 g_v = g_v * value_mask
             g_vc = (2.0 / n) * c_err
-            for name, grad in (("pi", g_mean), ("vf", g_v[:, None]), ("vc", g_vc[:, None])):
-                keep = {"pi": keep_pi, "vf": keep_vf, "vc": keep_vc}[name]
+            for name, keep, grad in (("pi", keep_pi, g_mean), ("vf", keep_vf, g_v[:, None]),
+                                     ("vc", keep_vc, g_vc[:, None])):
                 kernels.set_grads(stacks[name], kernels.train_backward(stacks[name], keep, grad))
             self.policy.log_std.grad = th.from_numpy(np.ascontiguousarray(g_log_std, dtype=np.float32))
 
@@ -355,7 +348,8 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
 
     def _autograd_minibatch(self, batch, clip_range: float, clip_range_vf: float | None):
         """:meth:`_kernel_minibatch`'s loss with torch's autograd over SB3's modules (any policy, any branch)."""
-        values, cost_values, log_prob, entropy = self._update_forward(batch.observations, batch.actions)
+        values, log_prob, entropy = self.policy.evaluate_actions(batch.observations, batch.actions)
+        values, cost_values = values.flatten(), self.policy.predict_cost_values(batch.observations).flatten()
         log_ratio = log_prob - batch.old_log_prob
         ratio = th.exp(log_ratio)
         adv = batch.advantages
