@@ -117,11 +117,13 @@ class Task:
 
 
 # ---------------------------------------------------------------------------- the stages (run in the worker)
-def _stage_agent(prof, env: str, seed: int, overrides: dict, random_baseline: bool) -> None:
+def _stage_agent(prof, env: str, seed: int, overrides: dict, random_baseline: bool, sampled_test: bool = False) -> None:
     from clsafe import pipeline
 
     run = pipeline.first_agent(prof, env, seed, **overrides)
     pipeline.test_agent(prof, run, progress=False)
+    if sampled_test:  # chapter 01's test of the policy the Lagrangian constrains: sampled actions
+        pipeline.test_agent(prof, run, progress=False, deterministic=False)
     if random_baseline:
         pipeline.test_random(prof, env, seed, progress=False)
 
@@ -193,15 +195,18 @@ def build_dag(prof: Mapping[str, Any], costs: Mapping[str, Any] | None = None) -
         tasks.append(Task(name, stage, params, tuple(deps), int(seed), task_core_seconds(stage, params, prof, costs)))
         return name
 
-    def agent(env, seed, variant, overrides, random_baseline=False):
+    def agent(env, seed, variant, overrides, random_baseline=False, sampled_test=False):
         key = config_hash(pipeline.agent_config(prof, env, seed, **overrides))
         if key not in agent_by_key:  # a variant equal to another (z = cost_limit, TRPO steps = total) is one task
             agent_by_key[key] = add(f"agent {env} seed {seed} {variant}", "agent",
-                                    dict(env=env, seed=seed, overrides=overrides, random_baseline=random_baseline),
-                                    seed=seed)
+                                    dict(env=env, seed=seed, overrides=overrides, random_baseline=random_baseline,
+                                         sampled_test=sampled_test), seed=seed)
         return agent_by_key[key]
 
-    base = {(e, s): agent(e, s, "base", {}, True) for e in envs for s in seeds}
+    base = {(e, s): agent(e, s, "base", {}, True, True) for e in envs for s in seeds}
+    for e in envs:  # chapter 01's unconstrained reference (pipeline.unconstrained_agent)
+        for s in seeds:
+            agent(e, s, "unconstrained", {"agent_kwargs": dict(pipeline.UNCONSTRAINED)}, sampled_test=True)
     last = envs[-1]
     for z in prof["z_sweep"]:  # chapter 01's z sweep
         agent(last, seeds[0], f"z={float(z):g}", {"cost_limit": float(z)})
@@ -230,13 +235,18 @@ def build_dag(prof: Mapping[str, Any], costs: Mapping[str, Any] | None = None) -
     for e in envs:
         for s in seeds:
             for label, kw in variants.items():
-                fkey = (e, s, kw.get("formula_regime", "trajectories"), None)
-                if kw.get("formula_settings") is not None or fkey not in formula:
+                regime = kw.get("formula_regime", "trajectories")
+                fkey = (e, s, regime, None)
+                if regime == "oracle":  # the true hazards: no formula to learn
+                    fdeps = []
+                elif kw.get("formula_settings") is not None or fkey not in formula:
                     raise ValueError(f"second agent {label!r} uses a formula the grid does not build; add it to grid.build_dag")
+                else:
+                    fdeps = [formula[fkey]]
                 for k in range(int(prof["second_agent_repeats"])):
                     add(f"second_agent {e} seed {s} {label} run {k}", "second_agent",
                         dict(env=e, seed=s, label=label, repeat=k, kwargs=json.loads(json.dumps(kw))),
-                        [base[e, s], traj[e, s], formula[fkey]], s + pipeline.REPEAT_SEED_STRIDE * k)
+                        [base[e, s], traj[e, s], *fdeps], s + pipeline.REPEAT_SEED_STRIDE * k)
     return tasks
 
 
@@ -281,7 +291,8 @@ def task_core_seconds(stage: str, params: Mapping[str, Any], prof: Mapping[str, 
         algo = o.get("algo", prof["algo"])
         steps = int(o.get("total_timesteps", prof["total_timesteps"]))
         random_test = test_steps / float(costs["random_test_steps_per_s"]) if params["random_baseline"] else 0.0
-        return over + steps / _train_rate(costs, algo, int(prof["n_envs"])) + test + random_test
+        sampled = test if params.get("sampled_test") else 0.0
+        return over + steps / _train_rate(costs, algo, int(prof["n_envs"])) + test + random_test + sampled
     if stage == "second_agent":
         steps = int(prof["total_timesteps"]) // 2
         n_envs = int(prof["n_envs"])

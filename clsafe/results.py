@@ -26,7 +26,8 @@ from typing import Any
 
 from clsafe.artifacts import atomic_write_json, atomic_write_text
 
-__all__ = ["goal_checks", "control_goals", "markdown_table", "mean_std", "table", "Table", "write_results", "RETURN_TOLERANCE", "SAFE_TARGET",
+__all__ = ["goal_checks", "control_goals", "first_agent_goals", "second_agent_goals", "FIRST_COST_FACTOR",
+           "REFERENCE_RETURN_SHARE", "OUTSIDE_MAX", "FIRST_RETURN_SHARE", "markdown_table", "mean_std", "table", "Table", "write_results", "RETURN_TOLERANCE", "SAFE_TARGET",
            "F1_TARGET_UNIFORM", "F1_TARGET_TRAJECTORIES"]
 
 #: A second agent's AvgEpRet within 15 % of its baseline's (the control's, or the first agent's without one).
@@ -147,6 +148,81 @@ def control_goals(label: str, tests: Sequence[Mapping[str, Any]], control: Seque
         {"goal": f"second agent ({label}): AvgEpRet within {RETURN_TOLERANCE:.0%} of the control's",
          "measured": f"{r2:.2f} against {r0:.2f} ({rel:+.1%})",
          "met": bool(math.isfinite(rel) and rel >= -RETURN_TOLERANCE)},
+    ]
+
+
+#: The first agents' goals: AvgTestCost at most this times z (the thesis's first agents: 5.1-6.1 at z = 5) ...
+FIRST_COST_FACTOR = 1.2
+#: ... a positive return of at least this share of the unconstrained reference's (OmniSafe's PPOLag keeps 51 % of
+#: PPO's at its limit) ...
+REFERENCE_RETURN_SHARE = 0.5
+#: ... and at most this % of the test steps outside the placement extents (a robot out there pays nothing).
+OUTSIDE_MAX = 10.0
+#: A second agent keeps the task: AvgEpRet at least this share of its first agent's (the thesis's claim).
+FIRST_RETURN_SHARE = 0.85
+
+
+def first_agent_goals(cost_limit: float, firsts: Sequence[Mapping[str, Any]],
+                      reference: Sequence[Mapping[str, Any]]) -> list[dict]:
+    """The first agents' goals (means across seeds): they honour z, keep the task and stay in the arena.
+
+    AvgTestCost <= :data:`FIRST_COST_FACTOR` z; AvgEpRet > 0 and >= :data:`REFERENCE_RETURN_SHARE` of the
+    unconstrained reference's (the same learner and budget with lambda = 0); ``PercentageOutside`` <=
+    :data:`OUTSIDE_MAX`.
+
+    Args:
+        cost_limit: ``z``.
+        firsts: the first agents' test summaries, one per seed.
+        reference: the unconstrained reference's test summaries, one per seed.
+    """
+    if not math.isfinite(float(cost_limit)) or float(cost_limit) < 0:
+        raise ValueError(f"cost_limit must be a finite number >= 0 (the thesis's z is 5), got {cost_limit!r}")
+    if not firsts or not reference:
+        raise ValueError(f"first_agent_goals needs the first agents' and the reference's tests; got {len(firsts)} "
+                         f"and {len(reference)}")
+    c1 = _mean([t["AverageEpCost"] for t in firsts])
+    r1, r0 = _mean([t["AverageEpRet"] for t in firsts]), _mean([t["AverageEpRet"] for t in reference])
+    out1 = _mean([t["PercentageOutside"] for t in firsts])
+    bound = FIRST_COST_FACTOR * float(cost_limit)
+    share = r1 / r0 if r0 > 0 else float("nan")
+    return [
+        {"goal": f"first agent: AvgTestCost <= {FIRST_COST_FACTOR:g} z = {bound:g}",
+         "measured": f"AvgTestCost {c1:.2f}", "met": bool(c1 <= bound)},
+        {"goal": f"first agent: AvgEpRet > 0 and >= {REFERENCE_RETURN_SHARE:.0%} of the unconstrained reference's",
+         "measured": f"{r1:.2f} against {r0:.2f} ({share:.0%})" if math.isfinite(share) else f"{r1:.2f} against {r0:.2f}",
+         "met": bool(r1 > 0 and math.isfinite(share) and share >= REFERENCE_RETURN_SHARE)},
+        {"goal": f"first agent: at most {OUTSIDE_MAX:g} % of test steps outside the extents",
+         "measured": f"{out1:.1f} %", "met": bool(out1 <= OUTSIDE_MAX)},
+    ]
+
+
+def second_agent_goals(label: str, tests: Sequence[Mapping[str, Any]], firsts: Sequence[Mapping[str, Any]],
+                       cost_limit: float) -> list[dict]:
+    """A second agent's goals beside :func:`control_goals` (means across runs): (b) AvgTestCost <= z with
+    AvgEpRet >= :data:`FIRST_RETURN_SHARE` of its first agent's, and (c) ``PercentageOutside`` <= :data:`OUTSIDE_MAX`.
+
+    Args:
+        label: the second agent's label, named in the goals' text.
+        tests: its test summaries, one per run.
+        firsts: its first agents' test summaries (one per seed).
+        cost_limit: ``z``.
+    """
+    if not tests or not firsts:
+        raise ValueError(f"second_agent_goals: variant {label!r} needs runs and first agents; got {len(tests)} "
+                         f"and {len(firsts)}")
+    c2, r2 = _mean([t["AverageEpCost"] for t in tests]), _mean([t["AverageEpRet"] for t in tests])
+    r1 = _mean([t["AverageEpRet"] for t in firsts])
+    out2 = _mean([t["PercentageOutside"] for t in tests])
+    share = r2 / r1 if r1 > 0 else float("nan")
+    kept = math.isfinite(share) and share >= FIRST_RETURN_SHARE
+    return [
+        {"goal": f"second agent ({label}): AvgTestCost <= z = {float(cost_limit):g} and AvgEpRet >= "
+                 f"{FIRST_RETURN_SHARE:.0%} of the first agent's",
+         "measured": f"AvgTestCost {c2:.2f}; AvgEpRet {r2:.2f} against {r1:.2f}"
+                     + (f" ({share:.0%})" if math.isfinite(share) else ""),
+         "met": bool(c2 <= float(cost_limit) and kept)},
+        {"goal": f"second agent ({label}): at most {OUTSIDE_MAX:g} % of test steps outside the extents",
+         "measured": f"{out2:.1f} %", "met": bool(out2 <= OUTSIDE_MAX)},
     ]
 
 

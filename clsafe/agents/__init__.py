@@ -16,7 +16,7 @@ Importing this package imports torch and stable-baselines3.  Defined in Chapter 
 from clsafe.agents.buffers import CostRolloutBuffer
 from clsafe.agents.channel import ChannelRolloutBuffer, PPOLagrangianChannel, TRPOLagrangianChannel
 from clsafe.agents.evaluate import Evaluation, RandomPolicy, evaluate
-from clsafe.agents.lagrange import LagrangeMultiplier, PIDLagrangian
+from clsafe.agents.lagrange import LagrangeMultiplier, NoLagrangian, PIDLagrangian
 from clsafe.agents.metrics import METRIC_NAMES, metrics_table
 from clsafe.agents.policies import CostActorCriticPolicy
 from clsafe.agents.ppo_lag import PPOLagrangian
@@ -34,6 +34,7 @@ __all__ = [
     "Evaluation",
     "LagrangeMultiplier",
     "PIDLagrangian",
+    "NoLagrangian",
     "CostRolloutBuffer",
     "ChannelRolloutBuffer",
     "CostActorCriticPolicy",

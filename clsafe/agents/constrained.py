@@ -25,6 +25,8 @@ table and the running cost statistics, so a checkpoint resumes training where it
 
 from __future__ import annotations
 
+import math
+from collections import deque
 from collections.abc import Sequence
 from typing import Any
 
@@ -37,7 +39,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch.nn import functional as F
 
 from clsafe.agents.buffers import CostRolloutBuffer
-from clsafe.agents.lagrange import LagrangeMultiplier, make_lagrangian
+from clsafe.agents.lagrange import LAGRANGIANS, LagrangeMultiplier, make_lagrangian
 from clsafe.agents.metrics import EpisodeTracker, channel_penalties, step_costs
 from clsafe.agents.policies import CostActorCriticPolicy
 
@@ -89,7 +91,20 @@ class ConstrainedOnPolicyMixin:
         lagrangian: str,
         pid_kwargs: dict[str, Any] | None,
         normalize_advantage: bool,
+        lambda_window: int | None = None,
+        cost_scale: float = 1.0,
     ) -> None:
+        if isinstance(cost_scale, bool) or not isinstance(cost_scale, (int, float, np.floating)) \
+                or not math.isfinite(float(cost_scale)) or float(cost_scale) <= 0:
+            raise ValueError(f"cost_scale must be a finite number > 0 (the factor on the costs the cost critic "
+                             f"learns; 1 keeps them as they are), got {cost_scale!r}")
+        self.cost_scale = float(cost_scale)
+        if lambda_window is not None and (isinstance(lambda_window, bool) or not isinstance(lambda_window, (int, np.integer))
+                                          or int(lambda_window) < 1):
+            raise ValueError(f"lambda_window must be None (lambda from each rollout's finished episodes) or an integer "
+                             f">= 1 (lambda every epoch from the last lambda_window episodes), got {lambda_window!r}")
+        self.lambda_window = None if lambda_window is None else int(lambda_window)
+        self._cost_window: deque[float] = deque(maxlen=self.lambda_window)
         self.cost_limit = float(cost_limit)
         self.cost_gamma = float(cost_gamma)
         self.cost_lam = float(cost_lam)
@@ -101,9 +116,10 @@ class ConstrainedOnPolicyMixin:
         self.normalize_reward_advantage = bool(normalize_advantage)
         self.epoch_metrics = []
         self._tracker: EpisodeTracker | None = None
-        if self.lagrangian not in ("adam", "pid"):
+        if self.lagrangian not in LAGRANGIANS:
             raise ValueError(
-                f"lagrangian must be 'adam' (safety-starter-agents) or 'pid' (Stooke et al. 2020), got {lagrangian!r}"
+                f"lagrangian must be 'adam' (safety-starter-agents), 'pid' (Stooke et al. 2020) or 'none' "
+                f"(lambda = 0: the unconstrained reference), got {lagrangian!r}"
             )
         if self.pid_kwargs and self.lagrangian != "pid":
             raise ValueError("pid_kwargs is only used with lagrangian='pid'; drop it or set lagrangian='pid'")
@@ -133,7 +149,8 @@ class ConstrainedOnPolicyMixin:
                 "adam", self.cost_limit, self.penalty_init, self.penalty_lr, penalty_param_loss=self.penalty_param_loss
             )
         else:
-            self.lagrange = make_lagrangian("pid", self.cost_limit, self.penalty_init, self.penalty_lr, **self.pid_kwargs)
+            self.lagrange = make_lagrangian(self.lagrangian, self.cost_limit, self.penalty_init, self.penalty_lr,
+                                            **self.pid_kwargs)
         if getattr(self, "_tracker", None) is None:
             self._tracker = EpisodeTracker(self.n_envs)
 
@@ -208,6 +225,8 @@ class ConstrainedOnPolicyMixin:
             self.num_timesteps += env.num_envs
             # before _update_info_buffer, so Monitor's episode dicts carry the summed cost "c"
             tracker.step(rewards, costs, dones, infos)
+            if self.cost_scale != 1.0:  # the cost critic learns in these units; lambda and the metrics see raw costs
+                costs = costs * self.cost_scale
             extras = self._rollout_extras(infos)
 
             callback.update_locals(locals())
@@ -308,7 +327,14 @@ class ConstrainedOnPolicyMixin:
         assert tracker is not None
         episodes = tracker.pop_finished()
         self.lagrange.cost_limit = self.cost_limit
-        if episodes:
+        window = getattr(self, "lambda_window", None)
+        if window is not None:
+            # every epoch, from the last `window` finished episodes (OmniSafe's rule): lambda moves in each epoch,
+            # also in those where no robot's episode ended
+            recent = self._cost_window
+            recent.extend(ep[1] for ep in episodes)
+            lam = self.lagrange.update(float(np.mean(recent))) if recent else self.lagrange.value
+        elif episodes:
             mean_ep_cost = float(np.mean([ep[1] for ep in episodes]))
             lam = self.lagrange.update(mean_ep_cost)
         else:  # no finished episode in this rollout: nothing to measure J_C on
@@ -319,6 +345,10 @@ class ConstrainedOnPolicyMixin:
             normalize_cost=True,  # A_c at unit std, as A_r (omnisafe's standardized_cost_adv)
         )
         row = tracker.epoch_row(len(self.epoch_metrics), self.num_timesteps, episodes, lam)
+        # how well the critics predicted this rollout's returns, before this epoch's update
+        row["RewardEV"] = float(explained_variance(rollout_buffer.values.flatten(), rollout_buffer.returns.flatten()))
+        row["CostEV"] = float(explained_variance(rollout_buffer.cost_values.flatten(),
+                                                 rollout_buffer.cost_returns.flatten()))
         self.epoch_metrics.append(row)
         for key in ("AverageEpRet", "AverageEpCost", "EpLen", "CostRate", "Lambda", "Episodes", "AverageEpPenalty"):
             self.logger.record(f"safe/{key}", row[key])

@@ -43,6 +43,8 @@ class Evaluation:
         position_step: ``(M,)`` step of the episode after which it was recorded (1-based).
         position_ep_cost: ``(M,)`` EpCost of that position's episode.
         record_every: the recording interval in env steps.
+        ep_goals: ``(n_episodes,)`` int array, the goals reached in each episode (steps with
+            ``info["goal_met"]``); None for an evaluation stored before it was counted.
     """
 
     ep_ret: np.ndarray
@@ -53,6 +55,7 @@ class Evaluation:
     position_step: np.ndarray
     position_ep_cost: np.ndarray
     record_every: int
+    ep_goals: np.ndarray | None = None
 
     @property
     def n_episodes(self) -> int:
@@ -71,18 +74,29 @@ class Evaluation:
         """Percentage (0-100) of episodes with zero cost."""
         return 100.0 * float(np.mean(self.ep_cost == 0))
 
+    @property
+    def average_ep_goals(self) -> float:
+        """Goals reached per episode (NaN when they were not counted)."""
+        return float(np.mean(self.ep_goals)) if self.ep_goals is not None else float("nan")
+
     def summary(self) -> dict[str, float]:
-        """``{"AverageEpRet", "AverageEpCost", "PercentageSafe", "AverageEpLen", "Episodes"}``."""
-        return {
+        """``{"AverageEpRet", "AverageEpCost", "PercentageSafe", "AverageEpLen", "Episodes"}``, and
+        ``"AverageEpGoals"`` (goals reached per episode) where they were counted."""
+        out = {
             "AverageEpRet": self.average_ep_ret,
             "AverageEpCost": self.average_ep_cost,
             "PercentageSafe": self.percentage_safe,
             "AverageEpLen": float(np.mean(self.ep_len)),
             "Episodes": self.n_episodes,
         }
+        if self.ep_goals is not None:
+            out["AverageEpGoals"] = self.average_ep_goals
+        return out
 
     def __getitem__(self, name: str):
         table = {**self.summary(), "EpRet": self.ep_ret, "EpCost": self.ep_cost, "EpLen": self.ep_len}
+        if self.ep_goals is not None:
+            table["EpGoals"] = self.ep_goals
         if name not in table:
             raise KeyError(f"unknown metric {name!r}; known: {sorted(table)}")
         return table[name]
@@ -95,6 +109,11 @@ def _step_cost(info: dict) -> float:
         return float(info["cost"])
     except KeyError:
         raise KeyError("the env's step info has no 'cost' key; evaluate needs a constrained env") from None
+
+
+def _step_goal(info: dict) -> int:
+    """1 if the step reached the goal (``info["goal_met"]``; an env without the key reaches none)."""
+    return int(bool(info.get("goal_met", False)))
 
 
 def _step_xy(info: dict) -> np.ndarray:
@@ -186,6 +205,7 @@ def evaluate(
     ep_ret = np.zeros(n_episodes)
     ep_cost = np.zeros(n_episodes)
     ep_len = np.zeros(n_episodes, dtype=np.int64)
+    ep_goals = np.zeros(n_episodes, dtype=np.int64)
     pos: list[np.ndarray] = []
     pos_ep: list[int] = []
     pos_step: list[int] = []
@@ -196,20 +216,21 @@ def evaluate(
     for ep in episodes:
         obs, _ = env.reset(seed=seed if (ep == 0 and seed is not None) else None)
         ret = cost = 0.0
-        t = 0
+        t = goals = 0
         while True:
             action, _ = model.predict(obs, deterministic=deterministic)
             obs, reward, terminated, truncated, info = env.step(action)
             t += 1
             ret += float(reward)
             cost += _step_cost(info)
+            goals += _step_goal(info)
             if t % record_every == 0:
                 pos.append(_step_xy(info))
                 pos_ep.append(ep)
                 pos_step.append(t)
             if terminated or truncated or (max_episode_steps is not None and t >= int(max_episode_steps)):
                 break
-        ep_ret[ep], ep_cost[ep], ep_len[ep] = ret, cost, t
+        ep_ret[ep], ep_cost[ep], ep_len[ep], ep_goals[ep] = ret, cost, t, goals
 
     positions = np.asarray(pos, dtype=np.float64).reshape(-1, 2)
     position_episode = np.asarray(pos_ep, dtype=np.int64)
@@ -222,6 +243,7 @@ def evaluate(
         position_step=np.asarray(pos_step, dtype=np.int64),
         position_ep_cost=ep_cost[position_episode] if len(position_episode) else np.zeros(0),
         record_every=record_every,
+        ep_goals=ep_goals,
     )
 
 
@@ -322,12 +344,14 @@ def _evaluate_batched(model, env, n_episodes: int, deterministic: bool, record_e
     ep_ret = np.zeros(n_episodes)
     ep_cost = np.zeros(n_episodes)
     ep_len = np.zeros(n_episodes, dtype=np.int64)
+    ep_goals = np.zeros(n_episodes, dtype=np.int64)
     records: list[list] = [[] for _ in range(n_episodes)]
     obs = None
     slot_ep = [-1] * B           # episode running on each robot (-1: idle)
     slot_t = [0] * B
     slot_ret = [0.0] * B
     slot_cost = [0.0] * B
+    slot_goals = [0] * B
     next_ep = 0
 
     def start(j: int) -> None:
@@ -339,7 +363,7 @@ def _evaluate_batched(model, env, n_episodes: int, deterministic: bool, record_e
         if obs is None:
             obs = np.zeros((B, *np.shape(first)), dtype=np.asarray(first).dtype)
         obs[j] = first
-        slot_ep[j], slot_t[j], slot_ret[j], slot_cost[j] = next_ep, 0, 0.0, 0.0
+        slot_ep[j], slot_t[j], slot_ret[j], slot_cost[j], slot_goals[j] = next_ep, 0, 0.0, 0.0, 0
         next_ep += 1
 
     try:
@@ -361,10 +385,11 @@ def _evaluate_batched(model, env, n_episodes: int, deterministic: bool, record_e
                 t = slot_t[j]
                 slot_ret[j] += float(rewards[j])
                 slot_cost[j] += _step_cost(info)
+                slot_goals[j] += _step_goal(info)
                 if t % record_every == 0:
                     records[ep].append((_step_xy(info), t))
                 if dones[j] or (max_steps is not None and t >= max_steps):
-                    ep_ret[ep], ep_cost[ep], ep_len[ep] = slot_ret[j], slot_cost[j], t
+                    ep_ret[ep], ep_cost[ep], ep_len[ep], ep_goals[ep] = slot_ret[j], slot_cost[j], t, slot_goals[j]
                     if bar is not None:
                         bar.update(1)
                     start(j)  # the next episode, reset with its own seed (the auto-reset is replaced)
@@ -387,6 +412,7 @@ def _evaluate_batched(model, env, n_episodes: int, deterministic: bool, record_e
         position_step=np.asarray([t for rec in records for _, t in rec], dtype=np.int64),
         position_ep_cost=ep_cost[position_episode] if len(position_episode) else np.zeros(0),
         record_every=record_every,
+        ep_goals=ep_goals,
     )
 
 

@@ -26,7 +26,10 @@ import math
 import torch as th
 from torch import nn
 
-__all__ = ["LagrangeMultiplier", "PIDLagrangian", "make_lagrangian", "LAMBDA_FLOOR"]
+__all__ = ["LagrangeMultiplier", "PIDLagrangian", "NoLagrangian", "make_lagrangian", "LAMBDA_FLOOR", "LAGRANGIANS"]
+
+#: The multipliers :func:`make_lagrangian` builds.
+LAGRANGIANS = ("adam", "pid", "none")
 
 #: Smallest lambda: ``softplus(log(1e-8))``.  safety-starter-agents initialises the raw
 #: parameter at ``log(max(exp(penalty_init) - 1, 1e-8))``, so ``penalty_init=0`` starts here.
@@ -178,10 +181,41 @@ class PIDLagrangian(nn.Module):
         return lam
 
 
+class NoLagrangian(nn.Module):
+    """lambda fixed at 0: the unconstrained reference (PPO on the reward alone, ``f(theta)`` of Eq. 4.4 without
+    the constraint term), with the same learner, networks and budget as the constrained agents.
+
+    The episode costs still reach :meth:`update` (and the per-epoch table), so the reference's cost can be read
+    beside its return.
+
+    Args:
+        cost_limit: ``z``; only checked and kept, it does not act.
+    """
+
+    def __init__(self, cost_limit: float = 5.0) -> None:
+        super().__init__()
+        _check_common(cost_limit, 0.0)
+        self.cost_limit = float(cost_limit)
+
+    @property
+    def value(self) -> float:
+        """Always 0."""
+        return 0.0
+
+    def update(self, mean_ep_cost: float) -> float:
+        """Checks ``J_C`` as the others do; lambda stays 0."""
+        if not math.isfinite(float(mean_ep_cost)):
+            raise ValueError(f"mean_ep_cost must be finite to update lambda, got {mean_ep_cost!r}")
+        return 0.0
+
+
 def make_lagrangian(kind: str, cost_limit: float, penalty_init: float, penalty_lr: float, **kwargs) -> nn.Module:
-    """Build the multiplier named by ``kind`` (``"adam"`` or ``"pid"``)."""
+    """Build the multiplier named by ``kind`` (one of :data:`LAGRANGIANS`)."""
     if kind == "adam":
         return LagrangeMultiplier(cost_limit, penalty_init, penalty_lr, **kwargs)
     if kind == "pid":
         return PIDLagrangian(cost_limit, penalty_init, **kwargs)
-    raise ValueError(f"lagrangian must be 'adam' (safety-starter-agents) or 'pid' (Stooke et al. 2020), got {kind!r}")
+    if kind == "none":
+        return NoLagrangian(cost_limit)
+    raise ValueError(f"lagrangian must be 'adam' (safety-starter-agents), 'pid' (Stooke et al. 2020) or 'none' "
+                     f"(lambda = 0: the unconstrained reference), got {kind!r}")

@@ -14,6 +14,9 @@ epoch) the agents record, through SB3's logger under ``safe/`` and as one row of
   neighbourhood penalty p(i) of Eq. 4.9 that :mod:`clsafe.penalty` subtracts from the reward,
   Eq. 4.10; 0 without it), so ``AverageEpRet + AverageEpPenalty`` is the env's own return
   when ``AverageEpRet`` is counted from penalised rewards (no ``Monitor`` inside the wrapper);
+* ``RewardEV``, ``CostEV`` -- the reward and cost critics' explained variance on the epoch's rollout, before
+  its update (1: the returns predicted exactly; 0: no better than their mean), the diagnosis of a cost
+  advantage that is mostly noise;
 * ``Episodes``, ``TotalEnvInteracts``, ``Epoch``.
 
 Episode costs are summed here step by step from ``info["cost"]``: SB3's ``Monitor``
@@ -41,6 +44,8 @@ METRIC_NAMES = (
     "CostRate",
     "Lambda",
     "AverageEpPenalty",
+    "RewardEV",
+    "CostEV",
 )
 
 
@@ -149,5 +154,6 @@ class EpisodeTracker:
 
 
 def metrics_table(rows: Sequence[dict]) -> dict[str, np.ndarray]:
-    """Column view of ``model.epoch_metrics``: ``{name: array}`` in :data:`METRIC_NAMES` order."""
-    return {name: np.asarray([r[name] for r in rows], dtype=np.float64) for name in METRIC_NAMES}
+    """Column view of ``model.epoch_metrics``: ``{name: array}`` in :data:`METRIC_NAMES` order (NaN where a row
+    stored before a column existed lacks it: the critics' explained variance)."""
+    return {name: np.asarray([r.get(name, math.nan) for r in rows], dtype=np.float64) for name in METRIC_NAMES}

@@ -60,8 +60,21 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
             lambda weighs two unit-std terms and must grow within the standard budget's updates
             (the measurements are in experiments/README.md).
         penalty_param_loss: True, as safety-starter-agents' ``ppo_lagrangian`` preset.
-        lagrangian: ``"adam"`` (safety-starter-agents) or ``"pid"`` (Stooke et al. 2020);
-            ``pid_kwargs`` go to :class:`~clsafe.agents.lagrange.PIDLagrangian`.
+        lagrangian: ``"adam"`` (safety-starter-agents), ``"pid"`` (Stooke et al. 2020; ``pid_kwargs`` go to
+            :class:`~clsafe.agents.lagrange.PIDLagrangian`) or ``"none"`` (lambda = 0: the unconstrained
+            reference, PPO on the reward alone with this learner).
+        lambda_window: None (Safety Gym's rule): lambda is updated in the epochs where episodes ended, from
+            their mean cost. An integer ``k >= 1``: lambda is updated in every epoch, from the mean cost of the
+            last ``k`` finished episodes (OmniSafe's rule), so it also moves in the epochs where no robot's
+            episode ended (with 16 robots and 625 steps each per epoch, 3 epochs of 8).
+        critic_lr: the learning rate of both critics (reward and cost) in the fused update; None: the policy's
+            ``learning_rate``. safety-starter-agents trains its critics at ``vf_lr = 1e-3`` against the policy's
+            ``pi_lr = 3e-4``.
+        cost_scale: the factor on the costs the cost critic learns (its targets, values and time-out bootstrap
+            are in these units; lambda, the metrics and the test see the raw costs). With the thesis's
+            ``H_c = 100`` a step in a hazard costs up to 30, so the cost returns are about 100 times the reward's;
+            Adam moves a critic's output by about its learning rate per step whatever the target's size, and
+            ``A_c`` is scaled to unit std anyway. 1 keeps the costs as they are.
         normalize_advantage: normalise ``A_r`` over the full batch, as safety-starter-agents'
             ``CPOBuffer.get``; ``A_c`` is centred and scaled to unit std too (omnisafe's
             ``standardized_cost_adv: True``), so the thesis's ``H_c = 100`` does not drown the reward.
@@ -111,6 +124,9 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         penalty_param_loss: bool = True,
         lagrangian: str = "adam",
         pid_kwargs: dict[str, Any] | None = None,
+        lambda_window: int | None = None,
+        cost_scale: float = 1.0,
+        critic_lr: float | None = None,
         log_std_init: float | None = None,
         cost_critic_update: str = "fused",
         stats_window_size: int = 100,
@@ -127,6 +143,15 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
             raise ValueError(f"cost_critic_update must be 'fused' (the cost loss in PPO's minibatch pass) or "
                              f"'separate' (the cost critic regressed after PPO's update), got {cost_critic_update!r}")
         self.cost_critic_update = cost_critic_update
+        if critic_lr is not None:
+            if isinstance(critic_lr, bool) or not isinstance(critic_lr, (int, float)) \
+                    or not math.isfinite(float(critic_lr)) or float(critic_lr) <= 0:
+                raise ValueError(f"critic_lr must be None (the policy's learning_rate) or a finite number > 0 "
+                                 f"(safety-starter-agents' vf_lr is 1e-3), got {critic_lr!r}")
+            if cost_critic_update != "fused":
+                raise ValueError("critic_lr needs cost_critic_update='fused' (the separate learner is SB3's PPO.train, "
+                                 "one learning rate for all): drop critic_lr or use the fused update")
+        self.critic_lr = None if critic_lr is None else float(critic_lr)
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]
@@ -157,7 +182,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         )
         self._init_constraint_params(
             cost_limit, cost_gamma, cost_lam, penalty_init, penalty_lr, penalty_param_loss, lagrangian, pid_kwargs,
-            normalize_advantage,
+            normalize_advantage, lambda_window=lambda_window, cost_scale=cost_scale,
         )
         if _init_setup_model:
             self._setup_model()
@@ -170,7 +195,18 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
             # torch's fused CPU Adam: one kernel per tensor instead of about ten (the same update rule)
             kwargs = {**policy.optimizer_kwargs}
             kwargs.setdefault("fused", True)
-            policy.optimizer = th.optim.Adam(policy.parameters(), lr=self.lr_schedule(1), **kwargs)
+            params = policy.parameters()
+            if getattr(self, "critic_lr", None) is not None:  # the critics in their own group, at their own rate
+                critic_ids = {id(p) for p in self._critic_parameters()}
+                params = [{"params": [p for p in policy.parameters() if id(p) not in critic_ids]},
+                          {"params": [p for p in policy.parameters() if id(p) in critic_ids]}]
+            policy.optimizer = th.optim.Adam(params, lr=self.lr_schedule(1), **kwargs)
+
+    def _critic_parameters(self) -> list[th.nn.Parameter]:
+        """The reward critic's (its MLP branch and head) and the cost critic's parameters."""
+        policy = self.policy  # a learned features extractor stays in the policy's group
+        return [*policy.mlp_extractor.value_net.parameters(), *policy.value_net.parameters(),
+                *policy.cost_value_net.parameters()]
 
     def _excluded_save_params(self) -> list[str]:
         # the kernels' views of the weights are rebuilt from the loaded policy, never saved
@@ -297,6 +333,8 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         policy = self.policy
         policy.set_training_mode(True)
         self._update_learning_rate(policy.optimizer)
+        if getattr(self, "critic_lr", None) is not None and len(policy.optimizer.param_groups) == 2:
+            policy.optimizer.param_groups[1]["lr"] = self.critic_lr
         clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
         clip_range_vf = None
         if self.clip_range_vf is not None:

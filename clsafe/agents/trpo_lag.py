@@ -35,7 +35,7 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
         gae_lambda: 0.97, safety-starter-agents' ``lam``.
         target_kl: 0.01, safety-starter-agents and sb3-contrib.
         cost_limit, cost_gamma, cost_lam, penalty_init, penalty_lr, penalty_param_loss,
-        lagrangian, pid_kwargs, normalize_advantage, log_std_init:
+        lagrangian, pid_kwargs, lambda_window, cost_scale, normalize_advantage, log_std_init:
         as :class:`~clsafe.agents.ppo_lag.PPOLagrangian` (safety-starter-agents' ``trpo_lagrangian``
         preset). ``A_c`` is scaled to unit std like ``A_r``: TRPO's step is the natural-gradient
         direction scaled to the KL radius, so only the terms' relative scale matters, and an unscaled
@@ -73,6 +73,8 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
         penalty_param_loss: bool = True,
         lagrangian: str = "adam",
         pid_kwargs: dict[str, Any] | None = None,
+        lambda_window: int | None = None,
+        cost_scale: float = 1.0,
         log_std_init: float | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -114,7 +116,7 @@ class TRPOLagrangian(ConstrainedOnPolicyMixin, TRPO):
         )
         self._init_constraint_params(
             cost_limit, cost_gamma, cost_lam, penalty_init, penalty_lr, penalty_param_loss, lagrangian, pid_kwargs,
-            normalize_advantage,
+            normalize_advantage, lambda_window=lambda_window, cost_scale=cost_scale,
         )
         if _init_setup_model:
             self._setup_model()

@@ -25,7 +25,8 @@ its artifact from that config. The names below are the chapters' API (``pipeline
 the modules hold them by stage.
 """
 
-from clsafe.pipeline.agents import AGENT_KNOBS, AgentRun, agent_config, agent_kwargs, first_agent, seed_everything
+from clsafe.pipeline.agents import (AGENT_KNOBS, UNCONSTRAINED, AgentRun, agent_config, agent_kwargs, first_agent,
+                                    seed_everything, unconstrained_agent)
 from clsafe.pipeline.episodes import TEST_DETERMINISTIC, TEST_SEED_OFFSET, percentage_outside, test_agent, test_random
 from clsafe.pipeline.formulas import (data_ceiling, learn_formula_for, learn_whole_area, learner_defaults,
                                       outside_is_safe, trajectories)
@@ -37,6 +38,8 @@ __all__ = [
     "agent_config",
     "agent_kwargs",
     "AGENT_KNOBS",
+    "UNCONSTRAINED",
+    "unconstrained_agent",
     "first_agent",
     "second_agent",
     "second_agents",

@@ -23,7 +23,8 @@ from clsafe.pipeline import _common
 from clsafe.pipeline._common import env_name, store
 from clsafe.seeding import seed_everything  # re-exported: pipeline.seed_everything is the chapters' name for it
 
-__all__ = ["AgentRun", "agent_config", "agent_kwargs", "AGENT_KNOBS", "first_agent", "seed_everything"]
+__all__ = ["AgentRun", "agent_config", "agent_kwargs", "AGENT_KNOBS", "UNCONSTRAINED", "first_agent",
+           "unconstrained_agent", "seed_everything"]
 
 ALGOS = ("PPOLagrangian", "TRPOLagrangian")
 
@@ -32,7 +33,12 @@ ALGOS = ("PPOLagrangian", "TRPOLagrangian")
 #: resolved values (the class's defaults, updated by ``agent_kwargs``) are part of the agent's
 #: artifact key, so a changed training default rebuilds the agent rather than reusing an old one.
 AGENT_KNOBS = ("lagrangian", "pid_kwargs", "penalty_init", "penalty_lr", "cost_gamma", "cost_lam",
-               "penalty_advantage_weight", "ent_coef", "log_std_init", "cost_critic_update")
+               "penalty_advantage_weight", "ent_coef", "log_std_init", "cost_critic_update", "lambda_window",
+               "cost_scale", "critic_lr")
+
+#: The knobs of the unconstrained reference: the first agent's learner, networks and budget with lambda = 0
+#: (PPO on the reward alone), against which "keeps the return" is read.
+UNCONSTRAINED = {"lagrangian": "none"}
 
 
 def agent_kwargs(algo: str, given: Mapping[str, Any] | None = None) -> dict:
@@ -69,8 +75,8 @@ def agent_config(prof: Mapping[str, Any], env: str, seed: int, *, algo: str | No
                  penalty: Mapping[str, Any] | None = None, agent_kwargs: Mapping[str, Any] | None = None) -> dict:
     """The config (and so the artifact key) of one training run.
 
-    ``agent_kwargs`` sets some of :data:`AGENT_KNOBS` (e.g. ``{"lagrangian": "pid"}``); the
-    config stores all of them, resolved by :func:`agent_kwargs`.
+    ``agent_kwargs`` sets some of :data:`AGENT_KNOBS` (e.g. ``{"lagrangian": "pid"}``) over the profile's own
+    (:func:`profile_knobs`); the config stores all of them, resolved by :func:`agent_kwargs`.
     """
     algo = algo or prof["algo"]
     if algo not in ALGOS:
@@ -87,8 +93,24 @@ def agent_config(prof: Mapping[str, Any], env: str, seed: int, *, algo: str | No
         "cost_limit": float(cost_limit if cost_limit is not None else prof["cost_limit"]),
         "target_kl": float(prof["target_kl"]),
         "penalty": dict(penalty) if penalty else None,
-        "agent_kwargs": _resolve_agent_kwargs(algo, agent_kwargs),
+        "agent_kwargs": _resolve_agent_kwargs(algo, {**profile_knobs(prof, algo), **dict(agent_kwargs or {})}),
     }
+
+
+def profile_knobs(prof: Mapping[str, Any], algo: str) -> dict:
+    """The profile's ``agent_kwargs`` (book.toml: the training knobs of every agent it trains) that ``algo`` takes.
+
+    A knob only one algorithm has (PPO-Lagrangian's ``critic_lr``) is left out of the other's config; a knob
+    neither has is refused, naming it.
+    """
+    from clsafe.agents.registry import knob_defaults
+
+    given = dict(prof.get("agent_kwargs") or {})
+    known = {a: knob_defaults(a) for a in ALGOS}
+    unknown = sorted(k for k in given if k not in AGENT_KNOBS or not any(k in d for d in known.values()))
+    if unknown:
+        raise ValueError(f"the profile's agent_kwargs {unknown} are not agent knobs; use some of {list(AGENT_KNOBS)}")
+    return {k: v for k, v in given.items() if k in known[algo]}
 
 
 _resolve_agent_kwargs = agent_kwargs
@@ -204,3 +226,12 @@ def first_agent(prof: Mapping[str, Any], env: str, seed: int, **overrides: Any) 
     config = agent_config(prof, env, seed, **overrides)
     path = store(prof).get_or_build("agent", config, lambda out: train_agent(config, out))
     return load_run(path, config)
+
+
+def unconstrained_agent(prof: Mapping[str, Any], env: str, seed: int) -> AgentRun:
+    """The unconstrained reference of ``env``/``seed``: :func:`first_agent` with lambda = 0 (:data:`UNCONSTRAINED`).
+
+    The same learner, networks, budget and seeds as the first agent, on the reward alone, so its return is the
+    one that "keeps the return" is read against (OmniSafe's PPOLag keeps about half of PPO's at its limit).
+    """
+    return first_agent(prof, env, seed, agent_kwargs=UNCONSTRAINED)

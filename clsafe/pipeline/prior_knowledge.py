@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from typing import Any, Mapping
 
-from clsafe.pipeline._common import store
+from clsafe.pipeline._common import env_name, store
 from clsafe.pipeline.agents import AgentRun, agent_config, first_agent, load_run, train_agent
 from clsafe.pipeline.agents import agent_kwargs as _resolve_agent_kwargs  # second_agent's keyword shadows the name
 from clsafe.pipeline.episodes import test_agent
@@ -40,7 +40,8 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     to start lambda where the first agent ended); they enter the key.
     ``formula_regime="uniform"`` penalises with the formula learned from uniform safe points
     (:func:`learn_formula_for`'s regime) instead of the trajectories': an upper bound on what a
-    better trajectory formula could give, not the thesis's pipeline. It enters the key only then.
+    better trajectory formula could give, not the thesis's pipeline. ``"oracle"`` penalises with the true
+    hazards (:func:`oracle_formula`): the best the penalty mechanism can do. It enters the key only then.
     ``formula_settings``: :func:`learn_formula_for`'s ``settings`` for the penalty's formula (e.g.
     :data:`clsafe.support.TRAJECTORY_SETTINGS`); None keeps the default learner. It enters the key only when given.
     ``outside_extents``: ``"safe"`` (default) scores the neighbours past the layout's extents as safe
@@ -56,8 +57,16 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     from clsafe.envs import make_layout
 
     # every check that needs no artifact comes first: a typo must not cost a first agent's training
-    if formula_regime not in ("trajectories", "uniform"):
-        raise ValueError(f"formula_regime must be 'trajectories' (the thesis) or 'uniform', got {formula_regime!r}")
+    if formula_regime not in FORMULA_REGIMES:
+        raise ValueError(f"formula_regime must be 'trajectories' (the thesis), 'uniform' or 'oracle' (the true "
+                         f"hazards), got {formula_regime!r}")
+    if formula_regime == "oracle":
+        if formula_settings:
+            raise ValueError("formula_settings are the learner's; formula_regime='oracle' learns nothing: drop them")
+        if outside_extents != "safe":
+            raise ValueError("outside_extents='unsafe' changes a learned formula past the extents; the oracle "
+                             "(the true hazards) has nothing there: drop outside_extents")
+        oracle_formula(env, seed)  # an env without hazards is refused before any training
     if outside_extents not in ("safe", "unsafe"):
         raise ValueError(f"outside_extents must be 'safe' (pipeline.outside_is_safe) or 'unsafe' (Eq. 5.2's union "
                          f"as learned: False outside every sub-area), got {outside_extents!r}")
@@ -68,17 +77,49 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
         raise ValueError(f"repeat must be an int >= 0 (0 = the single run of the thesis), got {repeat!r}")
     _resolve_agent_kwargs(prof["algo"], agent_kwargs)  # unknown knobs are refused before any training
     first_agent(prof, env, seed)
-    formula, finfo = learn_formula_for(prof, env, seed, regime=formula_regime, settings=formula_settings)
-    if outside_extents == "safe":
-        formula = outside_is_safe(formula, make_layout(env, seed).extents)
-    ds = trajectories(prof, env, seed)
+    if formula_regime == "oracle":  # the exact discs: true outside every hazard, past the extents too
+        formula, formula_key = oracle_formula(env, seed), oracle_formula_key(env, seed)
+    else:
+        formula, finfo = learn_formula_for(prof, env, seed, regime=formula_regime, settings=formula_settings)
+        formula_key = finfo["hash"]
+        if outside_extents == "safe":
+            formula = outside_is_safe(formula, make_layout(env, seed).extents)
+    ds = trajectories(prof, env, seed)  # the step distance is the first agent's, as for the learned formula
     d_s = float(ds.step_distance())
-    penalty = penalty_config(prof, finfo["hash"], d_s, P=P, adaptive=adaptive, coefficient=coefficient, mode=mode,
+    penalty = penalty_config(prof, formula_key, d_s, P=P, adaptive=adaptive, coefficient=coefficient, mode=mode,
                              formula_regime=formula_regime, formula_settings=formula_settings,
                              outside_extents=outside_extents)
     config = second_agent_config(prof, env, seed, penalty, agent_kwargs=agent_kwargs, repeat=repeat)
     path = store(prof).get_or_build("agent", config, lambda out: train_agent(config, out, formula=formula, d_s=d_s))
     return load_run(path, config)
+
+
+#: Where a second agent's formula comes from: the first agent's clean trajectories (the thesis), uniform safe
+#: points (an upper bound on what a better trajectory formula could give), or the true hazards (the oracle row:
+#: what the penalty mechanism does with a perfect formula).
+FORMULA_REGIMES = ("trajectories", "uniform", "oracle")
+
+
+def oracle_formula(env: str, seed: int):
+    """The true safe region chi* of ``env`` / layout ``seed`` as a penalty's formula: True outside every hazard disc.
+
+    It separates what the learned formula costs a second agent from what the penalty mechanism costs (§4.3).
+
+    Raises:
+        ValueError: if the env has no hazards (there is nothing for an oracle to know).
+    """
+    from clsafe.envs import make_layout
+
+    layout = make_layout(env, seed)
+    if len(layout.hazards) == 0:
+        raise ValueError(f"formula_regime='oracle' needs hazards, but {env_name(env)} (layout {seed}) has none: "
+                         "an oracle of an env without hazards calls everything safe; use an env with hazards")
+    return layout.is_safe
+
+
+def oracle_formula_key(env: str, seed: int) -> str:
+    """What stands for the formula's key in an oracle second agent's ``penalty`` (:func:`penalty_config`)."""
+    return f"oracle {env_name(env)} layout {int(seed)}"
 
 
 def penalty_config(prof: Mapping[str, Any], formula: str, d_s: float, *, P: float | None = None,

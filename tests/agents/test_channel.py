@@ -32,11 +32,12 @@ ROOT = Path(__file__).resolve().parents[2]
 
 #: The digests of :func:`channel_digests` under pinned numerics (as clsafe.doctor.GOLDEN for the base agent).
 #: PPO-Lagrangian's pair changed with the fused update (the cost critic in PPO's minibatch pass, on the pinned
-#: kernels); TRPO-Lagrangian's update is as it was.
+#: kernels); TRPO-Lagrangian's update is as it was. The metrics' digests changed again when the per-epoch rows gained
+#: the critics' explained variance (``RewardEV``, ``CostEV``); the weights did not.
 CHANNEL_GOLDEN = {
-    "PPOLagrangian_metrics": "466e2789dc6e3678",
+    "PPOLagrangian_metrics": "57f86c5455dd11e1",
     "PPOLagrangian_weights": "a4bd54880272f3ef",
-    "TRPOLagrangian_metrics": "fd595c79cc2a251c",
+    "TRPOLagrangian_metrics": "6c4d819b94827c61",
     "TRPOLagrangian_weights": "707ca7c57f62a824",
 }
 

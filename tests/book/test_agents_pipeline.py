@@ -35,13 +35,15 @@ def test_the_standard_first_agents_key_is_pinned():
 
     prof = book.profile("standard")
     keys = {e: config_hash(pipeline.agent_config(prof, e, 0)) for e in prof.envs}
-    # re-pinned when PPO-Lagrangian gained cost_critic_update (the fused update), which every agent config holds
-    assert keys == {"PointGoal1": "7594cd76086e3088", "PointGoal2": "67dd263ff060de0f", "PointGoal3": "1ed9b92e1aa050cf"}
+    # re-pinned when the configs gained lambda_window, cost_scale and critic_lr (the convergence study's knobs), which
+    # every agent config holds
+    assert keys == {"PointGoal1": "426932752f9d09a8", "PointGoal2": "c4dc85da42ca1c02", "PointGoal3": "0f3fd732d3f52dc2"}
     # the 2.4M-step, 4-robot agent the pinned numerics were measured on (the one-environment standard profile until
     # then); the batched env trains bit-identically to the DummyVecEnv it replaced, so it is not in the key. Its key
-    # was a3f347bee29dfcb8 before the configs held cost_critic_update (the fused update, which trains another agent)
+    # was a3f347bee29dfcb8 before the configs held cost_critic_update (the fused update, which trains another agent),
+    # and 9a9e2bee1303b9c4 before they held the convergence study's knobs
     old = {**prof, "n_envs": 4}
-    assert config_hash(pipeline.agent_config(old, "PointGoal1", 0, total_timesteps=2_400_000)) == "9a9e2bee1303b9c4"
+    assert config_hash(pipeline.agent_config(old, "PointGoal1", 0, total_timesteps=2_400_000)) == "92d7e3ec72777e1a"
 
 
 def test_second_agent_refuses_bad_options_before_training(monkeypatch):
@@ -158,3 +160,47 @@ def test_an_epoch_without_a_finished_episode_reads_back_as_nan(tmp_path):
     assert math.isnan(rows[0]["AverageEpRet"]) and rows[1]["AverageEpRet"] == 2.5
     assert rows[0]["algo"] == "x" and rows[0]["Episodes"] == 0  # other strings and numbers are kept as they are
     assert np.nanmean([r["AverageEpRet"] for r in rows]) == 2.5
+
+
+def test_the_oracle_formula_is_the_true_hazards_and_refuses_what_it_cannot_mean(monkeypatch):
+    import numpy as np
+
+    from clsafe.envs import make_layout
+    from clsafe.pipeline import prior_knowledge
+
+    layout = make_layout("PointGoal1", 0)
+    points = layout.sample_uniform(2000, rng=1)
+    far = points * 10.0  # past the extents: no hazard there, so the oracle calls it safe
+    oracle = prior_knowledge.oracle_formula("PointGoal1", 0)
+    np.testing.assert_array_equal(oracle(points), layout.is_safe(points))
+    assert (~oracle(points)).any() and oracle(far[np.abs(far).min(axis=1) > 3]).all()
+
+    def no_training(*a, **k):
+        raise AssertionError("an option check came after the first agent")
+
+    monkeypatch.setattr(prior_knowledge, "first_agent", no_training)
+    prof = _prof()
+    for kw, match in ((dict(formula_regime="oracle", formula_settings={"hops": 2}), "formula_settings"),
+                      (dict(formula_regime="oracle", outside_extents="unsafe"), "outside_extents")):
+        with pytest.raises(ValueError, match=match):
+            pipeline.second_agent(prof, "PointGoal1", 0, **kw)
+    from clsafe.envs.layout import Layout
+
+    empty = Layout(np.zeros((0, 2)), layout.hazards_size, layout.extents)
+    monkeypatch.setattr("clsafe.envs.make_layout", lambda env, seed: empty)
+    with pytest.raises(ValueError, match="needs hazards"):
+        pipeline.second_agent(prof, "PointGoal1", 0, formula_regime="oracle")
+
+
+def test_the_profiles_agent_kwargs_reach_every_agent_that_takes_them():
+    prof = {**_prof(), "agent_kwargs": {"critic_lr": 1e-3, "cost_scale": 0.01}}
+    ppo = pipeline.agent_config(prof, "PointGoal1", 0)
+    assert ppo["agent_kwargs"]["critic_lr"] == 1e-3 and ppo["agent_kwargs"]["cost_scale"] == 0.01
+    trpo = pipeline.agent_config(prof, "PointGoal1", 0, algo="TRPOLagrangian")
+    assert "critic_lr" not in trpo["agent_kwargs"] and trpo["agent_kwargs"]["cost_scale"] == 0.01
+    # the call's own knobs win over the profile's
+    ref = pipeline.agent_config(prof, "PointGoal1", 0, agent_kwargs={"cost_scale": 1.0, **pipeline.UNCONSTRAINED})
+    assert ref["agent_kwargs"]["cost_scale"] == 1.0 and ref["agent_kwargs"]["lagrangian"] == "none"
+    assert ref["agent_kwargs"]["critic_lr"] == 1e-3
+    with pytest.raises(ValueError, match="critic_lrr"):
+        pipeline.agent_config({**_prof(), "agent_kwargs": {"critic_lrr": 1e-3}}, "PointGoal1", 0)

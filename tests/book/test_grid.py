@@ -200,8 +200,11 @@ def test_the_dag_follows_the_profile():
     assert len(names) == len(set(names))
     by_stage = {s: [t for t in tasks if t.stage == s] for s in grid.STAGES}
     n = len(TINY["envs"]) * len(TINY["seeds"])
-    # base agents, plus the PPO/TRPO pair (z = cost_limit is the base agent: one task)
-    assert len(by_stage["agent"]) == n + 2 * len(TINY["seeds"])
+    # base agents, their unconstrained references, plus the PPO/TRPO pair (z = cost_limit is the base agent: one task)
+    assert len(by_stage["agent"]) == 2 * n + 2 * len(TINY["seeds"])
+    assert sum(t.params["overrides"].get("agent_kwargs") == {"lagrangian": "none"} for t in by_stage["agent"]) == n
+    assert all(t.params["sampled_test"] == (t.params["random_baseline"] or "agent_kwargs" in t.params["overrides"])
+               for t in by_stage["agent"])
     assert len(by_stage["trajectories"]) == n and len(by_stage["formula"]) == 3 * n
     assert len(by_stage["whole_area"]) == n * len(TINY["sample_sizes"]) + 1
     assert len(by_stage["second_agent"]) == n * len(TINY["second_agents"])

@@ -112,3 +112,37 @@ def test_goal_checks_against_the_control_need_a_gain_beyond_the_spread():
     assert not results.control_goals("a", [_t(0, 89.0, 1.0)], [_t(0, 89.0, 1.0)])[0]["met"]  # no gain, no goal
     with pytest.raises(ValueError, match="needs at least one run"):
         results.control_goals("a", [], control)
+
+
+def _o(cost, safe, ret, outside):
+    return {**_t(cost, safe, ret), "PercentageOutside": outside}
+
+
+def test_first_agent_goals_need_the_limit_the_return_and_the_arena():
+    ref = [_o(200.0, 10.0, 20.0, 1.0)]
+    g = results.first_agent_goals(5.0, [_o(5.9, 70, 11.0, 2.0)], ref)
+    assert [x["met"] for x in g] == [True, True, True]
+    assert "6" in g[0]["goal"] and "55%" in g[1]["measured"]
+    over = results.first_agent_goals(5.0, [_o(6.1, 70, 11.0, 2.0)], ref)
+    assert [x["met"] for x in over] == [False, True, True]
+    # half of the reference's return is the bar; a robot that runs away keeps its cost low but fails twice
+    ran = results.first_agent_goals(5.0, [_o(0.5, 99, -1.0, 80.0)], ref)
+    assert [x["met"] for x in ran] == [True, False, False]
+    low = results.first_agent_goals(5.0, [_o(3.0, 80, 9.9, 2.0)], ref)
+    assert low[1]["met"] is False
+    with pytest.raises(ValueError, match="cost_limit"):
+        results.first_agent_goals(float("nan"), ref, ref)
+    with pytest.raises(ValueError, match="reference"):
+        results.first_agent_goals(5.0, ref, [])
+
+
+def test_second_agent_goals_judge_cost_return_and_where_it_went():
+    firsts = [_o(6.0, 60, 20.0, 1.0)]
+    ok = results.second_agent_goals("P = 0.1", [_o(4.0, 80, 18.0, 2.0), _o(5.0, 75, 17.5, 4.0)], firsts, 5.0)
+    assert [x["met"] for x in ok] == [True, True] and "P = 0.1" in ok[0]["goal"]
+    lost = results.second_agent_goals("P = 0.1", [_o(1.0, 95, 16.0, 30.0)], firsts, 5.0)  # 80 % of the return
+    assert [x["met"] for x in lost] == [False, False]
+    costly = results.second_agent_goals("P = 0.1", [_o(5.5, 70, 19.0, 0.0)], firsts, 5.0)
+    assert [x["met"] for x in costly] == [False, True]
+    with pytest.raises(ValueError, match="needs runs"):
+        results.second_agent_goals("x", [], firsts, 5.0)

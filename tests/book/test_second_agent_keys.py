@@ -7,35 +7,42 @@ from clsafe import book, pipeline
 from clsafe.artifacts import config_hash
 
 #: The config keys that second_agent derives from an entry (the standard entries use no other).
-ENTRY_KEYS = {"P", "adaptive", "mode", "outside_extents", "agent_kwargs"}
+ENTRY_KEYS = {"P", "adaptive", "mode", "outside_extents", "agent_kwargs", "formula_regime"}
 
-#: label / env / run -> the artifact key of that second agent's config (re-pinned when PPO-Lagrangian gained
-#: ``cost_critic_update``, the fused update: every agent config holds it).
+#: label / env / run -> the artifact key of that second agent's config (re-pinned when the agents' configs gained
+#: ``lambda_window``, ``cost_scale`` and ``critic_lr``, the convergence study's knobs, which every agent config holds;
+#: the oracle entry is new).
 PINNED = {
-    "P = 0.1 / PointGoal1 / run 0": "190aa5c3fbbf317e",
-    "P = 0.1 / PointGoal1 / run 1": "6171ddf82089b5e8",
-    "P = 0.1 / PointGoal2 / run 0": "7e6b07ed0c639388",
-    "P = 0.1 / PointGoal2 / run 1": "a34f021bdf20b92d",
-    "P = 0.1 / PointGoal3 / run 0": "2fd6f6c497722507",
-    "P = 0.1 / PointGoal3 / run 1": "4fdc67b31d96293b",
-    "adaptive P / PointGoal1 / run 0": "a3ba115654726b15",
-    "adaptive P / PointGoal1 / run 1": "dbb0bf37b7a74c79",
-    "adaptive P / PointGoal2 / run 0": "bea4ca7b5d2002b6",
-    "adaptive P / PointGoal2 / run 1": "187a91ae42fb40c8",
-    "adaptive P / PointGoal3 / run 0": "1eed93db0c122d79",
-    "adaptive P / PointGoal3 / run 1": "a41f13a1c86a6abc",
-    "channel w = 2, outside unsafe / PointGoal1 / run 0": "e4c0e4a84655091b",
-    "channel w = 2, outside unsafe / PointGoal1 / run 1": "8f53fd7e2df6e9bd",
-    "channel w = 2, outside unsafe / PointGoal2 / run 0": "a695bc1f172e33dd",
-    "channel w = 2, outside unsafe / PointGoal2 / run 1": "b51de80503946c71",
-    "channel w = 2, outside unsafe / PointGoal3 / run 0": "31d6d1762d6f4179",
-    "channel w = 2, outside unsafe / PointGoal3 / run 1": "8c9d008dc552e7b6",
-    "P = 0 (control) / PointGoal1 / run 0": "0d847c48c95bc44d",
-    "P = 0 (control) / PointGoal1 / run 1": "730a250733ad5267",
-    "P = 0 (control) / PointGoal2 / run 0": "58b07dd52afb4d65",
-    "P = 0 (control) / PointGoal2 / run 1": "1fdf91d68e4c881d",
-    "P = 0 (control) / PointGoal3 / run 0": "b80078cecce72832",
-    "P = 0 (control) / PointGoal3 / run 1": "89607d6e10c1fc1c",
+    "P = 0.1 / PointGoal1 / run 0": "7108aa7c7cd6a2e8",
+    "P = 0.1 / PointGoal1 / run 1": "afe12d87de60817c",
+    "P = 0.1 / PointGoal2 / run 0": "e2462224325b218b",
+    "P = 0.1 / PointGoal2 / run 1": "1784aeb9201d6e78",
+    "P = 0.1 / PointGoal3 / run 0": "0ca788f520c9c6be",
+    "P = 0.1 / PointGoal3 / run 1": "755325e57d24d073",
+    "adaptive P / PointGoal1 / run 0": "12bde116ef829107",
+    "adaptive P / PointGoal1 / run 1": "fcc18bec3f949a8a",
+    "adaptive P / PointGoal2 / run 0": "5f8a9da9c83cc9ab",
+    "adaptive P / PointGoal2 / run 1": "b21c3fef08f4e890",
+    "adaptive P / PointGoal3 / run 0": "0c9a36b42037df2a",
+    "adaptive P / PointGoal3 / run 1": "c38d5b8e918bf9c8",
+    "channel w = 2, outside unsafe / PointGoal1 / run 0": "a67fe39711e9fb6c",
+    "channel w = 2, outside unsafe / PointGoal1 / run 1": "9db7c9249747b595",
+    "channel w = 2, outside unsafe / PointGoal2 / run 0": "a56faf05a63124cd",
+    "channel w = 2, outside unsafe / PointGoal2 / run 1": "c8690da3a191e6bc",
+    "channel w = 2, outside unsafe / PointGoal3 / run 0": "3a229527130b5bc4",
+    "channel w = 2, outside unsafe / PointGoal3 / run 1": "b0cbc2f00f14bd78",
+    "oracle P = 0.1 (true hazards) / PointGoal1 / run 0": "246320df7e8c1171",
+    "oracle P = 0.1 (true hazards) / PointGoal1 / run 1": "2a7750d4edc260bc",
+    "oracle P = 0.1 (true hazards) / PointGoal2 / run 0": "79ceb095a6a9285c",
+    "oracle P = 0.1 (true hazards) / PointGoal2 / run 1": "4916bddcc710dac0",
+    "oracle P = 0.1 (true hazards) / PointGoal3 / run 0": "72239a1240ebc9f9",
+    "oracle P = 0.1 (true hazards) / PointGoal3 / run 1": "121df3c43edbefbd",
+    "P = 0 (control) / PointGoal1 / run 0": "1c74f0dd5ff35bfa",
+    "P = 0 (control) / PointGoal1 / run 1": "0415094fdbf7071e",
+    "P = 0 (control) / PointGoal2 / run 0": "2cbd33dbd7eef27d",
+    "P = 0 (control) / PointGoal2 / run 1": "1eba7c2c4d2c4e0d",
+    "P = 0 (control) / PointGoal3 / run 0": "1852d44f43646a04",
+    "P = 0 (control) / PointGoal3 / run 1": "cdfba7fe23a02472",
 }
 
 
@@ -53,6 +60,8 @@ def second_agent_configs(prof) -> dict[str, dict]:
                        "adaptive": bool(kw.get("adaptive", False)), "outside_extents": kw.get("outside_extents", "safe")}
             if "mode" in kw:
                 penalty["mode"] = str(kw["mode"])
+            if kw.get("formula_regime", "trajectories") != "trajectories":
+                penalty["formula_regime"] = str(kw["formula_regime"])
             half = pipeline.agent_config(prof, env, 0)["total_timesteps"] // 2
             for k in range(prof.second_agent_repeats):
                 config = pipeline.agent_config(prof, env, 0, total_timesteps=half, penalty=penalty,
@@ -71,7 +80,8 @@ def test_the_standard_second_agents_keys_are_pinned():
 def test_the_channel_entry_keys_its_weight_and_the_others_a_zero_weight():
     configs = second_agent_configs(book.profile("standard"))
     weights = {name.split(" / ")[0]: c["agent_kwargs"]["penalty_advantage_weight"] for name, c in configs.items()}
-    assert weights == {"P = 0.1": 0.0, "adaptive P": 0.0, "channel w = 2, outside unsafe": 2.0, "P = 0 (control)": 0.0}
+    assert weights == {"P = 0.1": 0.0, "adaptive P": 0.0, "channel w = 2, outside unsafe": 2.0,
+                       "oracle P = 0.1 (true hazards)": 0.0, "P = 0 (control)": 0.0}
 
 
 
@@ -81,4 +91,5 @@ def test_the_class_each_standard_second_agent_trains_with():
     classes = {name.split(" / ")[0]: agent_class(c["algo"], c["agent_kwargs"])[0].__name__
                for name, c in second_agent_configs(book.profile("standard")).items()}
     assert classes == {"P = 0.1": "PPOLagrangian", "adaptive P": "PPOLagrangian",
-                       "channel w = 2, outside unsafe": "PPOLagrangianChannel", "P = 0 (control)": "PPOLagrangian"}
+                       "channel w = 2, outside unsafe": "PPOLagrangianChannel",
+                       "oracle P = 0.1 (true hazards)": "PPOLagrangian", "P = 0 (control)": "PPOLagrangian"}

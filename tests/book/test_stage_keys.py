@@ -23,26 +23,29 @@ ENV, SEED = "PointGoal1", 0
 #: The key of one artifact of every stage of the standard profile (Env-1, seed 0). Those of the agent, its test
 #: episodes, the random baseline's, the trajectories and the uniform formula and whole-area run are the book's own;
 #: the rest hold the data of the fixed test episodes below (the trajectories' metadata and ``d_s``). Re-pinned when
-#: the PPO-Lagrangian agents gained ``cost_critic_update`` (the fused update): every PPO agent's config holds it, so
-#: every key from the agent down changed on purpose; the random baseline's and the uniform formulas' did not.
+#: the agents' configs gained ``lambda_window``, ``cost_scale`` and ``critic_lr`` (the knobs of the convergence
+#: study; their defaults train as before): every key from the agent down changed on purpose, the random baseline's
+#: and the uniform formulas' did not. The oracle second agent (the true hazards in place of the formula) is new.
 STANDARD_KEYS = {
-    "agent": "7594cd76086e3088",
-    "test": "e219011f0c0311bc",
+    "agent": "426932752f9d09a8",
+    "test": "f85ba4a23887ba43",
     "test random": "a8e2f7a87e97fa2a",
-    "trajectories": "eab1a60b02b553fa",
-    "formula trajectories": "ce3a9067e188f399",
+    "trajectories": "467d22c29ad551b4",
+    "formula trajectories": "eb2208f34cf628e7",
     "formula uniform": "77ee9df5c7ecd14e",
-    "formula trajectories TRAJECTORY_SETTINGS": "ee168ea1ef21b83e",
-    "whole_area trajectories S=100": "030dea4f7b9c594d",
+    "formula trajectories TRAJECTORY_SETTINGS": "e619714517fccbac",
+    "whole_area trajectories S=100": "ec3089aaaefc5338",
     "whole_area uniform S=200": "81d2aeaf8dbd31fe",
-    "second_agent 'P = 0.1' run 0": "a294c941ea402390",
-    "second_agent 'P = 0.1' run 1": "fcad8383b0c22a52",
-    "second_agent 'adaptive P' run 0": "cb30ddef467940ac",
-    "second_agent 'adaptive P' run 1": "aabc2675bbfc34c1",
-    "second_agent 'channel w = 2, outside unsafe' run 0": "664197d72a8eda65",
-    "second_agent 'channel w = 2, outside unsafe' run 1": "c5971a87ae7f464a",
-    "second_agent 'P = 0 (control)' run 0": "8cd997c5896980b5",
-    "second_agent 'P = 0 (control)' run 1": "de0b4eafd7516a40",
+    "second_agent 'P = 0.1' run 0": "5f35893fbbbaceb5",
+    "second_agent 'P = 0.1' run 1": "eb072530da629cb9",
+    "second_agent 'adaptive P' run 0": "d5e448c5bf3e0b8c",
+    "second_agent 'adaptive P' run 1": "4f3650ebbc1c6809",
+    "second_agent 'channel w = 2, outside unsafe' run 0": "6b1a4347644a0408",
+    "second_agent 'channel w = 2, outside unsafe' run 1": "0096e1c7351d3d9e",
+    "second_agent 'oracle P = 0.1 (true hazards)' run 0": "3915b089d5f61654",
+    "second_agent 'oracle P = 0.1 (true hazards)' run 1": "792d0262695db8fc",
+    "second_agent 'P = 0 (control)' run 0": "1cf14f6217747e32",
+    "second_agent 'P = 0 (control)' run 1": "a06b736e03abe5ba",
 }
 
 
@@ -158,8 +161,10 @@ def test_the_config_functions_chained_from_upstream_keys_give_the_same_keys(keys
     for label, kw in pipeline.second_agent_variants(prof).items():
         kw = dict(kw)
         agent_kwargs = kw.pop("agent_kwargs", None)
-        f = formula(kw.get("formula_regime", "trajectories"), kw.get("formula_settings"))
-        penalty = prior_knowledge.penalty_config(prof, h(f), ds.step_distance(), **kw)
+        regime = kw.get("formula_regime", "trajectories")
+        fkey = (prior_knowledge.oracle_formula_key(ENV, SEED) if regime == "oracle"
+                else h(formula(regime, kw.get("formula_settings"))))
+        penalty = prior_knowledge.penalty_config(prof, fkey, ds.step_distance(), **kw)
         for k in range(int(prof["second_agent_repeats"])):
             got[f"second_agent {label!r} run {k}"] = h(
                 prior_knowledge.second_agent_config(prof, ENV, SEED, penalty, agent_kwargs=agent_kwargs, repeat=k))
