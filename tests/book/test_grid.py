@@ -435,3 +435,14 @@ def test_the_cli_with_ray_and_no_address_runs_an_embedded_ray_with_a_token_in_no
     # the uniform whole-area run is always built (a trajectory one is skipped when the tiny data cannot fill its S)
     assert "(ray)" in r.stdout and f"whole_area PointGoal1 seed 0 S={grid.CHAPTER04_UNIFORM_S} uniform: built" in r.stdout
     assert _artifacts(art / f"v{STORE_VERSION}" / "tiny") == _artifacts(store) and not (home / ".ray").exists()
+
+
+def test_the_oracle_second_agents_wait_for_the_first_agent_and_its_trajectories_only():
+    prof = book.profile("standard")
+    tasks = {t.name: t for t in grid.build_dag(prof)}
+    oracle = [t for t in tasks.values() if t.stage == "second_agent" and t.params["kwargs"].get("formula_regime") == "oracle"]
+    assert len(oracle) == len(prof.envs) * len(prof.seeds) * prof.second_agent_repeats
+    for t in oracle:
+        assert sorted(tasks[d].stage for d in t.deps) == ["agent", "trajectories"], t.deps
+    learned = [t for t in tasks.values() if t.stage == "second_agent" and "formula_regime" not in t.params["kwargs"]]
+    assert learned and all("formula" in [tasks[d].stage for d in t.deps] for t in learned)
