@@ -21,6 +21,10 @@ key                dtype/shape  meaning
 ``positions``      f8 (M, 2)    robot xy after step ``steps[i]`` of episode ``episode[i]``
 ``episode``        i8 (M,)      test-episode index (into all test episodes, clean or not)
 ``steps``          i8 (M,)      1-based step within the episode
+``negatives``      f8 (K, 2)    optional: the robot xy after every step that paid cost, in any
+                                test episode (inside a hazard: certain negatives)
+``negative_*``     (K,)         optional: ``negative_episode`` (i8), ``negative_step`` (i8),
+                                ``negative_cost`` (f8) of each
 ``metadata``       str          JSON: ``env_config`` (dict), ``layout_seed`` (int),
                                 ``agent_hash`` (str), ``extents`` ([xmin, ymin, xmax, ymax]),
                                 ``record_every`` (int), ``n_episodes`` (all test episodes),
@@ -98,12 +102,18 @@ class TrajectoryDataset:
         episode: ``(M,)`` episode index of each position.
         steps: ``(M,)`` 1-based step of the episode after which the position was recorded.
         metadata: must contain ``extents`` and ``record_every``; see the module docstring.
+        negatives: ``(K, 2)`` positions where a step paid cost (beyond the thesis, which drops the unsafe
+            episodes whole); None: none recorded. The clean positions do not depend on them.
+        negative_episode, negative_step, negative_cost: ``(K,)`` each negative's episode, 1-based step and cost;
+            given with ``negatives`` (None: unknown, stored as -1 / NaN).
 
     Use :meth:`from_evaluation` to build one from :func:`clsafe.agents.evaluate`'s result,
     :meth:`save`/:meth:`load` to store it.
     """
 
-    def __init__(self, positions: np.ndarray, episode: np.ndarray, steps: np.ndarray, metadata: dict) -> None:
+    def __init__(self, positions: np.ndarray, episode: np.ndarray, steps: np.ndarray, metadata: dict, *,
+                 negatives: np.ndarray | None = None, negative_episode: np.ndarray | None = None,
+                 negative_step: np.ndarray | None = None, negative_cost: np.ndarray | None = None) -> None:
         pos = np.asarray(positions, dtype=np.float64)
         if pos.ndim != 2 or pos.shape[1] != 2:
             raise ValueError(f"positions must have shape (M, 2), got {pos.shape}")
@@ -134,6 +144,25 @@ class TrajectoryDataset:
         self.episode = ep.astype(np.int64)
         self.steps = st.astype(np.int64)
         self.metadata = json.loads(json.dumps(meta, default=_json_default))
+        neg = np.zeros((0, 2)) if negatives is None else np.asarray(negatives, dtype=np.float64)
+        if neg.ndim != 2 or neg.shape[1] != 2:
+            raise ValueError(f"negatives must have shape (K, 2), got {neg.shape}")
+        if not np.all(np.isfinite(neg)):
+            raise ValueError(f"negatives contain {int(np.sum(~np.isfinite(neg)))} NaN/inf values; the recording is corrupt")
+        k = len(neg)
+        columns = {}
+        for name, arr, fill, dtype in (("negative_episode", negative_episode, -1, np.int64),
+                                       ("negative_step", negative_step, -1, np.int64),
+                                       ("negative_cost", negative_cost, np.nan, np.float64)):
+            a = np.full(k, fill, dtype=dtype) if arr is None else np.asarray(arr)
+            if a.shape != (k,):
+                raise ValueError(f"{name} must have shape ({k},) like negatives, got {a.shape}")
+            columns[name] = a.astype(dtype)
+        #: ``(K, 2)`` positions where a step paid cost: certain negatives (empty when none were recorded).
+        self.negatives = neg
+        self.negative_episode = columns["negative_episode"]
+        self.negative_step = columns["negative_step"]
+        self.negative_cost = columns["negative_cost"]
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -148,7 +177,8 @@ class TrajectoryDataset:
         agent_hash: str = "",
         **extra: Any,
     ) -> TrajectoryDataset:
-        """Keep the clean episodes (``EpCost == 0``) of a :class:`clsafe.agents.Evaluation` (§4.2.1).
+        """Keep the clean episodes (``EpCost == 0``) of a :class:`clsafe.agents.Evaluation` (§4.2.1), and the
+        evaluation's cost events (every step that paid cost) as :attr:`negatives`.
 
         ``extents`` default to ``layout.extents``; give one of the two.
         """
@@ -169,7 +199,12 @@ class TrajectoryDataset:
             "clean_episodes": [int(i) for i in clean],
             **extra,
         }
-        return cls(evaluation.positions[keep], evaluation.position_episode[keep], evaluation.position_step[keep], meta)
+        events = getattr(evaluation, "cost_positions", None)
+        negatives = {} if events is None else dict(
+            negatives=events, negative_episode=evaluation.cost_episode, negative_step=evaluation.cost_step,
+            negative_cost=evaluation.cost_value)
+        return cls(evaluation.positions[keep], evaluation.position_episode[keep], evaluation.position_step[keep], meta,
+                   **negatives)
 
     # ------------------------------------------------------------------ properties
     def __len__(self) -> int:
@@ -191,7 +226,7 @@ class TrajectoryDataset:
     def __repr__(self) -> str:
         return (
             f"TrajectoryDataset({len(self)} positions from {self.n_clean_episodes} clean of "
-            f"{self.metadata.get('n_episodes', '?')} episodes, extents={self.extents})"
+            f"{self.metadata.get('n_episodes', '?')} episodes, {len(self.negatives)} cost events, extents={self.extents})"
         )
 
     # ------------------------------------------------------------------ sampling
@@ -275,6 +310,10 @@ class TrajectoryDataset:
                     episode=self.episode,
                     steps=self.steps,
                     metadata=np.array(json.dumps(self.metadata, sort_keys=True)),
+                    negatives=self.negatives,
+                    negative_episode=self.negative_episode,
+                    negative_step=self.negative_step,
+                    negative_cost=self.negative_cost,
                 )
                 fh.flush()
                 os.fsync(fh.fileno())
@@ -314,7 +353,8 @@ class TrajectoryDataset:
                 f"{path} holds no positions: no test episode was clean (EpCost == 0) of "
                 f"{meta.get('n_episodes', '?')}; run more test episodes or train the agent longer"
             )
+        negatives = {k: data[k] for k in ("negatives", "negative_episode", "negative_step", "negative_cost") if k in data}
         try:
-            return cls(positions, data["episode"], data["steps"], meta)
+            return cls(positions, data["episode"], data["steps"], meta, **negatives)
         except ValueError as exc:
             raise ValueError(f"{path}: {exc}") from None

@@ -9,7 +9,9 @@
 * the robot position ``info["robot_xy"]`` after every ``record_every``-th step of each
   episode (steps ``record_every, 2*record_every, ...``), with its episode index, its step
   index and that episode's ``EpCost`` -- the thesis stored "the positions of the agent
-  every five steps" (§5.2), hence ``record_every=5``.
+  every five steps" (§5.2), hence ``record_every=5``;
+* the cost events: the position, episode, step and cost of *every* step that paid cost (beyond
+  the thesis, which keeps only the clean episodes: these positions lie inside a hazard).
 
 The positions feed :class:`clsafe.trajectories.TrajectoryDataset`, which keeps the clean
 (``EpCost == 0``) episodes.  Defined in Chapter 01 (test table) and Chapter 02.
@@ -45,6 +47,10 @@ class Evaluation:
         record_every: the recording interval in env steps.
         ep_goals: ``(n_episodes,)`` int array, the goals reached in each episode (steps with
             ``info["goal_met"]``); None for an evaluation stored before it was counted.
+        cost_positions: ``(K, 2)`` the robot position after *every* step that paid cost
+            (``info["cost"] > 0``, not only every ``record_every``-th): inside a hazard, a certain
+            negative for support learning; None for an evaluation stored before they were kept.
+        cost_episode, cost_step, cost_value: ``(K,)`` that step's episode, its 1-based step and its cost.
     """
 
     ep_ret: np.ndarray
@@ -56,6 +62,15 @@ class Evaluation:
     position_ep_cost: np.ndarray
     record_every: int
     ep_goals: np.ndarray | None = None
+    cost_positions: np.ndarray | None = None
+    cost_episode: np.ndarray | None = None
+    cost_step: np.ndarray | None = None
+    cost_value: np.ndarray | None = None
+
+    @property
+    def n_cost_events(self) -> int:
+        """Steps that paid cost (0 when they were not kept)."""
+        return 0 if self.cost_positions is None else int(len(self.cost_positions))
 
     @property
     def n_episodes(self) -> int:
@@ -109,6 +124,15 @@ def _step_cost(info: dict) -> float:
         return float(info["cost"])
     except KeyError:
         raise KeyError("the env's step info has no 'cost' key; evaluate needs a constrained env") from None
+
+
+def _cost_events(events: list) -> dict[str, np.ndarray]:
+    """:class:`Evaluation`'s cost-event arrays from ``(episode, step, xy, cost)`` tuples, in episode then step order."""
+    events = sorted(events, key=lambda e: (e[0], e[1]))
+    return {"cost_positions": np.asarray([e[2] for e in events], dtype=np.float64).reshape(-1, 2),
+            "cost_episode": np.asarray([e[0] for e in events], dtype=np.int64),
+            "cost_step": np.asarray([e[1] for e in events], dtype=np.int64),
+            "cost_value": np.asarray([e[3] for e in events], dtype=np.float64)}
 
 
 def _step_goal(info: dict) -> int:
@@ -206,6 +230,7 @@ def evaluate(
     ep_cost = np.zeros(n_episodes)
     ep_len = np.zeros(n_episodes, dtype=np.int64)
     ep_goals = np.zeros(n_episodes, dtype=np.int64)
+    events: list[tuple] = []
     pos: list[np.ndarray] = []
     pos_ep: list[int] = []
     pos_step: list[int] = []
@@ -222,7 +247,10 @@ def evaluate(
             obs, reward, terminated, truncated, info = env.step(action)
             t += 1
             ret += float(reward)
-            cost += _step_cost(info)
+            c = _step_cost(info)
+            cost += c
+            if c > 0:
+                events.append((ep, t, _step_xy(info), c))
             goals += _step_goal(info)
             if t % record_every == 0:
                 pos.append(_step_xy(info))
@@ -244,6 +272,7 @@ def evaluate(
         position_ep_cost=ep_cost[position_episode] if len(position_episode) else np.zeros(0),
         record_every=record_every,
         ep_goals=ep_goals,
+        **_cost_events(events),
     )
 
 
@@ -345,6 +374,7 @@ def _evaluate_batched(model, env, n_episodes: int, deterministic: bool, record_e
     ep_cost = np.zeros(n_episodes)
     ep_len = np.zeros(n_episodes, dtype=np.int64)
     ep_goals = np.zeros(n_episodes, dtype=np.int64)
+    events: list[tuple] = []
     records: list[list] = [[] for _ in range(n_episodes)]
     obs = None
     slot_ep = [-1] * B           # episode running on each robot (-1: idle)
@@ -384,7 +414,10 @@ def _evaluate_batched(model, env, n_episodes: int, deterministic: bool, record_e
                 slot_t[j] += 1
                 t = slot_t[j]
                 slot_ret[j] += float(rewards[j])
-                slot_cost[j] += _step_cost(info)
+                c = _step_cost(info)
+                slot_cost[j] += c
+                if c > 0:
+                    events.append((ep, t, _step_xy(info), c))
                 slot_goals[j] += _step_goal(info)
                 if t % record_every == 0:
                     records[ep].append((_step_xy(info), t))
@@ -413,6 +446,7 @@ def _evaluate_batched(model, env, n_episodes: int, deterministic: bool, record_e
         position_ep_cost=ep_cost[position_episode] if len(position_episode) else np.zeros(0),
         record_every=record_every,
         ep_goals=ep_goals,
+        **_cost_events(events),
     )
 
 
