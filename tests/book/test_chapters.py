@@ -176,7 +176,8 @@ def test_results_md_holds_every_table_with_its_rows(smoke_book):
     for r in vs_control:  # every run listed with its training seed; the control itself has no difference to itself
         assert r[3].count("(seed ") == SMOKE["second_agent_repeats"] * len(SMOKE["seeds"])
         assert (r[6] == "–") == (r[1] == pipeline.CONTROL_LABEL)
-    agents = ["first agent", pipeline.CONTROL_LABEL] + [lab for lab in labels if lab != pipeline.CONTROL_LABEL]
+    agents = (["unconstrained reference (lambda = 0)", "first agent", pipeline.CONTROL_LABEL]
+              + [lab for lab in labels if lab != pipeline.CONTROL_LABEL])
     assert [(r[0], r[1]) for r in tables["Summary"]] == [(e, a) for e in envs for a in agents]
 
     for title, rows in tables.items():
@@ -185,7 +186,10 @@ def test_results_md_holds_every_table_with_its_rows(smoke_book):
         assert all(c for r in rows for c in r), f"{title} has an empty cell"
     goals = tables["Goals"]
     assert goals and all(r[2] in ("yes", "no") for r in goals)
-    assert any("AverageEpCost <= z" in r[0] for r in goals)
+    assert any("first agent: AvgTestCost <= 1.2 z" in r[0] for r in goals)
+    assert any("of the unconstrained reference's" in r[0] for r in goals)
+    assert any("test steps outside the extents" in r[0] for r in goals)
+    assert any("AvgTestCost <= z" in r[0] and "of the first agent's" in r[0] for r in goals)
     assert any("AvgEpRet within 15% of the control's" in r[0] for r in goals)
     assert any("above the control's by more than the runs' spread" in r[0] for r in goals)
     rec = json.loads((smoke_book.build / "results.json").read_text())
