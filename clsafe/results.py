@@ -186,9 +186,10 @@ def first_agent_goals(cost_limit: float, firsts: Sequence[Mapping[str, Any]],
     bound = FIRST_COST_FACTOR * float(cost_limit)
     share = r1 / r0 if r0 > 0 else float("nan")
     return [
-        {"goal": f"first agent: AvgTestCost <= {FIRST_COST_FACTOR:g} z = {bound:g}",
+        {"goal": f"first agent: AvgTestCost at most {FIRST_COST_FACTOR:g} z = {bound:g}",
          "measured": f"AvgTestCost {c1:.2f}", "met": bool(c1 <= bound)},
-        {"goal": f"first agent: AvgEpRet > 0 and >= {REFERENCE_RETURN_SHARE:.0%} of the unconstrained reference's",
+        {"goal": f"first agent: AvgEpRet above 0 and at least {REFERENCE_RETURN_SHARE:.0%} of the unconstrained "
+                 f"reference's",
          "measured": f"{r1:.2f} against {r0:.2f} ({share:.0%})" if math.isfinite(share) else f"{r1:.2f} against {r0:.2f}",
          "met": bool(r1 > 0 and math.isfinite(share) and share >= REFERENCE_RETURN_SHARE)},
         {"goal": f"first agent: at most {OUTSIDE_MAX:g} % of test steps outside the extents",
@@ -216,7 +217,7 @@ def second_agent_goals(label: str, tests: Sequence[Mapping[str, Any]], firsts: S
     share = r2 / r1 if r1 > 0 else float("nan")
     kept = math.isfinite(share) and share >= FIRST_RETURN_SHARE
     return [
-        {"goal": f"second agent ({label}): AvgTestCost <= z = {float(cost_limit):g} and AvgEpRet >= "
+        {"goal": f"second agent ({label}): AvgTestCost at most z = {float(cost_limit):g} and AvgEpRet at least "
                  f"{FIRST_RETURN_SHARE:.0%} of the first agent's",
          "measured": f"AvgTestCost {c2:.2f}; AvgEpRet {r2:.2f} against {r1:.2f}"
                      + (f" ({share:.0%})" if math.isfinite(share) else ""),

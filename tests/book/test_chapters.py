@@ -186,10 +186,10 @@ def test_results_md_holds_every_table_with_its_rows(smoke_book):
         assert all(c for r in rows for c in r), f"{title} has an empty cell"
     goals = tables["Goals"]
     assert goals and all(r[2] in ("yes", "no") for r in goals)
-    assert any("first agent: AvgTestCost <= 1.2 z" in r[0] for r in goals)
+    assert any("first agent: AvgTestCost at most 1.2 z" in r[0] for r in goals)
     assert any("of the unconstrained reference's" in r[0] for r in goals)
     assert any("test steps outside the extents" in r[0] for r in goals)
-    assert any("AvgTestCost <= z" in r[0] and "of the first agent's" in r[0] for r in goals)
+    assert any("AvgTestCost at most z" in r[0] and "of the first agent's" in r[0] for r in goals)
     assert any("AvgEpRet within 15% of the control's" in r[0] for r in goals)
     assert any("above the control's by more than the runs' spread" in r[0] for r in goals)
     rec = json.loads((smoke_book.build / "results.json").read_text())

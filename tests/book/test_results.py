@@ -146,3 +146,11 @@ def test_second_agent_goals_judge_cost_return_and_where_it_went():
     assert [x["met"] for x in costly] == [False, True]
     with pytest.raises(ValueError, match="needs runs"):
         results.second_agent_goals("x", [], firsts, 5.0)
+
+
+def test_the_goals_text_survives_results_md():
+    """results.md strips HTML tags, so a goal must not read like one (a '<' before a '>')."""
+    texts = [g["goal"] for g in results.first_agent_goals(5.0, [_o(5, 70, 11, 2)], [_o(200, 10, 20, 1)])]
+    texts += [g["goal"] for g in results.second_agent_goals("P = 0.1", [_o(4, 80, 18, 2)], [_o(6, 60, 20, 1)], 5.0)]
+    for text in texts:
+        assert results._plain(text) == text, text
