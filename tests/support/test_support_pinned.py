@@ -62,30 +62,32 @@ CASES = {
                          gap_rule=1.0, hull_grow=0.5),
 }
 
-#: Taken before the options became SupportOptions and Algorithm 2's body was rewritten: per case the status, then
-#: the digests of the SMT-LIB text and of the formula JSON (``-``: no formula) and the digest of the stats.
+#: Per case the status, then the digests of the SMT-LIB text and of the formula JSON (``-``: no formula), both at
+#: :data:`DIGITS` significant digits, and the digest of the stats. The stats digests were taken before the options
+#: became SupportOptions and Algorithm 2's body was rewritten; the formula digests were re-taken at DIGITS digits
+#: (the exact ones had matched those taken then on every case but the two with hull_grow).
 PINNED_CASES = """
-thesis               found      5f78416cf5113822 94b3660fd592c1a4 ca3aed09238cf23a
-thesis-no-polish     found      c78cd04d1962b6ea 0e6725382a7985a3 dfe1b168ca334f0a
-schedule             found      cfa049a952038b5f c7b50b9457e428c0 5dbc83e102a6d673
-encoding             found      399687a2c7eadab8 d71584474b4d6715 e73575c150e61014
+thesis               found      8dc814ebd010bfec 52829ca63c34b21d ca3aed09238cf23a
+thesis-no-polish     found      0f515d135bb2d057 7b99c7007ebdf77d dfe1b168ca334f0a
+schedule             found      0c287a1013bad913 e654addc0371bb93 5dbc83e102a6d673
+encoding             found      329be36ae31637ab ddc9a4c66ab84686 e73575c150e61014
 subarea-like         timeout    -                -                e769f9f43a4375bb
-solver-tolerance     found      49d43d33c2fe90de f4c8c4d26b1b27e4 c30610c642febaea
-decompose            found      7fadabd0076fe59a f8e531fbe0634f76 b862f34abbd6a52c
-decompose-coverage   found      80ef490fcc0cf024 ed61999c4af693d9 882443f956b57f31
-negatives-caps       found      4ba83b6a964d47e3 ebe309274a9d2961 a19a72cba07d9853
-milp                 found      cc33680fa927c725 0c2d74a15ae81c07 809a3f1bcf883761
+solver-tolerance     found      0dfca7cc295ef7c4 dd5dae362cbd1574 c30610c642febaea
+decompose            found      c9f7585be5231d05 e4746a49a8281ee5 b862f34abbd6a52c
+decompose-coverage   found      a55e079aae573e34 03c0798866cb0c27 882443f956b57f31
+negatives-caps       found      b20211ed0d097c5b 2e5000b96f04e504 a19a72cba07d9853
+milp                 found      4c67a779701f14f9 7473d9e43b0b39d3 809a3f1bcf883761
 rlimit-ends-it       timeout    -                -                a520faccbcc12aab
 exhausted            exhausted  -                -                a99a0778bee422c9
-sparse-rules         found      bca1da916a964b1d a0bb5249aa468c01 46b1900166fb8079
+sparse-rules         found      d19c1f7ac2f7b1e1 f04600f17f412fa1 46b1900166fb8079
 """
 PINNED_ADAPTIVE = {
     "formulas": [{"smtlib": "34719a4f13973092", "json": "629e67349bccc5e9"},
-                 {"smtlib": "9be0c791352e788c", "json": "67453f90df4efafc"}],
+                 {"smtlib": "47b3d1ed1d6d45d9", "json": "c0c9d998b0638c61"}],
     "thetas": [[0.3539453697236731, 0.3539453697236731], [0.17697268486183654, 0.17697268486183654]],
     "history": "6389fcad50a9cd29",
 }
-PINNED_SUBAREAS = {"smtlib": "6a5c2dfe9d5cde92", "json": "ed351293cfbf7a73"}
+PINNED_SUBAREAS = {"smtlib": "ba953dbfdc5108d3", "json": "cd1264a0c4c96a18"}
 
 
 def _pinned(name: str) -> dict:
@@ -99,9 +101,26 @@ def _data(value):
     return {"cover": _cover(), "fixed": _fixed_negatives()}.get(value, value) if isinstance(value, str) else value
 
 
+#: Significant digits the digests keep of every coefficient: the formulas' last bits differed between two CPUs (an
+#: AVX-512 and an AVX2 AMD EPYC, the same packages, numpy's AVX-512 loops off on both) in the cases with hull_grow,
+#: while their structure and every stats digest stayed the same; a refactor that moves a coefficient by more than
+#: one part in 10^10 still changes its digest.
+DIGITS = 10
+
+
+def _rounded(f):
+    from clsafe.support import Formula
+
+    d = f.to_dict()
+    for part in d["parts"]:
+        part["halfspaces"] = [[float(f"{v:.{DIGITS}g}") for v in row] for row in part["halfspaces"]]
+    return Formula.from_dict(d)
+
+
 def _digest_formula(f) -> dict:
     if f is None:
         return {"smtlib": None, "json": None}
+    f = _rounded(f)
     text = smtlib.dumps(f)
     blob = json.dumps(f.to_dict(), indent=1)  # as Formula.save writes it: meta's key order included
     return {"smtlib": hashlib.sha256(text.encode()).hexdigest()[:16],
