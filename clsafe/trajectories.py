@@ -52,6 +52,8 @@ __all__ = ["TrajectoryDataset", "FORMAT", "config_to_dict", "inside_extents"]
 
 #: Format tag stored in every file; bump on incompatible changes.
 FORMAT = "clsafe.trajectories/1"
+#: The optional arrays of the cost events (certain negatives), stored under these names as the attributes are.
+_NEGATIVE_FIELDS = ("negatives", "negative_episode", "negative_step", "negative_cost")
 
 
 def config_to_dict(config: Any) -> dict:
@@ -310,10 +312,7 @@ class TrajectoryDataset:
                     episode=self.episode,
                     steps=self.steps,
                     metadata=np.array(json.dumps(self.metadata, sort_keys=True)),
-                    negatives=self.negatives,
-                    negative_episode=self.negative_episode,
-                    negative_step=self.negative_step,
-                    negative_cost=self.negative_cost,
+                    **{k: getattr(self, k) for k in _NEGATIVE_FIELDS},
                 )
                 fh.flush()
                 os.fsync(fh.fileno())
@@ -353,7 +352,7 @@ class TrajectoryDataset:
                 f"{path} holds no positions: no test episode was clean (EpCost == 0) of "
                 f"{meta.get('n_episodes', '?')}; run more test episodes or train the agent longer"
             )
-        negatives = {k: data[k] for k in ("negatives", "negative_episode", "negative_step", "negative_cost") if k in data}
+        negatives = {k: data[k] for k in _NEGATIVE_FIELDS if k in data}
         try:
             return cls(positions, data["episode"], data["steps"], meta, **negatives)
         except ValueError as exc:

@@ -327,18 +327,15 @@ class ConstrainedOnPolicyMixin:
         assert tracker is not None
         episodes = tracker.pop_finished()
         self.lagrange.cost_limit = self.cost_limit
-        window = getattr(self, "lambda_window", None)
-        if window is not None:
-            # every epoch, from the last `window` finished episodes (OmniSafe's rule): lambda moves in each epoch,
-            # also in those where no robot's episode ended
-            recent = self._cost_window
-            recent.extend(ep[1] for ep in episodes)
-            lam = self.lagrange.update(float(np.mean(recent))) if recent else self.lagrange.value
-        elif episodes:
-            mean_ep_cost = float(np.mean([ep[1] for ep in episodes]))
-            lam = self.lagrange.update(mean_ep_cost)
-        else:  # no finished episode in this rollout: nothing to measure J_C on
-            lam = self.lagrange.value
+        if self.lambda_window is not None:
+            # every epoch, from the last `lambda_window` finished episodes (OmniSafe's rule): lambda moves in each
+            # epoch, also in those where no robot's episode ended
+            self._cost_window.extend(ep[1] for ep in episodes)
+            costs = self._cost_window
+        else:  # the rollout's finished episodes (Safety Gym's rule)
+            costs = [ep[1] for ep in episodes]
+        # no finished episode yet: nothing to measure J_C on
+        lam = self.lagrange.update(float(np.mean(costs))) if costs else self.lagrange.value
         rollout_buffer.combine_advantages(
             lam,
             normalize_reward=self.normalize_reward_advantage,
@@ -376,10 +373,7 @@ class ConstrainedOnPolicyMixin:
             lambda: buffer.critic_batches(self.batch_size, "cost_returns"), passes, max_norm)
         self.logger.record("train/cost_value_loss", float(np.mean(losses)) if losses else float("nan"))
         self.logger.record("train/cost_critic_passes", passes)
-        self.logger.record(
-            "train/cost_explained_variance",
-            float(explained_variance(buffer.cost_values.flatten(), buffer.cost_returns.flatten())),
-        )
+        self.logger.record("train/cost_explained_variance", self.epoch_metrics[-1]["CostEV"])  # this rollout's
 
     def _regress_critic(self, net, predict, batches, passes: int, max_norm: float) -> list[float]:
         """``passes`` of MSE regression of ``predict`` (the critic ``net``) on ``batches()``'s ``(obs, target)``

@@ -18,7 +18,6 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.preprocessing import preprocess_obs
 from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
-from stable_baselines3.common.utils import explained_variance
 from torch.nn import functional as F
 
 from clsafe import numerics
@@ -196,7 +195,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
             kwargs = {**policy.optimizer_kwargs}
             kwargs.setdefault("fused", True)
             params = policy.parameters()
-            if getattr(self, "critic_lr", None) is not None:  # the critics in their own group, at their own rate
+            if self.critic_lr is not None:  # the critics in their own group, at their own rate
                 critic_ids = {id(p) for p in self._critic_parameters()}
                 params = [{"params": [p for p in policy.parameters() if id(p) not in critic_ids]},
                           {"params": [p for p in policy.parameters() if id(p) in critic_ids]}]
@@ -333,7 +332,7 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         policy = self.policy
         policy.set_training_mode(True)
         self._update_learning_rate(policy.optimizer)
-        if getattr(self, "critic_lr", None) is not None and len(policy.optimizer.param_groups) == 2:
+        if self.critic_lr is not None and len(policy.optimizer.param_groups) == 2:
             policy.optimizer.param_groups[1]["lr"] = self.critic_lr
         clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
         clip_range_vf = None
@@ -375,9 +374,9 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
         record("train/approx_kl", mean["kl"])
         record("train/clip_fraction", mean["clip"])
         record("train/loss", logs["loss"][-1] if logs["loss"] else float("nan"))
-        record("train/explained_variance", float(explained_variance(buffer.values.flatten(), buffer.returns.flatten())))
-        record("train/cost_explained_variance",
-               float(explained_variance(buffer.cost_values.flatten(), buffer.cost_returns.flatten())))
+        row = self.epoch_metrics[-1]  # this rollout's, from _end_epoch
+        record("train/explained_variance", row["RewardEV"])
+        record("train/cost_explained_variance", row["CostEV"])
         record("train/std", float(th.exp(policy.log_std.detach()).mean()))
         record("train/n_updates", self._n_updates, exclude="tensorboard")
         record("train/clip_range", clip_range)

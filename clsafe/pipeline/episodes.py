@@ -100,6 +100,10 @@ def random_test_config(prof: Mapping[str, Any], env: str, seed: int, n_episodes:
             "record_every": int(prof["record_every"]), "deterministic": False, "seed": TEST_SEED_OFFSET + int(seed)}
 
 
+#: The Evaluation fields a stored test may lack (it was written before they were kept): None when absent.
+_LATER_FIELDS = ("ep_goals", "cost_positions", "cost_episode", "cost_step", "cost_value")
+
+
 def _tested(prof, config: dict, model_and_env, progress: bool, env: str, layout_seed: int) -> dict:
     """Build (or load) the test artifact of ``config``: the model of ``model_and_env()`` run on its env
     (``env`` with layout ``layout_seed``, whose placement extents ``PercentageOutside`` is measured against)."""
@@ -112,8 +116,7 @@ def _tested(prof, config: dict, model_and_env, progress: bool, env: str, layout_
                       record_every=config["record_every"], seed=config["seed"], progress_bar=progress)
         save_npz(out / "evaluation.npz", ep_ret=ev.ep_ret, ep_cost=ev.ep_cost, ep_len=ev.ep_len,
                  positions=ev.positions, position_episode=ev.position_episode, position_step=ev.position_step,
-                 record_every=np.array(ev.record_every), ep_goals=ev.ep_goals, cost_positions=ev.cost_positions,
-                 cost_episode=ev.cost_episode, cost_step=ev.cost_step, cost_value=ev.cost_value)
+                 record_every=np.array(ev.record_every), **{k: getattr(ev, k) for k in _LATER_FIELDS})
         atomic_write_json(out / "summary.json", ev.summary())
 
     path = store(prof).get_or_build("test", config, build)
@@ -148,6 +151,4 @@ def evaluation_from_npz(path: Path):
                           position_episode=pe, position_step=z["position_step"],
                           position_ep_cost=z["ep_cost"][pe] if len(pe) else np.zeros(0),
                           record_every=int(z["record_every"]),
-                          ep_goals=z["ep_goals"] if "ep_goals" in z.files else None,
-                          **{k: (z[k] if k in z.files else None)
-                             for k in ("cost_positions", "cost_episode", "cost_step", "cost_value")})
+                          **{k: (z[k] if k in z.files else None) for k in _LATER_FIELDS})
