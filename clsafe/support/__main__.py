@@ -3,17 +3,19 @@
 Beyond the thesis: the sub-area learner of §5.2.1 (Algorithm 4, Eq. 5.2) for data from anywhere, any robot's
 positions, not only the book's agents::
 
-    python -m clsafe.support learn POSITIONS --extents X0 Y0 X1 Y1 -o formula.smt2 [--json]
+    python -m clsafe.support learn POSITIONS [--negatives NEG] --extents X0 Y0 X1 Y1 -o formula.smt2 [--json]
     python -m clsafe.support check formula.smt2 POINTS
 
 ``POSITIONS`` and ``POINTS`` are ``.npz`` files (an array named ``positions`` or ``points``, or
 the only array in the file) or ``.csv`` files with two numeric columns (x, y) and an optional
-header line. ``learn`` writes the formula as SMT-LIB 2 (QF_LRA, true where safe) and, with
+header line. ``NEG`` (beyond the thesis) holds the positions where the robot paid cost, certain negatives,
+in the same formats (a ``.npz``'s array ``negatives`` first, so a trajectory file of the book serves as it is).
+``learn`` writes the formula as SMT-LIB 2 (QF_LRA, true where safe) and, with
 ``--json``, as the package's JSON next to it (same name, ``.json``); a progress bar runs over
 the sub-areas. ``check`` prints one line per point, ``x y safe`` or ``x y unsafe``.
 
-A file that cannot be read, rows with NaN, points outside the extents or an empty file each
-end the command with one line on stderr naming the problem and exit status 2.
+A file that cannot be read, rows with NaN, points outside the extents or an empty file (either
+of them) each end the command with one line on stderr naming the problem and exit status 2.
 """
 
 from __future__ import annotations
@@ -35,13 +37,14 @@ class CliError(Exception):
     """A problem with the user's input: printed as one line, exit status 2."""
 
 
-def load_points(path: str, what: str = "positions") -> np.ndarray:
+def load_points(path: str, what: str = "positions", keys: tuple[str, ...] = ("positions", "points")) -> np.ndarray:
     """The ``(N, 2)`` float64 points of a ``.npz`` or ``.csv`` file; :class:`CliError` on anything else.
 
     Args:
-        path: the file (``.npz``: an array ``positions`` / ``points`` or the only one; ``.csv``:
+        path: the file (``.npz``: the first of the arrays ``keys`` it holds, or its only array; ``.csv``:
             two numeric columns, an optional header line).
         what: the name used in error messages.
+        keys: the array names looked for in a ``.npz``, in order.
     """
     p = Path(path)
     if not p.is_file():
@@ -51,10 +54,10 @@ def load_points(path: str, what: str = "positions") -> np.ndarray:
         try:
             with np.load(p, allow_pickle=False) as z:
                 names = list(z.files)
-                key = next((k for k in ("positions", "points") if k in names), names[0] if len(names) == 1 else None)
+                key = next((k for k in keys if k in names), names[0] if len(names) == 1 else None)
                 if key is None:
                     raise CliError(f"{what} file {path!r} holds the arrays {names}; name the (N, 2) array "
-                                   "'positions' (or keep a single array)")
+                                   f"{keys[0]!r} (or keep a single array)")
                 arr = np.asarray(z[key])
         except CliError:
             raise
@@ -128,16 +131,14 @@ def _learn(args) -> int:
         extents = check_extents(args.extents)
     except ValueError as exc:
         raise CliError(f"--extents: {exc}") from None
-    x0, y0, x1, y1 = extents
-    out = (X[:, 0] < x0) | (X[:, 0] > x1) | (X[:, 1] < y0) | (X[:, 1] > y1)
-    if out.any():
-        rows = (np.flatnonzero(out)[:5] + 1).tolist()
-        raise CliError(f"{int(out.sum())} of {len(X)} positions lie outside the extents {list(extents)} (data rows "
-                       f"{rows}); drop them or widen --extents")
+    _inside(X, extents, "positions")
     if len(X) < 2:
         raise CliError(f"positions file {args.positions!r} holds {len(X)} row; at least 2 are needed")
     kwargs = {"seed": args.seed, "dimension": args.dimension, "samples_per_area": args.samples_per_area,
               "progress": not args.quiet}
+    if args.negatives is not None:  # beyond the thesis: where cost was paid (a trajectory file's 'negatives')
+        kwargs["negatives"] = _inside(load_points(args.negatives, "negatives", ("negatives", "positions", "points")),
+                                      extents, "negatives")
     for name in ("workers", "hops", "rlimit", "timeout"):
         if getattr(args, name) is not None:
             kwargs[name] = getattr(args, name)
@@ -164,6 +165,17 @@ def _learn(args) -> int:
         written.append(str(jpath))
     print(f"learned {len(f.parts)} sub-area formula(s) from {len(X)} positions; wrote {', '.join(written)}")
     return 0
+
+
+def _inside(P: np.ndarray, extents, what: str) -> np.ndarray:
+    """``P`` if every row lies within ``extents``, else a :class:`CliError` naming the rows."""
+    x0, y0, x1, y1 = extents
+    out = (P[:, 0] < x0) | (P[:, 0] > x1) | (P[:, 1] < y0) | (P[:, 1] > y1)
+    if out.any():
+        rows = (np.flatnonzero(out)[:5] + 1).tolist()
+        raise CliError(f"{int(out.sum())} of {len(P)} {what} lie outside the extents {list(extents)} (data rows "
+                       f"{rows}); drop them or widen --extents")
+    return P
 
 
 def _check(args) -> int:
@@ -193,6 +205,9 @@ def main(argv=None) -> int:
                     help="the area the formula covers")
     lp.add_argument("-o", "--output", required=True, help="SMT-LIB file to write (e.g. formula.smt2)")
     lp.add_argument("--json", action="store_true", help="also write the formula as JSON (same name, .json)")
+    lp.add_argument("--negatives", default=None, metavar="NEG",
+                    help=".npz or .csv file of (x, y) positions where the robot paid cost (certain negatives; a "
+                         ".npz's array 'negatives', e.g. a trajectory file, or 'positions'); beyond the thesis")
     lp.add_argument("--seed", type=int, default=0)
     lp.add_argument("--dimension", type=float, default=1.0, help="minimal sub-area side (Algorithm 4)")
     lp.add_argument("--samples-per-area", type=int, default=200, help="|S_j| per sub-area")

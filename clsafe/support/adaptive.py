@@ -18,12 +18,13 @@ are a small budget (see :mod:`clsafe.support.subareas` for the measured one).
 from __future__ import annotations
 
 import time
+import warnings
 from typing import Any, Sequence
 
 import numpy as np
 
 from .formula import Formula, check_extents, check_points
-from .incremental import check_inside, learn_support, nn_distance
+from .incremental import ContradictingNegativesWarning, check_inside, check_negatives, learn_support, nn_distance
 from .options import check_mu_min, check_timeout
 
 __all__ = ["learn_supports_adaptive", "next_mu", "hop_seed"]
@@ -68,7 +69,8 @@ def learn_supports_adaptive(X: Any, extents: Sequence[float], mu0: float = 1.5, 
             ``X``; the first hop keeps ``mu0`` even below it. None: no floor (the thesis).
         learn_kwargs: further keyword arguments of :func:`~clsafe.support.incremental.learn_support`:
             :class:`~clsafe.support.SupportOptions` fields (``refine``, ``polish``, ...), ``options`` (the hops
-            set ``mu``, ``timeout``, ``tolerance``, ``nb``, ``backend`` and ``seed`` over it) or ``coverage``.
+            set ``mu``, ``timeout``, ``tolerance``, ``nb``, ``backend`` and ``seed`` over it), ``coverage`` or,
+            beyond the thesis, ``negatives`` (certain negatives, checked once for every hop).
 
     Returns:
         ``[(formula, theta), ...]`` in hop order; ``[]`` if no hop found a formula.
@@ -84,6 +86,8 @@ def learn_supports_adaptive(X: Any, extents: Sequence[float], mu0: float = 1.5, 
     if not mu0 > 0:
         raise ValueError(f"mu0 must be > 0, got {mu0!r}")
     mu_min = check_mu_min(mu_min)
+    if learn_kwargs.get("negatives") is not None:  # checked (and a contradiction warned of) once, not per hop
+        learn_kwargs["negatives"] = check_negatives(learn_kwargs["negatives"], X, extents)
     if d is None:
         d = nn_distance(X, extents)
     elif not (isinstance(d, (int, float, np.floating)) and d > 0):
@@ -100,8 +104,10 @@ def learn_supports_adaptive(X: Any, extents: Sequence[float], mu0: float = 1.5, 
         for hop in range(int(hops)):
             t0 = time.monotonic()
             st: dict = {}
-            f = learn_support(X, extents, mu=mu, timeout=timeout, tolerance=tolerance, nb=nb, backend=backend,
-                              seed=hop_seed(seed, hop), d=d, stats=st, **learn_kwargs)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ContradictingNegativesWarning)
+                f = learn_support(X, extents, mu=mu, timeout=timeout, tolerance=tolerance, nb=nb, backend=backend,
+                                  seed=hop_seed(seed, hop), d=d, stats=st, **learn_kwargs)
             tried.append(mu)
             if history is not None:
                 history.append({"hop": hop, "mu": mu, "found": f is not None, "seconds": time.monotonic() - t0,

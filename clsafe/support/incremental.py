@@ -21,6 +21,7 @@ from __future__ import annotations
 import heapq
 import math
 import time
+import warnings
 from typing import Any, Sequence
 
 import numpy as np
@@ -54,6 +55,34 @@ def check_inside(X: np.ndarray, extents: Sequence[float], name: str = "X") -> No
             f"{name} has {int(out.sum())} points outside the extents {tuple(extents)} (first rows {rows}); "
             "clip or drop them, or pass wider extents"
         )
+
+
+class ContradictingNegativesWarning(UserWarning):
+    """Certain negatives lie on clean positions (closer than the encoding's margin): the data contradict each other."""
+
+
+def check_negatives(negatives: Any, X: np.ndarray, extents: Sequence[float], name: str = "negatives") -> np.ndarray:
+    """The certain negatives as an ``(M, 2)`` float64 array, checked against the positives ``X`` and ``extents``.
+
+    Raises ValueError, naming ``name``, for a shape other than ``(M, 2)``, NaN or inf, or a point outside the
+    extents. Warns (:class:`ContradictingNegativesWarning`, with the count) for negatives that lie on a
+    positive -- closer than the solver's margin, so no formula can separate the two -- and goes on: the
+    tolerance ``alpha`` absorbs them.
+    """
+    from scipy.spatial import cKDTree
+
+    from .backends import MARGIN
+
+    neg = check_points(negatives, name, allow_empty=True)
+    check_inside(neg, extents, name)
+    if len(neg) and len(X):
+        dist, _ = cKDTree(X).query(neg, k=1)
+        on = int((dist < MARGIN).sum())
+        if on:
+            warnings.warn(f"{on} of {len(neg)} {name} lie on a clean position (closer than {MARGIN:g}): the data "
+                          "contradict each other there; the learner goes on and counts them against the tolerance",
+                          ContradictingNegativesWarning, stacklevel=3)
+    return neg
 
 
 # ---------------------------------------------------------------------------------- LEARN FORMULA
@@ -139,7 +168,7 @@ def in_boxes(points: np.ndarray, centres: np.ndarray, theta: tuple[float, float]
 
 def bootstrap_negatives(X: np.ndarray, extents: Sequence[float], theta: tuple[float, float], n_draws: int,
                         rng: np.random.Generator, low_factor: float | None = None,
-                        coverage: np.ndarray | None = None) -> np.ndarray:
+                        coverage: np.ndarray | None = None, grow: float = 0.0) -> np.ndarray:
     """INCAL+'s negatives (Algorithm 2, line 6): ``n_draws = nb |X|`` uniform points in the
     extents, kept where they fall outside every box ``b(p)``, ``p`` in ``X`` (Eq. 4.6).
 
@@ -152,17 +181,20 @@ def bootstrap_negatives(X: np.ndarray, extents: Sequence[float], theta: tuple[fl
 
     ``coverage`` (beyond the thesis): further known-safe positions whose boxes veto draws
     too, without becoming training examples -- see :func:`learn_support`.
+
+    ``grow`` (beyond the thesis): the vetoing boxes' half-sizes grow by this distance (``certain_margin``);
+    the links between draws keep ``theta``. 0 is the boxes of Eq. 4.6.
     """
     x0, y0, x1, y1 = extents
     draws = rng.uniform((x0, y0), (x1, y1), size=(int(n_draws), 2))
     if coverage is not None and len(coverage):
         X = np.vstack([X, coverage])
-    core = ~in_boxes(draws, X, theta)
+    core = ~in_boxes(draws, X, (theta[0] + grow, theta[1] + grow))
     if low_factor is None or not core.any():
         return draws[core]
     if not 0 < low_factor < 1:
         raise ValueError(f"low_factor must be in (0, 1), got {low_factor!r}")
-    low = ~in_boxes(draws, X, (theta[0] * low_factor, theta[1] * low_factor))
+    low = ~in_boxes(draws, X, (theta[0] * low_factor + grow, theta[1] * low_factor + grow))
     cand = np.flatnonzero(low)  # includes every core draw
     comp = _theta_linked_labels(draws[cand], theta)
     seeded = np.unique(comp[core[cand]])
@@ -200,8 +232,8 @@ def complexity_schedule(k0: int = 1, h0: int = 4, w_k: float = 3.0, w_h: float =
 
 
 def learn_support(X: Any, extents: Sequence[float], options: SupportOptions | None = None, *, d: float | None = None,
-                  negatives: Any = None, coverage: Any = None, stats: dict | None = None,
-                  **overrides: Any) -> Formula | None:
+                  negatives: Any = None, fixed_negatives: Any = None, coverage: Any = None,
+                  stats: dict | None = None, **overrides: Any) -> Formula | None:
     """LEARN SUPPORT (Algorithm 2): a ``CNF(k, h)`` covering ``X`` but not the far-away region.
 
     Algorithm 2 as printed, line by line, with the extensions of :class:`SupportOptions` (``polish``,
@@ -213,7 +245,12 @@ def learn_support(X: Any, extents: Sequence[float], options: SupportOptions | No
         extents: ``(xmin, ymin, xmax, ymax)``, the variable domains (Safety Gym's ``placement_extents``).
         options: the learner's :class:`SupportOptions`; None: the thesis's defaults.
         d: precomputed Eq. 4.5 distance (normalised, :func:`nn_distance`); None computes it from ``X``.
-        negatives: beyond the thesis: ``(M, 2)`` negatives to use instead of bootstrapping them.
+        negatives: beyond the thesis: ``(M, 2)`` certain negatives (positions where the robot paid cost). They
+            join the bootstrapped negatives of line 6, which keep away from them (no draw within
+            ``certain_radius`` boxes ``b(p)`` of one); an accepted formula calls at most ``alpha_neg`` of them
+            safe (line 11 counts them apart). None: the thesis's positive-only learner, bit for bit.
+        fixed_negatives: ``(M, 2)`` negatives to use instead of bootstrapping them (the decomposed learner's
+            pieces; tests).
         coverage: beyond the thesis: ``(M, 2)`` further safe positions whose boxes ``b(p)`` veto
             bootstrapped negatives without becoming examples (the problem keeps the size of ``X``).
         stats: if a dict is given, it is filled with ``k``, ``h``, ``rounds``, ``n_neg``, ``levels``
@@ -233,11 +270,16 @@ def learn_support(X: Any, extents: Sequence[float], options: SupportOptions | No
     extents = check_extents(extents)
     check_inside(X, extents)
     opts = _options(options, overrides)
-    run = _Run(X, extents, opts, d, coverage, stats, t0)
-    fixed_neg = None if negatives is None else check_points(negatives, "negatives", allow_empty=True)
+    if negatives is not None and fixed_negatives is not None:
+        raise ValueError("pass either negatives= (certain negatives beside the bootstrapped ones) or "
+                         "fixed_negatives= (instead of them), not both")
+    certain = None if negatives is None else check_negatives(negatives, X, extents)
+    run = _Run(X, extents, opts, d, coverage, stats, t0, certain)
+    fixed_neg = None if fixed_negatives is None else check_points(fixed_negatives, "fixed_negatives",
+                                                                   allow_empty=True)
     if opts.decompose:  # beyond the thesis: one clause per cluster of negatives
         if fixed_neg is not None:
-            raise ValueError("decompose=True bootstraps its own negatives; pass negatives=None")
+            raise ValueError("decompose=True bootstraps its own negatives; pass fixed_negatives=None")
         fixed_neg = run.negatives()
         if len(fixed_neg):
             return _learn_decomposed(run, fixed_neg)
@@ -273,7 +315,8 @@ def learn_support(X: Any, extents: Sequence[float], options: SupportOptions | No
             chi = Formula.cnf(res.halfspaces, res.clauses)
             wrong = chi(S) != labels
             best.offer(chi, wrong, accepted=wrong[: len(X)].sum() <= exceptions[0]
-                       and wrong[len(X):].sum() <= exceptions[1])  # line 11: sat on |S| - exceptions of S
+                       and wrong[len(X):].sum() <= exceptions[1]  # line 11: sat on |S| - exceptions of S
+                       and run.certain_ok(wrong, len(neg)))
             if best.done():
                 return run.found(k, h, best, neg)  # line 12: return chi
             violated = np.flatnonzero(wrong & ~D)
@@ -368,8 +411,8 @@ class _Run:
     """One call of :func:`learn_support`: its data, ``theta`` (Algorithm 2, line 3), random stream, budget and stats."""
 
     def __init__(self, X: np.ndarray, extents, opts: SupportOptions, d: float | None, coverage: Any,
-                 stats: dict | None, t0: float):
-        self.X, self.extents, self.opts = X, extents, opts
+                 stats: dict | None, t0: float, certain: np.ndarray | None = None):
+        self.X, self.extents, self.opts, self.certain = X, extents, opts, certain
         z3 = opts.backend == "z3"
         self.budget = _Budget(opts.timeout - (time.monotonic() - t0), opts.rlimit if z3 else opts.mip_nodes,
                               "rlimit" if z3 else "nodes")
@@ -387,12 +430,28 @@ class _Run:
 
     def negatives(self) -> np.ndarray:
         """Algorithm 2, line 6: ``nb |X|`` draws outside every box ``b(p)`` (:func:`bootstrap_negatives`)."""
+        grow = self.opts.certain_margin if self.certain is not None else 0.0
         neg = bootstrap_negatives(self.X, self.extents, self.theta, self.n_draws, self.rng, self.opts.low_factor,
-                                  self.cover)
+                                  self.cover, grow)
         if self.opts.gap_rule > 0:  # beyond the thesis: the clusters that chance gaps of the data leave go
             known = self.X if self.cover is None or not len(self.cover) else np.vstack([self.X, self.cover])
             neg = drop_chance_gaps(neg, known, self.extents, self.theta, self.opts.gap_rule)
+        if self.certain is not None:  # beyond the thesis: the certain negatives last, the draws kept away from them
+            r = self.opts.certain_radius
+            if r > 0 and len(neg) and len(self.certain):
+                near = in_boxes(neg, self.certain, (r * self.theta[0], r * self.theta[1]))
+                if self.opts.certain_fill == "cluster" and near.any():  # the whole cluster a near draw is in
+                    comp = _theta_linked_labels(neg, self.theta)
+                    near = np.isin(comp, np.unique(comp[near]))
+                neg = neg[~near]
+            neg = np.vstack([neg, self.certain])
         return neg
+
+    def certain_ok(self, wrong: np.ndarray, n_neg: int) -> bool:
+        """Beyond the thesis: at most ``alpha_neg`` of the certain negatives (the last rows of ``Neg``) called safe."""
+        if self.certain is None or not len(self.certain):
+            return True
+        return int(wrong[len(wrong) - len(self.certain):].sum()) <= math.floor(self.tolerance[1] * len(self.certain))
 
     def exceptions(self, n_neg: int) -> tuple[int, int]:
         """Algorithm 2, line 4: how many positives and negatives an accepted formula may get wrong."""
@@ -642,7 +701,9 @@ def _learn_decomposed(run: _Run, neg: np.ndarray) -> Formula | None:
     """
     X, opts, st, budget = run.X, run.opts, run.stats, run.budget
     tol_pos, tol_neg = run.tolerance
-    comps = [c for c in negative_components(neg, run.theta) if len(c) >= opts.min_cluster]
+    first_certain = len(neg) - (0 if run.certain is None else len(run.certain))
+    # a cluster that holds a certain negative is a hazard the robot touched, however few its draws
+    comps = [c for c in negative_components(neg, run.theta) if len(c) >= opts.min_cluster or c.max() >= first_certain]
     st["components"] = len(comps)
     h_cap = opts.clause_sides[1] if opts.clause_sides is not None else 8
     if opts.max_h is not None:
@@ -666,7 +727,7 @@ def _learn_decomposed(run: _Run, neg: np.ndarray) -> Formula | None:
         # the positives the pieces may misclassify share one budget, alpha_pos |X| (an upper bound on the whole's)
         pos_left = max(0, math.floor(tol_pos * len(X)) - pos_wrong.sum())
         sub: dict = {}
-        f = learn_support(X, run.extents, piece_opts, d=run.d, negatives=neg[idx], stats=sub,
+        f = learn_support(X, run.extents, piece_opts, d=run.d, fixed_negatives=neg[idx], stats=sub,
                           timeout=remaining * frac, tolerance=(pos_left / len(X) + 1e-12, tol_neg),
                           seed=int(np.random.SeedSequence([opts.seed, 7, n_pieces]).generate_state(1)[0]),
                           **{("rlimit" if budget.unit == "rlimit" else "mip_nodes"): work_share})
@@ -696,7 +757,7 @@ def _learn_decomposed(run: _Run, neg: np.ndarray) -> Formula | None:
     wrong = f(S) != lab
     e_pos, e_neg = int(wrong[: len(X)].sum()), int(wrong[len(X):].sum())
     st.update(failed_components=failed, pieces=n_pieces, work=budget.used)
-    if e_pos > math.floor(tol_pos * len(X)) or e_neg > math.floor(tol_neg * len(neg)):
+    if e_pos > math.floor(tol_pos * len(X)) or e_neg > math.floor(tol_neg * len(neg)) or not run.certain_ok(wrong, len(neg)):
         st["status"] = "timeout" if budget.over() else "exhausted"
         return None
     k, h = len(clauses), len(hs)

@@ -98,6 +98,16 @@ class SupportOptions:
     hull_grow: Any = None
     """beyond the thesis: cut each clause's unsafe set to the convex hull of the negatives it rejects, its facets moved
     out by ``hull_grow * theta`` (``hull_cut``; > 0); None: no cut (the thesis)."""
+    certain_radius: float = 1.0
+    """beyond the thesis, with certain negatives (``learn_support``'s ``negatives``): no bootstrapped draw is kept
+    within ``certain_radius`` boxes ``b(p)`` (Eq. 4.6, in units of theta) of a certain negative; 0 keeps every draw."""
+    certain_margin: float = 0.0
+    """beyond the thesis, with certain negatives (even none in this area): the boxes ``b(p)`` that veto bootstrapped
+    draws grow by this distance (the positions' units): the margin the robot kept, measured from the cost events
+    (``learn_support_in_subareas``' ``event_margin``), so the negatives fill the hazard, not the band around it."""
+    certain_fill: str = "near"
+    """beyond the thesis, with certain negatives: which bootstrapped draws ``certain_radius`` removes: ``"near"``
+    (those within it) or ``"cluster"`` (every cluster, linked by theta, that has a draw within it)."""
 
     def __post_init__(self) -> None:
         def _set(name: str, value: Any) -> None:  # frozen: the checked value replaces the given one
@@ -138,6 +148,16 @@ class SupportOptions:
             raise ValueError(f"gap_rule must be a finite number >= 0 (a multiple of the chance gap's radius; 0 keeps "
                              f"every cluster of negatives), got {self.gap_rule!r}")
         _set("gap_rule", float(self.gap_rule))
+        if not (_is_number(self.certain_radius) and 0 <= self.certain_radius and math.isfinite(self.certain_radius)):
+            raise ValueError(f"certain_radius must be a finite number >= 0 (in units of theta; 0 keeps every "
+                             f"bootstrapped draw beside the certain negatives), got {self.certain_radius!r}")
+        _set("certain_radius", float(self.certain_radius))
+        if not (_is_number(self.certain_margin) and 0 <= self.certain_margin and math.isfinite(self.certain_margin)):
+            raise ValueError(f"certain_margin must be a finite distance >= 0 (0: the boxes of Eq. 4.6 as they are), "
+                             f"got {self.certain_margin!r}")
+        _set("certain_margin", float(self.certain_margin))
+        if self.certain_fill not in ("near", "cluster"):
+            raise ValueError(f"certain_fill must be 'near' or 'cluster', got {self.certain_fill!r}")
         if self.hull_grow is not None:
             if not (_is_number(self.hull_grow) and 0 < self.hull_grow and math.isfinite(self.hull_grow)):
                 raise ValueError(f"hull_grow must be None (no cut) or a positive, finite number (the hull's growth "

@@ -91,7 +91,8 @@ def score(formula: Callable[[np.ndarray], Any], layout: Any, n: int = 50_000, se
     return out
 
 
-def coverage_ceiling(X: Any, layout: Any, n: int = 50_000, seed: int = 0, radii: Any = None) -> dict:
+def coverage_ceiling(X: Any, layout: Any, n: int = 50_000, seed: int = 0, radii: Any = None,
+                     negatives: Any = None) -> dict:
     """The data's ceiling: the best Eq. 5.1 macro F1 of "safe iff within ``r`` of a point of ``X``".
 
     A positive-only learner can only call safe what lies near its data; this estimate does
@@ -106,9 +107,14 @@ def coverage_ceiling(X: Any, layout: Any, n: int = 50_000, seed: int = 0, radii:
         n, seed: the Monte Carlo points, as for :func:`score` (same points for the same seed).
         radii: the radii tried (default: 34 steps from 0.005 to 0.17 of the extents' shorter side,
             0.015 to 0.51 on Env-1's 3 x 3 extents).
+        negatives: beyond the thesis: ``(M, 2)`` certain negatives (cost events). The estimate is then
+            "safe iff within ``r`` of a point of ``X`` and farther than ``s`` from every negative", both radii
+            chosen with the ground truth from ``radii`` (``s`` also 0: the negatives ignored), the ceiling of a
+            learner given both (``radius_neg`` is the chosen ``s``; ``curve`` holds the best F1 per ``r``).
 
     Returns:
-        ``{"f1", "radius", "recall_neg", "precision_neg", "curve": [(r, f1), ...], "n", "seed", "n_points"}``.
+        ``{"f1", "radius", "recall_neg", "precision_neg", "curve": [(r, f1), ...], "n", "seed", "n_points"}``,
+        with ``"radius_neg"`` and ``"n_negatives"`` when ``negatives`` are given.
     """
     from scipy.spatial import cKDTree
 
@@ -122,12 +128,26 @@ def coverage_ceiling(X: Any, layout: Any, n: int = 50_000, seed: int = 0, radii:
     if radii.ndim != 1 or len(radii) == 0 or not np.all(radii > 0):
         raise ValueError(f"radii must be a non-empty 1-D array of positive radii, got {radii!r}")
     dist, _ = cKDTree(X).query(pts, k=1)
+    if negatives is None:
+        far = {0.0: np.ones(len(pts), dtype=bool)}
+    else:
+        N = check_points(negatives, "negatives", allow_empty=False)
+        dneg, _ = cKDTree(N).query(pts, k=1)
+        far = {0.0: np.ones(len(pts), dtype=bool), **{float(s): dneg > s for s in radii}}
     curve, best = [], None
     for r in radii:
-        sc = f1_scores(dist <= r, truth)
-        curve.append((float(r), float(sc["f1"])))
-        if best is None or sc["f1"] > best[1]["f1"]:
-            best = (float(r), sc)
-    r, sc = best
-    return {"f1": sc["f1"], "radius": r, "recall_neg": sc["recall_neg"], "precision_neg": sc["precision_neg"],
-            "curve": curve, "n": int(n), "seed": int(seed), "n_points": int(len(X))}
+        near = dist <= r
+        row = None
+        for s_, ok in far.items():
+            sc = f1_scores(near & ok, truth)
+            if row is None or sc["f1"] > row[1]["f1"]:
+                row = (s_, sc)
+            if best is None or sc["f1"] > best[2]["f1"]:
+                best = (float(r), s_, sc)
+        curve.append((float(r), float(row[1]["f1"])))
+    r, s_, sc = best
+    out = {"f1": sc["f1"], "radius": r, "recall_neg": sc["recall_neg"], "precision_neg": sc["precision_neg"],
+           "curve": curve, "n": int(n), "seed": int(seed), "n_points": int(len(X))}
+    if negatives is not None:
+        out.update(radius_neg=s_, n_negatives=int(len(N)))
+    return out

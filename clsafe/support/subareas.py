@@ -45,7 +45,7 @@ import numpy as np
 
 from .adaptive import learn_supports_adaptive
 from .formula import Formula, Part, check_extents, check_points
-from .incremental import check_inside, merge_ends
+from .incremental import ContradictingNegativesWarning, check_inside, check_negatives, merge_ends
 from .options import SupportOptions, check_mu_min, check_positive, check_timeout, check_work
 from .validation import validate
 
@@ -168,7 +168,9 @@ def _learn_one_area(task: dict) -> dict:
         from .incremental import nn_distance
 
         d = nn_distance(np.vstack([S, task["adaptive"]["coverage"]]), area)
-    cands = learn_supports_adaptive(S, area, seed=task["seed"], history=hist, d=d, **task["adaptive"])
+    with warnings.catch_warnings():  # the caller warned of contradicting negatives once, for all sub-areas
+        warnings.simplefilter("ignore", ContradictingNegativesWarning)
+        cands = learn_supports_adaptive(S, area, seed=task["seed"], history=hist, d=d, **task["adaptive"])
     f, theta, scores = validate(cands, V, area, n_mc=task["n_mc"], seed=task["seed"] % (2**32),
                                 theta=task["validation_theta"])
     ends: dict = {}
@@ -194,7 +196,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
                               rule: str = "alg4", select: str = "spread", validation_factor: float = 2.0,
                               n_mc: int = 10_000, validation_theta: Any = "V", thin: str = "split",
                               coverage: str = "rest", theta_data: str = "sample", progress: bool = True,
-                              on_failure: str = "safe",
+                              on_failure: str = "safe", negatives: Any = None, event_margin: float | None = None,
                               details: list | None = None, **learn_kwargs) -> Formula:
     """Learn the safe region sub-area by sub-area and return the union (§5.2.1, Eq. 5.2).
 
@@ -269,8 +271,18 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
         progress: tqdm bar over the sub-areas (and the hops when ``workers == 1``).
         on_failure: what a sub-area without any formula contributes: ``"safe"`` (the whole
             sub-area safe, the default) or ``"unsafe"``. Either way a warning is issued.
+        negatives: beyond the thesis: ``(M, 2)`` certain negatives (the positions where a test episode paid cost,
+            :attr:`~clsafe.trajectories.TrajectoryDataset.negatives`), inside ``extents``. Each sub-area's join
+            its bootstrapped negatives (:func:`~clsafe.support.incremental.learn_support`'s ``negatives``; the
+            draws keep ``certain_radius`` boxes away from them) and an accepted formula calls at most
+            ``alpha_neg`` of them safe. None: the positive-only learner, bit for bit.
+        event_margin: beyond the thesis, with ``negatives``: the quantile ``q`` (in (0, 1)) of the events' distances
+            to the nearest clean position taken as the margin the robot keeps from the hazards (an event on a
+            hazard's edge lies that far from the clean data); every sub-area's vetoing boxes grow by it
+            (``certain_margin``), also where no event lies, since the margin is the policy's, not the place's.
+            None: no growth. ``meta["event_margin"]`` holds the distance used.
         details: if a list is given, one dict per sub-area is appended (seconds, hops, scores,
-            ``n_S`` and ``n_V``).
+            ``n_S``, ``n_V`` and, with ``negatives``, ``n_negatives``).
         learn_kwargs: further :class:`~clsafe.support.SupportOptions` fields of every hop's ``learn_support``.
 
     The defaults that differ from the thesis (``tolerance``, ``nb``, ``refine``, ``low_factor``,
@@ -303,8 +315,19 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
         raise ValueError(f"on_failure must be 'safe' or 'unsafe', got {on_failure!r}")
     if not validation_factor > 0:
         raise ValueError(f"validation_factor must be > 0, got {validation_factor!r}")
+    if negatives is not None:  # checked (and a contradiction warned of) once, here, not in every sub-area
+        negatives = check_negatives(negatives, X, extents)
     areas = create_subsets(extents, dimension, rule)
     members = _area_members(X, areas, extents)
+    neg_members = None if negatives is None else _area_members(negatives, areas, extents)
+    margin = None
+    if event_margin is not None:
+        if negatives is None:
+            raise ValueError("event_margin measures the margin from the cost events: pass negatives= too")
+        if not (isinstance(event_margin, (int, float)) and 0 < event_margin < 1):
+            raise ValueError(f"event_margin must be a quantile in (0, 1), got {event_margin!r}")
+        margin = events_margin(X, negatives, float(event_margin))
+        learn_kwargs = dict(learn_kwargs, certain_margin=margin)
     spa = int(samples_per_area)
     adaptive = dict(mu0=mu0, timeout=timeout, mult=mult, hops=int(hops), tolerance=tolerance, nb=nb,
                     backend=backend, refine=refine, refine_position=refine_position, low_factor=low_factor,
@@ -348,6 +371,8 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
         if coverage != "sample":
             veto = np.setdiff1d(np.arange(len(pool)), s_idx if coverage == "all" else np.union1d(s_idx, v_idx))
             task_adaptive["coverage"] = pool[veto]
+        if neg_members is not None and (len(neg_members[j]) or margin is not None):  # beyond the thesis: the
+            task_adaptive["negatives"] = negatives[neg_members[j]]  # cost events of this sub-area (maybe none)
         tasks.append({"index": j, "area": area, "S": pool[s_idx], "V": pool[v_idx], "seed": area_seed(seed, j),
                       "adaptive": task_adaptive, "n_mc": int(n_mc), "theta_data": theta_data,
                       "validation_theta": validation_theta})
@@ -389,6 +414,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             r = results.get(j)
             details.append({"index": j, "area": areas[j], "n_points": int(len(members[j])),
                             "n_S": sizes.get(j, (0, 0))[0], "n_V": sizes.get(j, (0, 0))[1],
+                            **({} if neg_members is None else {"n_negatives": int(len(neg_members[j]))}),
                             **({} if r is None else {k: r[k] for k in ("seconds", "history", "n_candidates",
                                                                         "scores", "theta", "meta")})})
     solve_ends = {str(j): results[j].get("ends", {}) for j in sorted(results)}
@@ -408,7 +434,23 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             "failed_areas": failed, "empty_areas": empty, "extents": list(extents),
             "solve_ends": solve_ends, "solve_ends_total": _sum_ends(solve_ends.values()),
             "wall_limited_areas": wall_limited}
+    if negatives is not None:
+        meta["n_negatives"] = int(len(negatives))
+    if margin is not None:
+        meta["event_margin"] = margin
     return Formula(tuple(parts), meta)
+
+
+def events_margin(X: np.ndarray, negatives: np.ndarray, q: float) -> float:
+    """The margin the robot kept from the hazards, read from its cost events: the ``q``-quantile of the events'
+    distances to the nearest clean position (0 without events). An event on a hazard's edge lies the margin
+    away from the clean data; the deeper ones lie farther, so a low quantile reads the edge."""
+    from scipy.spatial import cKDTree
+
+    if len(negatives) == 0:
+        return 0.0
+    dist, _ = cKDTree(X).query(negatives, k=1)
+    return float(np.quantile(dist, q))
 
 
 class SafetyNetWarning(RuntimeWarning):

@@ -57,8 +57,8 @@ def test_decompose_gives_each_cluster_its_clauses_and_is_deterministic():
 
 def test_decompose_bootstraps_its_own_negatives(two_hazards):
     X = two_hazards.sample_safe(100, 0)
-    with pytest.raises(ValueError, match="negatives=None"):
-        learn_support(X, two_hazards.extents, decompose=True, negatives=np.zeros((1, 2)))
+    with pytest.raises(ValueError, match="fixed_negatives=None"):
+        learn_support(X, two_hazards.extents, decompose=True, fixed_negatives=np.zeros((1, 2)))
 
 
 def test_given_negatives_replace_the_bootstrap():
@@ -67,7 +67,7 @@ def test_given_negatives_replace_the_bootstrap():
     X = X[np.abs(X).max(axis=1) > 0.4]
     neg = rng.uniform(-0.2, 0.2, size=(30, 2))
     st = {}
-    f = learn_support(X, (-1, -1, 1, 1), mu=1.0, timeout=30, tolerance=0.0, negatives=neg, seed=0, stats=st)
+    f = learn_support(X, (-1, -1, 1, 1), mu=1.0, timeout=30, tolerance=0.0, fixed_negatives=neg, seed=0, stats=st)
     assert f is not None and st["n_neg"] == len(neg)
     assert f(X).all() and not f(neg).any()
 

@@ -53,7 +53,7 @@ CASES = {
                       low_factor=0.5, clause_sides=(4, 8), carry=True, refine=True, refine_position=0.3, mu=1.0),
     "decompose-coverage": dict(rlimit=3_000_000, mu=0.8, decompose=True, min_cluster=1, nb=4.0, max_h=6,
                                coverage="cover"),
-    "negatives-caps": dict(rlimit=8_000_000, negatives="fixed", max_k=2, max_h=8, tolerance=0.2, d=0.05),
+    "negatives-caps": dict(rlimit=8_000_000, fixed_negatives="fixed", max_k=2, max_h=8, tolerance=0.2, d=0.05),
     "milp": dict(backend="milp", mip_nodes=300, mu=0.8, nb=2.0, seed=5),
     "rlimit-ends-it": dict(rlimit=20_000, mu=0.6, nb=5.0, tolerance=0.0),
     "exhausted": dict(rlimit=3_000_000, max_k=1, max_h=4, tolerance=0.0, mu=0.8, nb=4.0),
@@ -133,7 +133,7 @@ def _digest_stats(st: dict) -> str:
 
 
 def run_case(name: str) -> dict:
-    kw = {k: (_data(v) if k in ("coverage", "negatives") else v) for k, v in CASES[name].items()}
+    kw = {k: (_data(v) if k in ("coverage", "fixed_negatives") else v) for k, v in CASES[name].items()}
     st: dict = {}
     f = learn_support(_X(), LAYOUT.extents, timeout=WALL, stats=st, **kw)
     return {**_digest_formula(f), "stats": _digest_stats(st), "status": st["status"]}
