@@ -1,10 +1,8 @@
-"""The book: ``book.toml`` profiles, the headless nbclient runner, and the artifact store.
+"""The book: the chapters' face on ``book.toml`` (:mod:`clsafe.config`), the headless nbclient runner.
 
-``book.toml`` is the single config source, so no knob is typed twice. ``[book]`` uses mdBook's keys;
-``[clsafe]`` lists the chapters with their execution timeouts and the budget
-profiles ``smoke`` (CI), ``standard`` (default) and ``paper`` (the thesis's scale).
-Chapters never hard-code a budget: they call :func:`profile`, which reads the
-``CLSAFE_PROFILE`` environment variable (default ``standard``).
+Chapters never hard-code a budget: they call :func:`profile`, which reads the ``CLSAFE_PROFILE``
+environment variable (default ``standard``); :func:`store`, :func:`build_dir` and :func:`figures_dir`
+are :mod:`clsafe.config`'s, named here for the chapters.
 
 Command line::
 
@@ -36,12 +34,13 @@ import html
 import os
 import sys
 import time
-import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator, Mapping, Sequence
+from typing import Any, Sequence
 
-from clsafe.artifacts import STORE_VERSION, ArtifactStore
+# the config's names the chapters and the tests take from here (``book.profile``, ``book.Profile``, ``book.store``, ...)
+from clsafe.config import (ARTIFACTS_ENV, BUILD_ENV, DEFAULT_PROFILE, PROFILE_ENV, PROFILE_OWN_KNOBS, ROOT_ENV, Book,
+                           BookError, Chapter, Profile, build_dir, figures_dir, find_root, read_book, store)
 
 __all__ = [
     "Book",
@@ -60,160 +59,9 @@ __all__ = [
     "main",
 ]
 
-DEFAULT_PROFILE = "standard"
-PROFILE_ENV = "CLSAFE_PROFILE"
-ROOT_ENV = "CLSAFE_ROOT"
-BUILD_ENV = "CLSAFE_BUILD_DIR"
-ARTIFACTS_ENV = "CLSAFE_ARTIFACTS_DIR"
-
-
-class BookError(ValueError):
-    """book.toml is missing, malformed or inconsistent; the message names the key and the fix."""
-
 
 class ChapterFailed(RuntimeError):
     """A chapter failed during execution; the message names the chapter and the cell."""
-
-
-@dataclass(frozen=True)
-class Chapter:
-    file: str
-    timeout: float
-
-    @property
-    def key(self) -> str:
-        """The two-digit prefix (``"03"``) used by ``--chapters``."""
-        return self.file.split("_", 1)[0]
-
-    @property
-    def stem(self) -> str:
-        return Path(self.file).stem
-
-
-class Profile(Mapping[str, Any]):
-    """Read-only budget knobs of one profile; both ``p["seeds"]`` and ``p.seeds`` work."""
-
-    def __init__(self, name: str, knobs: Mapping[str, Any]) -> None:
-        self._name = name
-        self._knobs = dict(knobs)
-
-    @property
-    def name(self) -> str:
-        return self._name
-
-    def __getitem__(self, key: str) -> Any:
-        try:
-            return self._knobs[key]
-        except KeyError:
-            raise KeyError(f"profile {self._name!r} has no knob {key!r}; add it to [clsafe.defaults] in book.toml") from None
-
-    def __getattr__(self, key: str) -> Any:
-        if key.startswith("_"):
-            raise AttributeError(key)
-        try:
-            return self[key]
-        except KeyError as e:
-            raise AttributeError(str(e)) from None
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._knobs)
-
-    def __len__(self) -> int:
-        return len(self._knobs)
-
-    def __repr__(self) -> str:
-        return f"Profile({self._name!r}, {self._knobs!r})"
-
-    def to_dict(self) -> dict[str, Any]:
-        return dict(self._knobs, profile=self._name)
-
-
-@dataclass(frozen=True)
-class Book:
-    root: Path
-    title: str
-    authors: list[str]
-    description: str
-    src: Path
-    chapters: list[Chapter]
-    profiles: dict[str, Profile] = field(repr=False)
-
-    def profile(self, name: str | None = None) -> Profile:
-        name = name or os.environ.get(PROFILE_ENV) or DEFAULT_PROFILE
-        if name not in self.profiles:
-            raise BookError(f"unknown profile {name!r} (from {PROFILE_ENV} or --profile); book.toml defines {sorted(self.profiles)}")
-        return self.profiles[name]
-
-    def select(self, keys: Sequence[str] | None) -> list[Chapter]:
-        """Chapters whose two-digit key (or file name) is in ``keys``; all when ``keys`` is empty."""
-        if not keys:
-            return list(self.chapters)
-        wanted = [k.strip() for k in keys if k.strip()]
-        known = {c.key: c for c in self.chapters} | {c.file: c for c in self.chapters} | {c.stem: c for c in self.chapters}
-        unknown = [k for k in wanted if k not in known]
-        if unknown:
-            raise BookError(f"--chapters names unknown chapters {unknown}; known: {[c.key for c in self.chapters]}")
-        chosen = {known[k].file for k in wanted}
-        return [c for c in self.chapters if c.file in chosen]
-
-
-# ---------------------------------------------------------------------------- loading
-def find_root(start: str | os.PathLike | None = None) -> Path:
-    """The directory holding book.toml: ``$CLSAFE_ROOT``, else the nearest parent of ``start``/cwd, else the package's checkout."""
-    if os.environ.get(ROOT_ENV):
-        root = Path(os.environ[ROOT_ENV])
-        if not (root / "book.toml").is_file():
-            raise BookError(f"{ROOT_ENV}={root} holds no book.toml")
-        return root
-    here = Path(start or os.getcwd()).resolve()
-    for d in (here, *here.parents):
-        if (d / "book.toml").is_file():
-            return d
-    pkg_root = Path(__file__).resolve().parent.parent
-    if (pkg_root / "book.toml").is_file():
-        return pkg_root
-    raise BookError("no book.toml found in the current directory or its parents; run from the clsafe checkout or set CLSAFE_ROOT")
-
-
-def _require(table: Mapping[str, Any], key: str, where: str, kind: type | tuple[type, ...]) -> Any:
-    if key not in table:
-        raise BookError(f"book.toml: {where}.{key} is missing")
-    value = table[key]
-    if not isinstance(value, kind):
-        names = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
-        raise BookError(f"book.toml: {where}.{key} must be a {names}, got {type(value).__name__} {value!r}")
-    return value
-
-
-#: Knobs every ``[clsafe.profiles.<name>]`` table must set itself (they describe the profile, so no default fits).
-PROFILE_OWN_KNOBS = ("description",)
-
-
-def _merge_profile(name: str, defaults: Mapping[str, Any], overrides: Any) -> Profile:
-    """``[clsafe.defaults]`` updated by ``[clsafe.profiles.<name>]`` (a shallow merge: a list or table replaces the default).
-
-    A profile may only override knobs the defaults define (a typo would otherwise add a knob no code reads and
-    leave the default in force), and must set its own :data:`PROFILE_OWN_KNOBS`.
-    """
-    where = f"[clsafe.profiles.{name}]"
-    if not isinstance(overrides, dict):
-        raise BookError(f"book.toml: {where} must be a table of the knobs this profile overrides")
-    unknown = sorted(k for k in overrides if k not in defaults and k not in PROFILE_OWN_KNOBS)
-    if unknown:
-        raise BookError(f"book.toml: profile {name!r} sets unknown knob(s) {unknown}; define them in [clsafe.defaults] "
-                        f"(every knob has a default there) or fix the name in {where}")
-    missing = [k for k in PROFILE_OWN_KNOBS if k not in overrides]
-    if missing:
-        raise BookError(f"book.toml: profile {name!r} lacks knob(s) {missing}; set them in {where}")
-    own_in_defaults = [k for k in PROFILE_OWN_KNOBS if k in defaults]
-    if own_in_defaults:
-        raise BookError(f"book.toml: [clsafe.defaults] sets {own_in_defaults}, which each profile sets itself; "
-                        "move them into the [clsafe.profiles.*] tables")
-    for key, value in overrides.items():
-        if key in defaults and not _same_kind(defaults[key], value):
-            raise BookError(f"book.toml: profile {name!r} sets {key} = {value!r}, a {type(value).__name__}, but "
-                            f"[clsafe.defaults] has a {type(defaults[key]).__name__} ({defaults[key]!r}); use the same kind")
-    return Profile(name, {**defaults, **overrides})
 
 
 def _check_second_agents(prof: Profile) -> None:
@@ -226,97 +74,23 @@ def _check_second_agents(prof: Profile) -> None:
         raise BookError(f"book.toml: profile {prof.name!r}: {e}") from None
 
 
-def _same_kind(default: Any, value: Any) -> bool:
-    """Whether an override has the default's TOML kind (an int may stand for a float, never a bool for a number)."""
-    if isinstance(default, bool) or isinstance(value, bool):
-        return isinstance(default, bool) and isinstance(value, bool)
-    if isinstance(default, (int, float)):
-        return isinstance(value, (int, float))
-    return isinstance(value, type(default))
-
-
 def load_book(path: str | os.PathLike | None = None) -> Book:
     """Read and validate book.toml: the chapters, and each profile as ``[clsafe.defaults]`` plus its overrides.
 
     Raises :class:`BookError` naming the key for a missing chapter, a profile that overrides a knob the
-    defaults lack (or changes its kind), a profile without its own description, and an invalid
-    ``second_agents`` entry (checked by :func:`clsafe.pipeline.second_agent_variants`).
+    defaults lack (or changes its kind), a profile without its own description (:func:`clsafe.config.read_book`),
+    and an invalid ``second_agents`` entry (checked by :func:`clsafe.pipeline.second_agent_variants`).
     """
-    path = Path(path) if path is not None else find_root() / "book.toml"
-    if path.is_dir():
-        path = path / "book.toml"
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise BookError(f"{path} does not exist") from None
-    except tomllib.TOMLDecodeError as e:
-        raise BookError(f"{path} is not valid TOML: {e}") from None
-    root = path.parent
-    book = _require(data, "book", "", dict)
-    title = _require(book, "title", "[book]", str)
-    src = root / _require(book, "src", "[book]", str)
-    cl = _require(data, "clsafe", "", dict)
-    raw_chapters = _require(cl, "chapters", "[clsafe]", list)
-    if not raw_chapters:
-        raise BookError("book.toml: [clsafe].chapters is empty; list at least one notebook")
-    chapters: list[Chapter] = []
-    for i, ch in enumerate(raw_chapters):
-        where = f"[clsafe].chapters[{i}]"
-        if not isinstance(ch, dict):
-            raise BookError(f"book.toml: {where} must be a table like {{ file = \"00_introduction.ipynb\", timeout = 300 }}")
-        file = _require(ch, "file", where, str)
-        timeout = _require(ch, "timeout", where, (int, float))
-        if isinstance(timeout, bool) or timeout <= 0:
-            raise BookError(f"book.toml: {where}.timeout must be a positive number of seconds, got {timeout!r}")
-        if not (src / file).is_file():
-            raise BookError(f"book.toml: chapter {file!r} is listed in [clsafe].chapters but {src / file} does not exist")
-        if any(c.file == file for c in chapters):
-            raise BookError(f"book.toml: chapter {file!r} is listed twice")
-        chapters.append(Chapter(file, float(timeout)))
-    defaults = _require(cl, "defaults", "[clsafe]", dict)
-    raw_profiles = _require(cl, "profiles", "[clsafe]", dict)
-    if not raw_profiles:
-        raise BookError("book.toml: define at least one [clsafe.profiles.<name>] table")
-    profiles = {name: _merge_profile(name, defaults, overrides) for name, overrides in raw_profiles.items()}
-    if DEFAULT_PROFILE not in profiles:
-        raise BookError(f"book.toml: the default profile [clsafe.profiles.{DEFAULT_PROFILE}] is missing")
-    for prof in profiles.values():
+    book = read_book(path)
+    for prof in book.profiles.values():
         if "second_agents" in prof:
             _check_second_agents(prof)
-    authors = book.get("authors", [])
-    return Book(root, title, list(authors), str(book.get("description", "")), src, chapters, profiles)
+    return book
 
 
 def profile(name: str | None = None) -> Profile:
     """The active profile: ``name``, else ``$CLSAFE_PROFILE``, else ``standard``."""
     return load_book().profile(name)
-
-
-def build_dir(prof: Profile | str | None = None) -> Path:
-    """``build/<profile>/`` (or ``$CLSAFE_BUILD_DIR``), created on demand."""
-    if os.environ.get(BUILD_ENV):
-        d = Path(os.environ[BUILD_ENV])
-    else:
-        name = prof if isinstance(prof, str) else (prof.name if prof is not None else profile().name)
-        d = find_root() / "build" / name
-    d.mkdir(parents=True, exist_ok=True)
-    return d
-
-
-def figures_dir(prof: Profile | str | None = None) -> Path:
-    d = build_dir(prof) / "figures"
-    d.mkdir(parents=True, exist_ok=True)
-    return d
-
-
-def store(prof: Profile | str | None = None) -> ArtifactStore:
-    """The artifact store of a profile: ``artifacts/v<N>/<profile>/`` (or ``$CLSAFE_ARTIFACTS_DIR/v<N>/<profile>``).
-
-    ``N`` is :data:`clsafe.artifacts.STORE_VERSION`: a store of an older layout is left alone and rebuilt beside it.
-    """
-    name = prof if isinstance(prof, str) else (prof.name if prof is not None else profile().name)
-    base = Path(os.environ[ARTIFACTS_ENV]) if os.environ.get(ARTIFACTS_ENV) else find_root() / "artifacts"
-    return ArtifactStore(base / f"v{STORE_VERSION}" / name)
 
 
 # ---------------------------------------------------------------------------- running

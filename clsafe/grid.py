@@ -143,9 +143,7 @@ def _settings(name: str | None):
 
 
 def _one_worker(prof):
-    from clsafe.book import Profile
-
-    return Profile(prof.name, {**dict(prof), "support_workers": 1})
+    return prof.with_knobs(support_workers=1)
 
 
 def _stage_formula(prof, env: str, seed: int, regime: str, settings: str | None) -> None:
@@ -512,31 +510,19 @@ def run_task(task: dict, prof, deps: Mapping[str, bytes]) -> dict:
         locked = False
         scratch = Path(tempfile.mkdtemp(dir=_scratch_root(), prefix=key + "-"))
     try:
-        from clsafe import book
-        from clsafe.artifacts import STORE_VERSION, observe
+        from clsafe.artifacts import observe
+        from clsafe.config import store
         from clsafe.executors import _task_setup
 
         setup = _task_setup(task["seed"])
         _fault(task)
-        base = scratch / "artifacts"
-        root = base / f"v{STORE_VERSION}" / prof.name
+        # the stages read and write the scratch store, and draw no training bars under the driver's grid bar
+        prof = prof.with_store(scratch / "artifacts", training_bars=False)
+        root = store(prof).root
         for name, data in deps.items():
             commit_artifact(root, name, data)
-        saved = os.environ.get(book.ARTIFACTS_ENV)
-        os.environ[book.ARTIFACTS_ENV] = str(base)
-        from clsafe.pipeline import _common
-
-        bars = _common.training_progress
-        _common.training_progress = lambda total, desc: None  # no training bars under the driver's grid bar
-        try:
-            with observe(allow=tuple(task["builds"])) as uses:
-                _STAGE_FN[task["stage"]](prof, **task["params"])
-        finally:
-            _common.training_progress = bars
-            if saved is None:
-                os.environ.pop(book.ARTIFACTS_ENV, None)
-            else:
-                os.environ[book.ARTIFACTS_ENV] = saved
+        with observe(allow=tuple(task["builds"])) as uses:
+            _STAGE_FN[task["stage"]](prof, **task["params"])
         out["uses"] = list(dict.fromkeys(u.name for u in uses))
         for u in uses:
             if u.built and u.name not in out["artifacts"]:
@@ -593,7 +579,7 @@ def run_grid(prof, executor, *, tasks: Sequence[Task] | None = None, stream=None
     line per finished task and draws a bar of tasks and core-hours done. Raises :class:`GridTaskFailed`.
 
     Parameters:
-        prof: the profile (its store is :func:`clsafe.book.store`).
+        prof: the profile (its store is :func:`clsafe.config.store`).
         executor: a :class:`clsafe.executors.Executor`; it is not closed here, except on failure (``cancel``).
         tasks: a subset of :func:`build_dag` (default: all); their dependencies must be in it.
         stream: where the lines go (default stdout).
@@ -601,7 +587,7 @@ def run_grid(prof, executor, *, tasks: Sequence[Task] | None = None, stream=None
     """
     from tqdm.auto import tqdm
 
-    from clsafe import book
+    from clsafe.config import store
 
     stream = stream or sys.stdout
     tasks = list(tasks) if tasks is not None else build_dag(prof)
@@ -611,7 +597,7 @@ def run_grid(prof, executor, *, tasks: Sequence[Task] | None = None, stream=None
         raise ValueError(f"tasks depend on {missing}, which are not in the grid; pass them too")
     tail = _tails(tasks)
     order = sorted(tasks, key=lambda t: -tail[t.name])
-    root = book.store(prof).root
+    root = store(prof).root
     res = GridResult()
     total_h = sum(t.core_seconds for t in tasks) / 3600
     done_h = 0.0

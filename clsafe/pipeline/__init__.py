@@ -1,10 +1,10 @@
 """The book's stages as cached functions: env -> agent -> trajectories -> formula -> second agent.
 
-Every chapter calls these helpers with the active :func:`clsafe.book.profile`. Each
-stage's artifact is keyed by the hash of the config that made it (including the
-hashes of the artifacts it was made from), so a chapter run alone reuses what an
-earlier chapter built, or rebuilds it through the very same function -- there is no
-"run chapter 1 first" failure.
+Every chapter calls these helpers with the active :func:`clsafe.book.profile`, which also names the
+store each stage reads and writes (:func:`clsafe.config.store`). Each stage's artifact is keyed by
+the hash of the config that made it (including the hashes of the artifacts it was made from), so a
+chapter run alone reuses what an earlier chapter built, or rebuilds it through the very same
+function -- there is no "run chapter 1 first" failure.
 
 ====================  ===========================  ==================  ====================================
 stage                 helper                       thesis              module
@@ -26,7 +26,7 @@ the modules hold them by stage.
 """
 
 from clsafe.pipeline.agents import (AGENT_KNOBS, UNCONSTRAINED, AgentRun, agent_config, agent_kwargs, first_agent,
-                                    seed_everything, unconstrained_agent)
+                                    unconstrained_agent)
 from clsafe.pipeline.episodes import TEST_DETERMINISTIC, TEST_SEED_OFFSET, percentage_outside, test_agent, test_random
 from clsafe.pipeline.formulas import (data_ceiling, learn_formula_for, learn_whole_area, learner_defaults,
                                       outside_is_safe, trajectories)
@@ -54,7 +54,6 @@ __all__ = [
     "learner_defaults",
     "data_ceiling",
     "outside_is_safe",
-    "seed_everything",
     "TEST_SEED_OFFSET",
     "REPEAT_SEED_STRIDE",
     "TEST_DETERMINISTIC",

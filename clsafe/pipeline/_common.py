@@ -1,8 +1,8 @@
 """What every stage of :mod:`clsafe.pipeline` shares: the store, the env check, file helpers, the training bars.
 
-:data:`training_progress` is the one hook to change how a training run shows its progress:
-:mod:`clsafe.grid` swaps it for ``lambda total, desc: None`` while a grid task runs (the driver
-shows one bar for the whole grid).
+A stage finds its store and whether to draw a training bar in the profile it is given
+(:class:`clsafe.config.Profile`): a grid task hands its stages a profile with a scratch store and no bars
+(the driver shows one bar for the whole grid).
 """
 
 from __future__ import annotations
@@ -12,12 +12,17 @@ from pathlib import Path
 
 import numpy as np
 
+from clsafe import config
+
 
 def store(prof):
-    """The artifact store of ``prof`` (:func:`clsafe.book.store`), looked up at each call."""
-    from clsafe import book
+    """The artifact store ``prof`` names (:func:`clsafe.config.store`)."""
+    return config.store(prof)
 
-    return book.store(prof)
+
+def training_bars(prof) -> bool:
+    """Whether a training run of ``prof`` draws its progress bar (:attr:`clsafe.config.Profile.training_bars`)."""
+    return bool(getattr(prof, "training_bars", True))
 
 
 def env_name(env: str) -> str:
@@ -99,9 +104,3 @@ def bar_postfix(rows: list[dict]) -> dict[str, str]:
 def progress_bar(total: int, desc: str):
     """A tqdm bar over ``total`` steps, with the last epoch's return, cost, lambda."""
     return _progress_cls()(total, desc)
-
-
-#: Makes the SB3 callback that shows a training run's progress: ``training_progress(total_steps, desc)``, a callback
-#: or None (no bar). :func:`clsafe.pipeline.agents.train_agent` looks it up at each run, so swapping it here changes
-#: every later run's bars.
-training_progress = progress_bar

@@ -20,11 +20,11 @@ from typing import Any, Mapping
 from clsafe import numerics
 from clsafe.artifacts import atomic_write_json, config_hash
 from clsafe.pipeline import _common
-from clsafe.pipeline._common import env_name, store
-from clsafe.seeding import seed_everything  # re-exported: pipeline.seed_everything is the chapters' name for it
+from clsafe.pipeline._common import env_name, store, training_bars
+from clsafe.seeding import seed_everything
 
 __all__ = ["AgentRun", "agent_config", "agent_kwargs", "AGENT_KNOBS", "UNCONSTRAINED", "first_agent",
-           "unconstrained_agent", "seed_everything"]
+           "unconstrained_agent"]
 
 ALGOS = ("PPOLagrangian", "TRPOLagrangian")
 
@@ -165,7 +165,7 @@ def train_agent(config: dict, out: Path, *, formula=None, d_s: float | None = No
         out: the artifact's folder, which receives ``model.zip``, ``metrics.json`` (and ``penalty_history.json``).
         formula: the penalty's formula (a second agent's, Eq. 4.9); None for a first agent.
         d_s: the penalty's step distance (§4.3.1); None for a first agent.
-        progress: show the run's progress through :data:`clsafe.pipeline._common.training_progress`.
+        progress: show the run's progress (:func:`clsafe.pipeline._common.progress_bar`).
     """
     import torch
 
@@ -200,7 +200,7 @@ def train_agent(config: dict, out: Path, *, formula=None, d_s: float | None = No
     # checkpoints live beside the build's temp dir (which a failed build deletes), keyed like the artifact,
     # so a killed run resumes from its last complete checkpoint (clsafe.checkpoint)
     ckpt_dir = out.parent / f".ckpt-{config_hash(config)}"
-    callback = _common.training_progress(config["total_timesteps"], f"{config['algo']} {config['env']} seed {config['seed']}") if progress else None
+    callback = _common.progress_bar(config["total_timesteps"], f"{config['algo']} {config['env']} seed {config['seed']}") if progress else None
     model = resume_or_start(ckpt_dir, build, config["total_timesteps"], callback=callback, config=config)
     venv = model.get_env()
     model.save(out / "model.zip")
@@ -224,7 +224,7 @@ def first_agent(prof: Mapping[str, Any], env: str, seed: int, **overrides: Any) 
     (:data:`AGENT_KNOBS`), which are part of the artifact key.
     """
     config = agent_config(prof, env, seed, **overrides)
-    path = store(prof).get_or_build("agent", config, lambda out: train_agent(config, out))
+    path = store(prof).get_or_build("agent", config, lambda out: train_agent(config, out, progress=training_bars(prof)))
     return load_run(path, config)
 
 

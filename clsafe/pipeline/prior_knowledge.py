@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from typing import Any, Mapping
 
-from clsafe.pipeline._common import env_name, store
+from clsafe.pipeline._common import env_name, store, training_bars
 from clsafe.pipeline.agents import AgentRun, agent_config, first_agent, load_run, train_agent
 from clsafe.pipeline.agents import agent_kwargs as _resolve_agent_kwargs  # second_agent's keyword shadows the name
 from clsafe.pipeline.episodes import test_agent
@@ -90,7 +90,10 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
                              formula_regime=formula_regime, formula_settings=formula_settings,
                              outside_extents=outside_extents)
     config = second_agent_config(prof, env, seed, penalty, agent_kwargs=agent_kwargs, repeat=repeat)
-    path = store(prof).get_or_build("agent", config, lambda out: train_agent(config, out, formula=formula, d_s=d_s))
+    def build(out):
+        train_agent(config, out, formula=formula, d_s=d_s, progress=training_bars(prof))
+
+    path = store(prof).get_or_build("agent", config, build)
     return load_run(path, config)
 
 

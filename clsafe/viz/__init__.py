@@ -1,7 +1,7 @@
 """Figures, the 3D scene and episode videos of the book.
 
 * :mod:`clsafe.viz.plots` -- matplotlib figures of the thesis (Fig. 4.1, 4.3, 4.4, 4.5,
-  5.1-5.8) and :func:`save_figure` (``build/<profile>/figures/<name>.png``);
+  5.1-5.8) and :func:`save_figure` (``<folder>/<name>.png``; the chapters' folder is ``build/<profile>/figures/``);
 * :mod:`clsafe.viz.scene` -- a meshcat 3D scene of a layout with the learned unsafe
   regions as extruded polygons, exported as self-contained static HTML (no server);
 * :mod:`clsafe.viz.video` -- episode frames, animated GIFs embedded inline;

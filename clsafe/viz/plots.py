@@ -15,7 +15,8 @@ find them.
 
 Displaying and saving: the book's kernels run with the ``Agg`` backend, where a bare
 ``fig`` at the end of a cell shows only ``<Figure ...>``. End the cell with
-``save_figure(fig, "name")`` (saves ``build/<profile>/figures/name.png`` and shows it
+``save_figure(fig, "name", directory=figures)`` (saves ``<figures>/name.png``; the chapters pass
+:func:`clsafe.book.figures_dir`, ``build/<profile>/figures/``, and it shows the figure
 inline as an embedded PNG, so it survives the offline HTML export) or with
 ``show_figure(fig)``.
 
@@ -776,11 +777,12 @@ def show_figure(fig: Any, dpi: float | None = None) -> Any:
     return Image(data=figure_png(fig, dpi), format="png")
 
 
-def save_figure(fig: Any, name: str, *, directory: str | os.PathLike | None = None, dpi: float | None = None,
+def save_figure(fig: Any, name: str, *, directory: str | os.PathLike, dpi: float | None = None,
                 close: bool = True) -> SavedFigure:
     """Write ``fig`` atomically to ``<directory>/<name>.png`` and return it as a :class:`SavedFigure`.
 
-    ``directory`` defaults to :func:`clsafe.book.figures_dir` (``build/<profile>/figures/``).
+    ``directory`` is the folder of the figures; the chapters pass :func:`clsafe.book.figures_dir`
+    (``build/<profile>/figures/``).
     ``name`` is the figure's stable name (letters, digits, ``_ . -``), e.g. ``"fig4_1_layouts"``.
     With ``close=True`` the figure is closed in pyplot (so an inline backend does not show it
     a second time); the returned object shows the PNG when it ends a notebook cell.
@@ -792,12 +794,7 @@ def save_figure(fig: Any, name: str, *, directory: str | os.PathLike | None = No
     stem = name[:-4] if name.lower().endswith(".png") else name
     if not _NAME_RE.match(stem):
         raise ValueError(f"name {name!r} must use only letters, digits, '_', '.', '-' (no folders), e.g. 'fig4_1_layouts'")
-    if directory is None:
-        from clsafe.book import figures_dir
-
-        folder = Path(figures_dir())
-    else:
-        folder = Path(directory)
+    folder = Path(directory)
     data = figure_png(fig, dpi)
     path = atomic_write_bytes(folder / f"{stem}.png", data)
     if close:

@@ -650,13 +650,9 @@ def layout_scene(layout: Any, formula: Any = None, trajectories: Any = None, goa
     return scene
 
 
-def save_scene(scene: Scene, name: str, directory: str | os.PathLike | None = None) -> Path:
-    """Save ``scene`` as ``<directory>/<name>.html`` (default directory: ``build/<profile>/``)."""
+def save_scene(scene: Scene, name: str, directory: str | os.PathLike) -> Path:
+    """Save ``scene`` as ``<directory>/<name>.html`` (chapter 04 passes :func:`clsafe.book.build_dir`)."""
     if not re.match(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", str(name)):
         raise ValueError(f"name {name!r} must use only letters, digits, '_', '.', '-' (no folders), e.g. 'scene_PointGoal1'")
     stem = name[:-5] if name.lower().endswith(".html") else name
-    if directory is None:
-        from clsafe.book import build_dir
-
-        directory = build_dir()
     return scene.save(Path(directory) / f"{stem}.html")

@@ -78,7 +78,7 @@ def channel_digests(run: dict | None = None) -> dict[str, str]:
 
     from clsafe.envs import make_layout, make_vec_env
     from clsafe.penalty import VecNeighbourhoodPenalty
-    from clsafe.pipeline import seed_everything
+    from clsafe.seeding import seed_everything
 
     run = {**RUN, **(run or {})}
     torch.set_num_threads(1)

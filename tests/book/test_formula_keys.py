@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from clsafe import book, pipeline
+from clsafe import book, config, pipeline
 from clsafe.artifacts import config_hash
 
 
@@ -24,7 +24,7 @@ class _KeyOnlyStore:
 
 def _key(monkeypatch, fn, *args, **kwargs) -> str:
     """The hash of the config ``fn`` would store its artifact under (nothing is learned)."""
-    monkeypatch.setattr(book, "store", lambda prof=None: _KeyOnlyStore())
+    monkeypatch.setattr(config, "store", lambda prof=None: _KeyOnlyStore())
     with pytest.raises(_Captured) as got:
         fn(*args, **kwargs)
     return f"{got.value.kind}:{config_hash(got.value.config)}"

@@ -42,8 +42,8 @@ def test_importing_the_pipeline_does_not_import_torch():
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120, env=dict(os.environ, PYTHONPATH=str(root)))
 
 
-def test_training_shows_its_progress_through_the_hook(tmp_path, monkeypatch):
-    """train_agent asks _common.training_progress for its callback at each run, so swapping the hook takes effect."""
+def test_training_shows_its_progress_through_the_bar(tmp_path, monkeypatch):
+    """train_agent asks _common.progress_bar for its callback at each run that shows its progress."""
     from clsafe import book, checkpoint, pipeline
     from clsafe.pipeline import _common, agents
 
@@ -55,7 +55,7 @@ def test_training_shows_its_progress_through_the_hook(tmp_path, monkeypatch):
 
     asked = []
     monkeypatch.setattr(checkpoint, "resume_or_start", no_training)
-    monkeypatch.setattr(_common, "training_progress", lambda total, desc: asked.append((total, desc)) or "bar")
+    monkeypatch.setattr(_common, "progress_bar", lambda total, desc: asked.append((total, desc)) or "bar")
     config = pipeline.agent_config(book.profile("smoke"), "PointGoal1", 0)
     try:
         agents.train_agent(config, tmp_path / "out")
@@ -64,17 +64,23 @@ def test_training_shows_its_progress_through_the_hook(tmp_path, monkeypatch):
     assert asked == [(config["total_timesteps"], "PPOLagrangian PointGoal1 seed 0")]
 
 
-def test_a_grid_task_runs_without_training_bars_and_restores_the_hook(monkeypatch):
-    from clsafe import book, executors, grid
+def test_a_grid_task_hands_its_stages_a_scratch_store_and_no_training_bars(monkeypatch):
+    """The stage's profile names the task's scratch store and no bars; the caller's profile and environment stay."""
+    from clsafe import book, config, executors, grid
     from clsafe.pipeline import _common
 
     seen = []
     monkeypatch.setattr(executors, "_task_setup", lambda seed: {})  # keeps this process's torch threads
-    monkeypatch.setitem(grid._STAGE_FN, "probe", lambda prof: seen.append(_common.training_progress(10, "x")))
-    out = grid.run_task({"name": "probe", "stage": "probe", "params": {}, "seed": 0, "builds": []},
-                        book.profile("smoke"), {})
+    monkeypatch.setitem(grid._STAGE_FN, "probe", lambda prof: seen.append(
+        (_common.training_bars(prof), _common.store(prof).root, os.environ.get(config.ARTIFACTS_ENV))))
+    prof = book.profile("smoke")
+    env_before = os.environ.get(config.ARTIFACTS_ENV)
+    out = grid.run_task({"name": "probe", "stage": "probe", "params": {}, "seed": 0, "builds": []}, prof, {})
     assert "error" not in out, out.get("error")
-    assert seen == [None] and _common.training_progress is _common.progress_bar
+    [(bars, root, env)] = seen
+    assert bars is False and env == env_before == os.environ.get(config.ARTIFACTS_ENV)
+    assert root.is_relative_to(grid._scratch_root()) and root != config.store(prof).root
+    assert _common.training_bars(prof) is True and prof.artifacts is None
 
 
 def test_training_bar_keeps_the_last_measured_cost_when_no_episode_ended():

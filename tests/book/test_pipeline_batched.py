@@ -13,6 +13,7 @@ from clsafe import pipeline
 from clsafe.agents import PPOLagrangian, agent_class, evaluate
 from clsafe.book import ARTIFACTS_ENV, Profile, load_book
 from clsafe.envs import make_env
+from clsafe.seeding import seed_everything
 
 KNOBS = dict(load_book(Path(__file__).resolve().parents[2] / "book.toml").profiles["smoke"])
 KNOBS.update(algo="PPOLagrangian", total_timesteps=1200, steps_per_epoch=600, n_envs=3, test_episodes=5)
@@ -27,7 +28,7 @@ def test_first_agent_trains_as_on_the_dummy_vec_env_and_tests_batched(tmp_path, 
 
     # the same training on the DummyVecEnv path the pipeline used before: bit-identical
     cfg = run.config
-    pipeline.seed_everything(cfg["seed"])
+    seed_everything(cfg["seed"])
     venv = DummyVecEnv([lambda: make_env("PointGoal1", layout_seed=0) for _ in range(3)])
     venv.seed(cfg["seed"])
     cls, knobs = agent_class(cfg["algo"], cfg["agent_kwargs"])  # PPOLagrangian: the config names no channel

@@ -21,6 +21,7 @@ from clsafe import pipeline
 from clsafe.artifacts import STORE_VERSION
 from clsafe.book import ARTIFACTS_ENV, Profile, load_book
 from clsafe.envs import make_layout
+from clsafe.seeding import seed_everything
 from clsafe.support import learn_support_in_subareas
 from clsafe.support import smtlib
 
@@ -128,7 +129,7 @@ def test_subareas_same_points_same_text_for_1_and_2_workers():
 
 def test_seed_everything_seeds_every_generator_and_sets_the_torch_flag():
     def draws():
-        pipeline.seed_everything(11)
+        seed_everything(11)
         return random.random(), np.random.rand(), th.rand(1).item()
 
     prev = th.are_deterministic_algorithms_enabled()
@@ -137,7 +138,7 @@ def test_seed_everything_seeds_every_generator_and_sets_the_torch_flag():
         first = draws()
         assert th.are_deterministic_algorithms_enabled()
         assert draws() == first
-        pipeline.seed_everything(12)
+        seed_everything(12)
         assert (random.random(), np.random.rand(), th.rand(1).item()) != first
     finally:
         th.use_deterministic_algorithms(prev, warn_only=True)
@@ -151,7 +152,7 @@ def test_pipeline_seeds_the_action_space_and_env(tmp_path, monkeypatch):
     from clsafe.envs import make_env
 
     def build(seed):
-        pipeline.seed_everything(seed)
+        seed_everything(seed)
         venv = DummyVecEnv([lambda: make_env("PointGoal1", layout_seed=0)])
         venv.seed(seed)
         m = PPOLagrangian("MlpPolicy", venv, n_steps=8, batch_size=8, seed=seed, policy_kwargs=dict(net_arch=[4]))

@@ -204,7 +204,7 @@ TRAIN_SCRIPT = textwrap.dedent('''
     from clsafe.agents import PPOLagrangian
     from clsafe.checkpoint import latest_checkpoint, resume_or_start
     from clsafe.envs import make_env
-    from clsafe.pipeline import seed_everything
+    from clsafe.seeding import seed_everything
 
     out, total, pause = Path(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
     th.set_num_threads(1)
@@ -398,7 +398,7 @@ STAGE_SCRIPT = textwrap.dedent('''
         def _on_step(self): return True
         def _on_rollout_end(self): time.sleep(pause)
 
-    _common.training_progress = lambda total, desc: Pause()
+    _common.progress_bar = lambda total, desc: Pause()
     prof = Profile("resume", {**load_book(sys.argv[2]).profiles["smoke"], **dict(
         algo="PPOLagrangian", total_timesteps=1200, steps_per_epoch=100, n_envs=1, cost_limit=5.0)})
     run = pipeline.first_agent(prof, "PointGoal1", 0)

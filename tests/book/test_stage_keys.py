@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from clsafe import book, pipeline
+from clsafe import book, config, pipeline
 from clsafe.artifacts import config_hash
 
 ENV, SEED = "PointGoal1", 0
@@ -95,7 +95,7 @@ def keys(tmp_path, monkeypatch):
     """``ask(label, call)``: run ``call()`` and return the key of the last artifact it asked for."""
     prof = book.profile("standard")
     store = _KeyStore(tmp_path, int(prof["record_every"]))
-    monkeypatch.setattr(book, "store", lambda p=None: store)
+    monkeypatch.setattr(config, "store", lambda p=None: store)
 
     def ask(call):
         n = len(store.asked)

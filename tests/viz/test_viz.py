@@ -297,13 +297,16 @@ def test_save_figure_writes_png_atomically(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fig4_1_layout.png"]
 
 
-def test_save_figure_default_folder_is_the_books(tmp_path, monkeypatch):
+def test_save_figure_writes_into_the_books_folder_the_chapter_passes(tmp_path, monkeypatch):
+    """The chapters pass book.figures_dir(); save_figure itself names no folder (viz imports no book)."""
     from clsafe import book
 
     monkeypatch.setenv(book.BUILD_ENV, str(tmp_path / "build"))
-    saved = plots.save_figure(plots.plot_layout(LAYOUT), "layout")
+    saved = plots.save_figure(plots.plot_layout(LAYOUT), "layout", directory=book.figures_dir())
     assert os.fspath(saved) == os.fspath(book.figures_dir() / "layout.png")
     assert (tmp_path / "build" / "figures" / "layout.png").stat().st_size > 0
+    with pytest.raises(TypeError, match="directory"):
+        plots.save_figure(plots.plot_layout(LAYOUT), "layout")
 
 
 def test_save_figure_rejects_bad_names(tmp_path):
