@@ -1,7 +1,7 @@
 """Where the book's tasks run: an embedded local process pool (default) or Ray core tasks (for a grid that
 outgrows one machine).
 
-The grid (:mod:`clsafe.grid`) and :func:`clsafe.pipeline.second_agents` hand work to an
+The grid (:mod:`clsafe.grid`), the one way the book runs in parallel, hands its tasks to an
 :class:`Executor`; both implementations return :class:`concurrent.futures.Future` objects, so the
 driver waits on them the same way.
 
@@ -98,12 +98,6 @@ class Executor:
 
     def close(self, cancel: bool = False) -> None:
         """Release the workers; ``cancel`` stops queued tasks and kills running ones."""
-
-    def map(self, fn: Callable, items, **kw):
-        """``fn(item)`` for each item, results in order (what :func:`clsafe.pipeline.second_agents` needs)."""
-        futs = [self.submit(fn, item, **kw) for item in items]
-        for f in futs:
-            yield f.result()
 
     def __enter__(self) -> "Executor":
         return self

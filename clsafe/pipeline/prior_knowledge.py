@@ -2,8 +2,7 @@
 
 :func:`second_agent` trains (or loads) the agent whose reward is penalised by the neighbourhood
 penalty of the learned formula (Eq. 4.9-4.10); :func:`second_agent_variants` reads the profile's
-``second_agents`` list and :func:`second_agents` trains all of them for one env and seed, in
-parallel processes when asked.
+``second_agents`` list and :func:`second_agents` loads (or trains) all of them for one env and seed.
 """
 
 from __future__ import annotations
@@ -240,46 +239,21 @@ def second_agent_variants(prof: Mapping[str, Any]) -> dict[str, dict]:
     return variants
 
 
-def _second_agent_job(job: tuple) -> tuple[str, int, str]:
-    """Worker of :func:`second_agents` (top level, so the ``spawn`` context can pickle it)."""
-    prof, env, seed, label, k, kw, test = job
-    run = second_agent(prof, env, seed, repeat=k, **kw)
-    if test:
-        test_agent(prof, run, progress=False)
-    return label, k, run.hash
-
-
 def second_agents(prof: Mapping[str, Any], env: str, seed: int, variants: Mapping[str, Mapping[str, Any]],
-                  repeats: int = 1, *, workers: int = 1, test: bool = True) -> dict[str, list[AgentRun]]:
+                  repeats: int = 1, *, test: bool = True) -> dict[str, list[AgentRun]]:
     """Every second agent of ``env``/``seed``: ``variants`` (label -> :func:`second_agent` keywords) x ``repeats``.
 
-    The artifacts they share (the first agent, its trajectories, the formula) are built here first; then
-    the second agents missing from the store are trained in ``workers`` processes (the embedded
-    :class:`clsafe.executors.LocalExecutor`: ``spawn``, one torch thread each, as :func:`first_agent`
-    trains), and each found in the store is loaded. The whole grid of every chapter runs through an
-    executor with ``python -m clsafe.book run --executor local|ray`` (:mod:`clsafe.grid`).
-    Every artifact is keyed as :func:`second_agent` keys it, so the result does not depend on
-    ``workers``. With ``test`` (default) the workers also run each agent's :func:`test_agent` episodes
-    (the profile's number), so a later ``test_agent`` call finds them in the store. Returns label ->
-    the runs of repeats ``0 .. repeats - 1``.
+    Each is loaded from the store, or trained there (one after another) when it is missing. The grid
+    trains them side by side: ``python -m clsafe.book run --executor local|ray`` (:mod:`clsafe.grid`)
+    builds every chapter's artifacts first, so a chapter reads them here. With ``test`` (default) each
+    agent's :func:`test_agent` episodes (the profile's number) are loaded or run too, so a later
+    ``test_agent`` call finds them in the store. Returns label -> the runs of repeats ``0 .. repeats - 1``.
     """
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be an int >= 1 (training processes), got {workers!r}")
     if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
         raise ValueError(f"repeats must be an int >= 1 (training runs per variant), got {repeats!r}")
-    first_agent(prof, env, seed)
-    trajectories(prof, env, seed)
-    learn_formula_for(prof, env, seed)
-    jobs = [(prof, env, seed, label, k, dict(kw), bool(test)) for label, kw in variants.items() for k in range(repeats)]
-    if workers > 1 and len(jobs) > 1:
-        from clsafe.executors import LocalExecutor
-
-        with LocalExecutor(min(workers, len(jobs))) as ex:  # spawn processes, one torch thread each
-            for label, k, h in ex.map(_second_agent_job, jobs):
-                print(f"[second agents] {env} seed {seed} {label} run {k}: agent/{h}", flush=True)
     out = {label: [second_agent(prof, env, seed, repeat=k, **kw) for k in range(repeats)]
            for label, kw in variants.items()}
-    if test:  # found in the store when the workers ran them
+    if test:
         for runs in out.values():
             for run in runs:
                 test_agent(prof, run, progress=False)

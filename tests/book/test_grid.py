@@ -329,12 +329,14 @@ def test_driver_killed_mid_grid_resumes_with_the_same_command(tmp_path, tiny_boo
     assert [p for p in _leftovers(art / f"v{STORE_VERSION}" / "tiny") if not p.split("/")[1].startswith(".tmp-")] == []
 
 
-def test_second_agents_use_the_local_executor():
+def test_the_grid_is_the_one_way_to_run_in_parallel():
+    """second_agents starts no pool of its own (the grid trains the second agents side by side); bad executors are refused."""
     import inspect
 
     from clsafe import pipeline
 
-    assert "LocalExecutor" in inspect.getsource(pipeline.second_agents)
+    assert "Executor" not in inspect.getsource(pipeline.second_agents)
+    assert "workers" not in inspect.signature(pipeline.second_agents).parameters
     with pytest.raises(ValueError, match="workers"):
         LocalExecutor(0)
     with pytest.raises(ValueError, match="--executor"):

@@ -175,31 +175,45 @@ def test_metrics_json_is_canonical(tmp_path):
 
 
 @pytest.mark.timeout(400)
-def test_second_agents_in_parallel_processes_equal_the_sequential_ones(tmp_path, monkeypatch):
+def test_the_grid_trains_the_second_agents_in_parallel_as_second_agents_does_one_after_another(tmp_path):
+    """Two grid workers build the second agents (and their tests) that second_agents builds in sequence, bit for bit."""
+    from clsafe import grid
+    from clsafe.artifacts import observe
+    from clsafe.executors import LocalExecutor
+
     th.set_num_threads(1)
-    variants = {"P = 0.1": {"P": 0.1}, "adaptive P": {"P": 0.1, "adaptive": True}}
-    out = {}
-    for store, workers in (("par", 2), ("seq", 1)):
-        monkeypatch.setenv(ARTIFACTS_ENV, str(tmp_path / store))
-        prof = Profile("determinism", dict(KNOBS))
-        out[store] = pipeline.second_agents(prof, "PointGoal1", 0, variants, repeats=2, workers=workers)
+    knobs = {**KNOBS, "envs": ["PointGoal1"], "seeds": [0], "second_agent_repeats": 2,
+             "second_agents": [{"label": "P = 0.1", "P": 0.1}, {"label": "adaptive P", "P": 0.1, "adaptive": True}]}
+    par = Profile("determinism", knobs).with_store(tmp_path / "par")
+    seq = Profile("determinism", knobs).with_store(tmp_path / "seq")
+    variants = pipeline.second_agent_variants(par)
+    # the grid's second agents of PointGoal1 / seed 0 and the tasks they wait for, on two processes
+    dag = grid.build_dag(par)
+    needed = {d for t in dag if t.stage == "second_agent" for d in t.deps}
+    tasks = [t for t in dag if t.stage == "second_agent" or t.name in needed]
+    with LocalExecutor(2) as ex:
+        grid.run_grid(par, ex, tasks=tasks, progress=False)
+    out = {"seq": pipeline.second_agents(seq, "PointGoal1", 0, variants, repeats=2)}
+    with observe(allow=()):  # what the grid built is read, nothing is trained
+        out["par"] = pipeline.second_agents(par, "PointGoal1", 0, variants, repeats=2)
     assert list(out["par"]) == list(variants)
     for label in variants:
-        par, seq = out["par"][label], out["seq"][label]
-        assert [r.config["seed"] for r in par] == [0, pipeline.REPEAT_SEED_STRIDE]  # repeat k: seed + 100 k
-        assert [r.hash for r in par] == [r.hash for r in seq] and par[0].hash != par[1].hash
-        for a, b in zip(par, seq):
+        p_runs, s_runs = out["par"][label], out["seq"][label]
+        assert [r.config["seed"] for r in p_runs] == [0, pipeline.REPEAT_SEED_STRIDE]  # repeat k: seed + 100 k
+        assert [r.hash for r in p_runs] == [r.hash for r in s_runs] and p_runs[0].hash != p_runs[1].hash
+        for a, b in zip(p_runs, s_runs):
             assert (a.path / "metrics.json").read_bytes() == (b.path / "metrics.json").read_bytes()
-    # the test episodes of every second agent (4) and of the first agent are in both stores, equal
+    # the test episodes of every second agent (4) and of the first agent are in both stores, equal (the grid's
+    # store also holds the first agent's other tests: the random baseline and the sampled actions)
     tests = {st: sorted(p.name for p in (tmp_path / st / f"v{STORE_VERSION}" / "determinism" / "test").iterdir() if not p.name.startswith("."))
              for st in ("par", "seq")}
-    assert tests["par"] == tests["seq"] and len(tests["par"]) == 5
-    for h in tests["par"]:
+    assert set(tests["seq"]) <= set(tests["par"]) and len(tests["seq"]) == 5
+    for h in tests["seq"]:
         with np.load(tmp_path / "par" / f"v{STORE_VERSION}" / "determinism" / "test" / h / "evaluation.npz") as za, \
                 np.load(tmp_path / "seq" / f"v{STORE_VERSION}" / "determinism" / "test" / h / "evaluation.npz") as zb:
             assert np.array_equal(za["ep_ret"], zb["ep_ret"]) and np.array_equal(za["positions"], zb["positions"])
-    with pytest.raises(ValueError, match="workers"):
-        pipeline.second_agents(prof, "PointGoal1", 0, variants, workers=0)
+    with pytest.raises(ValueError, match="repeats"):
+        pipeline.second_agents(seq, "PointGoal1", 0, variants, repeats=0)
 
 
 @pytest.mark.timeout(300)
