@@ -32,13 +32,12 @@ sys.path.insert(0, os.path.join(HERE, "..", "tests", "book"))
 
 
 def _run(kind: str, workers: int) -> dict:
-    from clsafe import book, grid
+    from clsafe import grid
     from clsafe.executors import make_executor
     from grid_tiny import tiny_profile
 
     with tempfile.TemporaryDirectory(prefix="grid-scaling-") as tmp:
-        os.environ[book.ARTIFACTS_ENV] = tmp
-        prof = tiny_profile()
+        prof = tiny_profile().with_store(tmp)  # a fresh store per run: every task is built
         t0 = time.perf_counter()
         ex = make_executor(kind, workers=workers)
         started = time.perf_counter() - t0

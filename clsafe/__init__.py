@@ -11,7 +11,10 @@ Stages (data flows one way):
 * :mod:`clsafe.trajectories` -- clean trajectory datasets (§4.2.1).
 * :mod:`clsafe.support` -- INCAL+-style support learning (§4.2.2-4.2.3, §5.2).
 * :mod:`clsafe.penalty` -- the neighbourhood penalty (§4.3).
-* :mod:`clsafe.book` -- profiles, the notebook runner and the artifact store.
+* :mod:`clsafe.config` -- book.toml's profiles, and the store and folders a profile names.
+* :mod:`clsafe.pipeline` -- the cached stages every chapter calls; :mod:`clsafe.grid` -- all of
+  them as one DAG of tasks on an executor.
+* :mod:`clsafe.book` -- the chapters' face and the headless notebook runner.
 * :mod:`clsafe.numerics` -- pinned numerical kernels, set here at import (before torch and
   numpy pick theirs), so that results do not depend on the CPU.
 """

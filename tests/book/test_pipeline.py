@@ -71,7 +71,7 @@ def test_a_grid_task_hands_its_stages_a_scratch_store_and_no_training_bars(monke
 
     seen = []
     monkeypatch.setattr(executors, "_task_setup", lambda seed: {})  # keeps this process's torch threads
-    monkeypatch.setitem(grid._STAGE_FN, "probe", lambda prof: seen.append(
+    monkeypatch.setitem(grid.STAGE_FUNCTIONS, "probe", lambda prof: seen.append(
         (_common.training_bars(prof), _common.store(prof).root, os.environ.get(config.ARTIFACTS_ENV))))
     prof = book.profile("smoke")
     env_before = os.environ.get(config.ARTIFACTS_ENV)
@@ -79,7 +79,7 @@ def test_a_grid_task_hands_its_stages_a_scratch_store_and_no_training_bars(monke
     assert "error" not in out, out.get("error")
     [(bars, root, env)] = seen
     assert bars is False and env == env_before == os.environ.get(config.ARTIFACTS_ENV)
-    assert root.is_relative_to(grid._scratch_root()) and root != config.store(prof).root
+    assert root.is_relative_to(grid.worker._scratch_root()) and root != config.store(prof).root
     assert _common.training_bars(prof) is True and prof.artifacts is None
 
 

@@ -1,0 +1,75 @@
+"""What each task of the grid runs: the very pipeline function a chapter calls, with the stage's arguments.
+
+A task's stage is a pure function of its config, so every artifact has the key it has in a chapter and the
+result does not depend on the executor. :data:`BUILDS` says which artifact kinds each stage may build;
+anything else it needs comes from its dependencies.
+"""
+
+from __future__ import annotations
+
+__all__ = ["STAGES", "BUILDS", "CHAPTER04_UNIFORM_S", "STAGE_FUNCTIONS"]
+
+STAGES = ("agent", "trajectories", "formula", "whole_area", "second_agent")
+#: The artifact kinds each stage may build (anything else it needs must come from its dependencies).
+BUILDS = {"agent": ("agent", "test"), "trajectories": ("trajectories",), "formula": ("formula",),
+          "whole_area": ("whole_area",), "second_agent": ("agent", "test")}
+#: Chapter 04's whole-area run on uniform safe points (its cell 3: ``learn_whole_area(prof, e, s, 200, regime="uniform")``).
+CHAPTER04_UNIFORM_S = 200
+
+
+def _stage_agent(prof, env: str, seed: int, overrides: dict, random_baseline: bool, sampled_test: bool = False) -> None:
+    from clsafe import pipeline
+
+    run = pipeline.first_agent(prof, env, seed, **overrides)
+    pipeline.test_agent(prof, run, progress=False)
+    if sampled_test:  # chapter 01's test of the policy the Lagrangian constrains: sampled actions
+        pipeline.test_agent(prof, run, progress=False, deterministic=False)
+    if random_baseline:
+        pipeline.test_random(prof, env, seed, progress=False)
+
+
+def _stage_trajectories(prof, env: str, seed: int) -> None:
+    from clsafe import pipeline
+
+    pipeline.trajectories(prof, env, seed)
+
+
+def _settings(name: str | None):
+    if name is None:
+        return None
+    from clsafe import support
+
+    return getattr(support, name)
+
+
+def _one_worker(prof):
+    return prof.with_knobs(support_workers=1)
+
+
+def _stage_formula(prof, env: str, seed: int, regime: str, settings: str | None) -> None:
+    from clsafe import pipeline
+
+    pipeline.learn_formula_for(_one_worker(prof), env, seed, regime=regime, settings=_settings(settings), progress=False)
+
+
+def _stage_whole_area(prof, env: str, seed: int, S: int, regime: str) -> None:
+    from clsafe import pipeline
+
+    if regime == "trajectories":  # chapters 03 and 06 skip an S the clean positions cannot fill
+        ds = pipeline.trajectories(prof, env, seed)
+        if 3 * int(S) > int(ds.inside().sum()):
+            return
+    pipeline.learn_whole_area(prof, env, seed, int(S), regime=regime, progress=False)
+
+
+def _stage_second_agent(prof, env: str, seed: int, label: str, repeat: int, kwargs: dict) -> None:
+    from clsafe import pipeline
+
+    run = pipeline.second_agent(prof, env, seed, repeat=int(repeat), **kwargs)
+    pipeline.test_agent(prof, run, progress=False)
+
+
+#: Stage -> the function a task of it runs, ``fn(prof, **params)`` (the worker's :func:`clsafe.grid.run_task`, and the
+#: driver's look-up of what is in the store already).
+STAGE_FUNCTIONS = {"agent": _stage_agent, "trajectories": _stage_trajectories, "formula": _stage_formula,
+                   "whole_area": _stage_whole_area, "second_agent": _stage_second_agent}
