@@ -23,7 +23,8 @@ __all__ = ["test_agent", "test_config", "test_random", "random_test_config", "pe
 
 #: Test episodes of an agent trained with seed ``s`` are seeded ``TEST_SEED_OFFSET + s``.
 TEST_SEED_OFFSET = 10_000
-#: Test episodes take the policy's mean action (the issue's ``evaluate(..., deterministic=True)``).
+#: Test episodes take the policy's mean action (``evaluate(..., deterministic=True)``): the learned behaviour
+#: without the exploration noise of training.
 #: safety-starter-agents' ``scripts/test_policy.py`` samples the actions of its PPO/TRPO-Lagrangian
 #: instead (``load_policy``: "'deterministic' is only a valid option for SAC policies"), and the
 #: Lagrangian constrains the stochastic policy; ``test_agent(..., deterministic=False)`` tests that way.

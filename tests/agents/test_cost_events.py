@@ -56,7 +56,7 @@ def test_every_costed_step_is_kept_not_only_every_record_every_th():
     np.testing.assert_allclose(ev.cost_value, [c for _, _, c in want])
     np.testing.assert_array_equal(ev.cost_positions[:, 0], ev.cost_step.astype(float))  # x is the step
     np.testing.assert_array_equal(ev.cost_positions[:, 1], [seeds[e] % 1000 for e in ev.cost_episode])
-    # the recorded positions are as before: steps 5 and 10 of every episode
+    # keeping the cost events leaves the clean positions' sampling alone: steps 5 and 10 of every episode
     assert sorted(set(ev.position_step.tolist())) == [5, 10]
     np.testing.assert_allclose([ev.ep_cost[e] for e in range(7)],
                                [sum(c for i, _, c in want if i == e) for e in range(7)])

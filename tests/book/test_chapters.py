@@ -75,7 +75,8 @@ def _assert_not_blank(path: Path) -> None:
     assert 1 - counts.max() / counts.sum() > 0.005, f"{path.name} is almost all one colour (blank figure?)"
 
 
-#: Columns a chapter's tables must show with a number in every row: F1 beside the data's ceiling (issue 19 item 5).
+#: Columns a chapter's tables must show with a number in every row: F1 beside the data's ceiling, so that a reader
+#: reads each learned formula against the best its data allows.
 _NUMBER_COLUMNS = {
     "03_learning_the_support.ipynb": ["data ceiling F1 (all clean positions)", "data ceiling F1 (its S + 2S points)"],
     "04_divide_and_learn.ipynb": ["data ceiling F1"],

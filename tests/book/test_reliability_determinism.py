@@ -111,7 +111,7 @@ def test_subareas_same_points_same_text_for_1_and_2_workers():
     layout = make_layout("PointGoal2", 3)
     X = layout.sample_safe(300, rng=1)
     # polish=0: a formula is returned at acceptance; polish rounds cut by the hop's deadline would make the
-    # answer depend on the machine's speed, like any time limit (see the issue 8 report)
+    # answer depend on the machine's speed, like any time limit
     kw = dict(dimension=1.0, samples_per_area=25, hops=1, timeout=30.0, seed=7, progress=False, rule="thesis",
               polish=0)
     runs = []

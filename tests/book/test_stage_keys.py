@@ -24,7 +24,7 @@ ENV, SEED = "PointGoal1", 0
 #: episodes, the random baseline's, the trajectories and the uniform formula and whole-area run are the book's own;
 #: the rest hold the data of the fixed test episodes below (the trajectories' metadata and ``d_s``). Re-pinned when
 #: the agents' configs gained ``lambda_window``, ``cost_scale`` and ``critic_lr`` (the knobs of the convergence
-#: study; their defaults train as before): every key from the agent down changed on purpose, the random baseline's
+#: study; at their defaults the training is unchanged): every key from the agent down changed on purpose, the random baseline's
 #: and the uniform formulas' did not. The oracle second agent (the true hazards in place of the formula) is new.
 STANDARD_KEYS = {
     "agent": "426932752f9d09a8",
