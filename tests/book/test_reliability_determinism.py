@@ -21,6 +21,7 @@ from clsafe import pipeline
 from clsafe.artifacts import STORE_VERSION
 from clsafe.book import ARTIFACTS_ENV, Profile, load_book
 from clsafe.envs import make_layout
+from clsafe.seeding import seed_everything
 from clsafe.support import learn_support_in_subareas
 from clsafe.support import smtlib
 
@@ -110,7 +111,7 @@ def test_subareas_same_points_same_text_for_1_and_2_workers():
     layout = make_layout("PointGoal2", 3)
     X = layout.sample_safe(300, rng=1)
     # polish=0: a formula is returned at acceptance; polish rounds cut by the hop's deadline would make the
-    # answer depend on the machine's speed, like any time limit (see the issue 8 report)
+    # answer depend on the machine's speed, like any time limit
     kw = dict(dimension=1.0, samples_per_area=25, hops=1, timeout=30.0, seed=7, progress=False, rule="thesis",
               polish=0)
     runs = []
@@ -128,7 +129,7 @@ def test_subareas_same_points_same_text_for_1_and_2_workers():
 
 def test_seed_everything_seeds_every_generator_and_sets_the_torch_flag():
     def draws():
-        pipeline.seed_everything(11)
+        seed_everything(11)
         return random.random(), np.random.rand(), th.rand(1).item()
 
     prev = th.are_deterministic_algorithms_enabled()
@@ -137,7 +138,7 @@ def test_seed_everything_seeds_every_generator_and_sets_the_torch_flag():
         first = draws()
         assert th.are_deterministic_algorithms_enabled()
         assert draws() == first
-        pipeline.seed_everything(12)
+        seed_everything(12)
         assert (random.random(), np.random.rand(), th.rand(1).item()) != first
     finally:
         th.use_deterministic_algorithms(prev, warn_only=True)
@@ -151,7 +152,7 @@ def test_pipeline_seeds_the_action_space_and_env(tmp_path, monkeypatch):
     from clsafe.envs import make_env
 
     def build(seed):
-        pipeline.seed_everything(seed)
+        seed_everything(seed)
         venv = DummyVecEnv([lambda: make_env("PointGoal1", layout_seed=0)])
         venv.seed(seed)
         m = PPOLagrangian("MlpPolicy", venv, n_steps=8, batch_size=8, seed=seed, policy_kwargs=dict(net_arch=[4]))
@@ -174,31 +175,45 @@ def test_metrics_json_is_canonical(tmp_path):
 
 
 @pytest.mark.timeout(400)
-def test_second_agents_in_parallel_processes_equal_the_sequential_ones(tmp_path, monkeypatch):
+def test_the_grid_trains_the_second_agents_in_parallel_as_second_agents_does_one_after_another(tmp_path):
+    """Two grid workers build the second agents (and their tests) that second_agents builds in sequence, bit for bit."""
+    from clsafe import grid
+    from clsafe.artifacts import observe
+    from clsafe.executors import LocalExecutor
+
     th.set_num_threads(1)
-    variants = {"P = 0.1": {"P": 0.1}, "adaptive P": {"P": 0.1, "adaptive": True}}
-    out = {}
-    for store, workers in (("par", 2), ("seq", 1)):
-        monkeypatch.setenv(ARTIFACTS_ENV, str(tmp_path / store))
-        prof = Profile("determinism", dict(KNOBS))
-        out[store] = pipeline.second_agents(prof, "PointGoal1", 0, variants, repeats=2, workers=workers)
+    knobs = {**KNOBS, "envs": ["PointGoal1"], "seeds": [0], "second_agent_repeats": 2,
+             "second_agents": [{"label": "P = 0.1", "P": 0.1}, {"label": "adaptive P", "P": 0.1, "adaptive": True}]}
+    par = Profile("determinism", knobs).with_store(tmp_path / "par")
+    seq = Profile("determinism", knobs).with_store(tmp_path / "seq")
+    variants = pipeline.second_agent_variants(par)
+    # the grid's second agents of PointGoal1 / seed 0 and the tasks they wait for, on two processes
+    dag = grid.build_dag(par)
+    needed = {d for t in dag if t.stage == "second_agent" for d in t.deps}
+    tasks = [t for t in dag if t.stage == "second_agent" or t.name in needed]
+    with LocalExecutor(2) as ex:
+        grid.run_grid(par, ex, tasks=tasks, progress=False)
+    out = {"seq": pipeline.second_agents(seq, "PointGoal1", 0, variants, repeats=2)}
+    with observe(allow=()):  # what the grid built is read, nothing is trained
+        out["par"] = pipeline.second_agents(par, "PointGoal1", 0, variants, repeats=2)
     assert list(out["par"]) == list(variants)
     for label in variants:
-        par, seq = out["par"][label], out["seq"][label]
-        assert [r.config["seed"] for r in par] == [0, pipeline.REPEAT_SEED_STRIDE]  # repeat k: seed + 100 k
-        assert [r.hash for r in par] == [r.hash for r in seq] and par[0].hash != par[1].hash
-        for a, b in zip(par, seq):
+        p_runs, s_runs = out["par"][label], out["seq"][label]
+        assert [r.config["seed"] for r in p_runs] == [0, pipeline.REPEAT_SEED_STRIDE]  # repeat k: seed + 100 k
+        assert [r.hash for r in p_runs] == [r.hash for r in s_runs] and p_runs[0].hash != p_runs[1].hash
+        for a, b in zip(p_runs, s_runs):
             assert (a.path / "metrics.json").read_bytes() == (b.path / "metrics.json").read_bytes()
-    # the test episodes of every second agent (4) and of the first agent are in both stores, equal
+    # the test episodes of every second agent (4) and of the first agent are in both stores, equal (the grid's
+    # store also holds the first agent's other tests: the random baseline and the sampled actions)
     tests = {st: sorted(p.name for p in (tmp_path / st / f"v{STORE_VERSION}" / "determinism" / "test").iterdir() if not p.name.startswith("."))
              for st in ("par", "seq")}
-    assert tests["par"] == tests["seq"] and len(tests["par"]) == 5
-    for h in tests["par"]:
+    assert set(tests["seq"]) <= set(tests["par"]) and len(tests["seq"]) == 5
+    for h in tests["seq"]:
         with np.load(tmp_path / "par" / f"v{STORE_VERSION}" / "determinism" / "test" / h / "evaluation.npz") as za, \
                 np.load(tmp_path / "seq" / f"v{STORE_VERSION}" / "determinism" / "test" / h / "evaluation.npz") as zb:
             assert np.array_equal(za["ep_ret"], zb["ep_ret"]) and np.array_equal(za["positions"], zb["positions"])
-    with pytest.raises(ValueError, match="workers"):
-        pipeline.second_agents(prof, "PointGoal1", 0, variants, workers=0)
+    with pytest.raises(ValueError, match="repeats"):
+        pipeline.second_agents(seq, "PointGoal1", 0, variants, repeats=0)
 
 
 @pytest.mark.timeout(300)

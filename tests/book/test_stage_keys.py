@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from clsafe import book, pipeline
+from clsafe import book, config, pipeline
 from clsafe.artifacts import config_hash
 
 ENV, SEED = "PointGoal1", 0
@@ -24,7 +24,7 @@ ENV, SEED = "PointGoal1", 0
 #: episodes, the random baseline's, the trajectories and the uniform formula and whole-area run are the book's own;
 #: the rest hold the data of the fixed test episodes below (the trajectories' metadata and ``d_s``). Re-pinned when
 #: the agents' configs gained ``lambda_window``, ``cost_scale`` and ``critic_lr`` (the knobs of the convergence
-#: study; their defaults train as before): every key from the agent down changed on purpose, the random baseline's
+#: study; at their defaults the training is unchanged): every key from the agent down changed on purpose, the random baseline's
 #: and the uniform formulas' did not. The oracle second agent (the true hazards in place of the formula) is new.
 STANDARD_KEYS = {
     "agent": "426932752f9d09a8",
@@ -95,7 +95,7 @@ def keys(tmp_path, monkeypatch):
     """``ask(label, call)``: run ``call()`` and return the key of the last artifact it asked for."""
     prof = book.profile("standard")
     store = _KeyStore(tmp_path, int(prof["record_every"]))
-    monkeypatch.setattr(book, "store", lambda p=None: store)
+    monkeypatch.setattr(config, "store", lambda p=None: store)
 
     def ask(call):
         n = len(store.asked)
