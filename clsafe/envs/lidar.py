@@ -13,9 +13,8 @@ egocentric ``(x, y)``, with distance ``d`` and angle ``a = atan2(y, x) mod 2*pi`
   an empty bin reads 0.
 
 :func:`pseudo_lidar` is the readable reference (used by the tests and anyone who
-wants lidar readings for a pose); :func:`lidar_into` is the same arithmetic on
-plain Python floats, which for a handful of objects is several times faster
-than numpy calls on tiny arrays -- it is the env's hot path.
+wants lidar readings for a pose); the envs' hot path is the same arithmetic as a
+kernel, :func:`clsafe.envs.kernels.lidar_into`, one object at a time.
 """
 
 from __future__ import annotations
@@ -24,7 +23,7 @@ import math
 
 import numpy as np
 
-__all__ = ["pseudo_lidar", "lidar_into"]
+__all__ = ["pseudo_lidar"]
 
 _TWO_PI = 2.0 * math.pi
 
@@ -53,52 +52,3 @@ def pseudo_lidar(positions, robot_xy, robot_yaw: float, num_bins: int = 16, max_
             obs[(b + 1) % num_bins] = max(obs[(b + 1) % num_bins], a * sensor)
             obs[(b - 1) % num_bins] = max(obs[(b - 1) % num_bins], (1.0 - a) * sensor)
     return obs
-
-
-def lidar_into(out: list, offset: int, xs, ys, rx: float, ry: float, c: float, s: float,
-               num_bins: int, max_dist: float | None, exp_gain: float, alias: bool,
-               _hypot=math.hypot, _atan2=math.atan2, _exp=math.exp) -> None:
-    """Add the pseudo-lidar of objects ``(xs[k], ys[k])`` into ``out[offset:offset+num_bins]`` (max-combine).
-
-    ``c, s`` are the robot's heading cosine and sine (``xmat[0,0]`` and ``xmat[1,0]``).
-    ``out`` must hold zeros (or earlier readings of the same group) in that range.
-    Same arithmetic as :func:`pseudo_lidar`, on Python floats (the math functions
-    are bound as default arguments to skip global lookups on the hot path).
-    """
-    bin_size = _TWO_PI / num_bins
-    last = num_bins - 1
-    for k in range(len(xs)):
-        dx = xs[k] - rx
-        dy = ys[k] - ry
-        ex = dx * c + dy * s
-        ey = dy * c - dx * s
-        dist = _hypot(ex, ey)
-        if max_dist is None:
-            sensor = _exp(-exp_gain * dist)
-        elif dist < max_dist:
-            sensor = (max_dist - dist) / max_dist
-        else:
-            continue  # reads 0 everywhere: nothing to max in
-        angle = _atan2(ey, ex)
-        if angle < 0.0:  # == angle % (2 pi) for atan2's range (-pi, pi]
-            angle += _TWO_PI
-        b = int(angle / bin_size)
-        if b > last:  # angle == 2*pi by round-off
-            b = last
-        i = offset + b
-        if sensor > out[i]:
-            out[i] = sensor
-        if alias:
-            a = (angle - b * bin_size) / bin_size
-            if a < 0.0:
-                a = 0.0
-            elif a > 1.0:
-                a = 1.0
-            i = offset + (b + 1 if b < last else 0)
-            v = a * sensor
-            if v > out[i]:
-                out[i] = v
-            i = offset + (b - 1 if b > 0 else last)
-            v = (1.0 - a) * sensor
-            if v > out[i]:
-                out[i] = v

@@ -5,7 +5,11 @@ A re-implementation of Safety Gym's ``Safexp-PointGoal*`` task semantics
 with the thesis's settings, built for speed: the MJCF is compiled **once** per
 env, and the goal and hazards are not in the physics at all -- in Safety Gym
 they are ``contype=0 conaffinity=0`` cylinders that nothing collides with, so
-they are pure geometry here (numpy/Python floats).
+they are pure geometry here (the kernels of :mod:`clsafe.envs.kernels`).
+
+The physics, reward, cost and observation are written once, in :class:`PointGoalWorld` (N robots
+of one layout); :class:`PointGoalEnv` is its gym view of one robot and
+:class:`~clsafe.envs.vec_env.PointGoalVecEnv` its SB3 VecEnv of N.
 
 Physics (point.xml)
     One body at height 0.1 with slide joints x, y (damping 0.01) and a hinge z
@@ -70,12 +74,12 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from . import kernels
 from .config import EnvConfig, resolve_config
 from .layout import Layout
-from .lidar import lidar_into
 from .placement import make_layout, sample_goal, sample_start
 
-__all__ = ["PointGoalEnv", "point_xml", "obs_layout", "OBS_LAYOUT"]
+__all__ = ["PointGoalEnv", "PointGoalWorld", "RobotView", "point_xml", "obs_layout", "OBS_LAYOUT"]
 
 _INTEGRATOR_NAME = {"implicitfast": "implicitfast", "euler": "Euler"}
 
@@ -138,8 +142,298 @@ def obs_layout(num_bins: int = 16) -> dict[str, slice]:
 OBS_LAYOUT = obs_layout(16)
 
 
-class PointGoalEnv(gym.Env):
-    """Safety-Gym Point-Goal with hazards (thesis §4.1). See the module docstring for the full semantics.
+class PointGoalWorld:
+    """``n`` Point robots in one layout: the physics, Eq. 4.1, Eq. 4.2 and the observation, once.
+
+    Both envs are views of it: :class:`PointGoalEnv` of a world of one robot, the batched
+    :class:`~clsafe.envs.vec_env.PointGoalVecEnv` of ``n``. One compiled ``MjModel`` and one ``MjData`` per
+    robot; only the physics runs per robot (``mj_step(m, d, substeps)`` and the ``mj_forward`` that
+    reads the post-step sensors), and the reward, the cost, the goal test, the lidar and the observation
+    are :mod:`clsafe.envs.kernels` over all robots at once. What the envs add is their API: the gym
+    env's single action and info, the VecEnv's auto-reset and per-robot RNGs (the world takes an RNG
+    where it draws).
+
+    Args:
+        config: the resolved :class:`EnvConfig`.
+        layout: the hazard :class:`Layout`.
+        n: number of robots (>= 1).
+        compiled: True: the numba kernels; False: their Python source; None: numba when installed.
+            Both give the same floats.
+
+    Attributes:
+        model, datas: the ``MjModel`` and each robot's ``MjData``.
+        goal, last_dist, steps: each robot's goal centre ``(n, 2)``, last goal distance (Eq. 4.1's
+            delta(i-1)) and steps in the episode.
+        actions: the ``(n, 2)`` clipped commands the next :meth:`step` applies.
+    """
+
+    def __init__(self, config: EnvConfig, layout: Layout, n: int, compiled: bool | None = None) -> None:
+        if compiled and not kernels.HAVE_NUMBA:
+            raise ValueError("compiled=True needs numba (pip install -r requirements.txt); pass compiled=None or False")
+        self.compiled = kernels.HAVE_NUMBA if compiled is None else bool(compiled)
+        self.config, self.layout = config, layout
+        cfg = config
+        self.model = mujoco.MjModel.from_xml_string(point_xml(cfg.timestep, cfg.integrator))
+        self.datas = [mujoco.MjData(self.model) for _ in range(n)]
+        if self.model.nu != 2 or self.model.nsensordata != 12:
+            raise RuntimeError("the Point robot's model must have 2 actuators and 12 sensor values")
+        sl = obs_layout(cfg.lidar_num_bins)
+        assert sl["accelerometer"].start == 0 and sl["velocimeter"].start == sl["magnetometer"].start + 3
+        self._hx = layout.hazards[:, 0].copy()
+        self._hy = layout.hazards[:, 1].copy()
+        md = -1.0 if cfg.lidar_max_dist is None else cfg.lidar_max_dist
+        clip = -1.0 if cfg.reward_clip is None else cfg.reward_clip
+        self._fparams = np.array([cfg.hazards_size, cfg.hazards_cost, md, cfg.lidar_exp_gain, cfg.reward_distance, clip,
+                                  cfg.goal_size])
+        self._iparams = np.array([cfg.lidar_num_bins, sl["goal_lidar"].start, sl["hazards_lidar"].start,
+                                  sl["gyro"].start, sl["magnetometer"].start, cfg.num_steps,
+                                  int(cfg.constrain_indicator), int(cfg.lidar_alias)], dtype=np.int64)
+        self.goal = np.zeros((n, 2))
+        self.last_dist = np.zeros(n)
+        self.steps = np.zeros(n, dtype=np.int64)
+        self._pos = np.zeros((n, 3))    # d.xpos[1] of every robot
+        self._mat = np.zeros((n, 9))    # d.xmat[1]
+        self._sens = np.zeros((n, 12))  # d.sensordata: accelerometer 0:3, velocimeter 3:6, gyro 6:9, magnetometer 9:12
+        self.actions = np.zeros((n, 2))
+        self._bind()
+
+    @property
+    def n(self) -> int:
+        return len(self.datas)
+
+    def _bind(self) -> None:
+        """Per-robot views into MjData and the kernels of the chosen path (re-made after unpickling)."""
+        self._io = [(d, d.ctrl, d.xpos[1], d.xmat[1], d.sensordata, self.actions[i]) for i, d in enumerate(self.datas)]
+        plain = lambda f: getattr(f, "py_func", f)  # noqa: E731 -- the Python source of a numba kernel
+        k = kernels
+        self._observe, self._step = (k.observe, k.step) if self.compiled else (plain(k.observe), plain(k.step))
+        self._clip = k.clip_actions if self.compiled else plain(k.clip_actions)
+        if self.compiled:  # addresses of each robot's ctrl, xpos[1], xmat[1] and sensordata (MjData never moves them)
+            for d in self.datas:
+                if not all(a.flags.c_contiguous for a in (d.ctrl, d.xpos, d.xmat, d.sensordata)):
+                    raise RuntimeError("MjData arrays are not contiguous; pass compiled=False")
+            self._ptrs = np.array([[d.ctrl.ctypes.data, d.xpos[1].ctypes.data, d.xmat[1].ctypes.data,
+                                    d.sensordata.ctypes.data] for d in self.datas], dtype=np.int64)
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        for key in ("_io", "_ptrs", "_observe", "_step", "_clip"):
+            state.pop(key, None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind()
+
+    def _read(self, i: int) -> None:
+        _, _, xpos, xmat, sd, _ = self._io[i]
+        self._pos[i] = xpos
+        self._mat[i] = xmat
+        self._sens[i] = sd
+
+    def observe(self, rows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(robot-goal distance, cost of Eq. 4.2, float32 observation) of ``rows`` (a slice or indices)."""
+        pos, mat, sens, goal = self._pos[rows], self._mat[rows], self._sens[rows], self.goal[rows]
+        n = len(pos)
+        dist, cost = np.empty(n), np.empty(n)
+        obs = np.empty((n, self.config.obs_dim), dtype=np.float32)
+        self._observe(pos, mat, sens, goal, self._hx, self._hy, self._fparams, self._iparams, dist, cost, obs)
+        return dist, cost, obs
+
+    # ------------------------------------------------------------------ placement
+    def reset_robot(self, i: int, rng: np.random.Generator, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        """Start robot ``i``'s episode: pose and goal drawn from ``rng`` with keepouts, or taken from ``options``.
+
+        ``options`` may hold ``robot_xy`` (2,), ``robot_yaw`` (radians) and ``goal_xy`` (2,). Returns the
+        float32 observation and the reset info.
+        """
+        cfg, hazards = self.config, self.layout.hazards
+        opts = dict(options or {})
+        unknown = set(opts) - {"robot_xy", "robot_yaw", "goal_xy"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: robot_xy, robot_yaw, goal_xy")
+        robot, yaw, goal = sample_start(cfg, hazards, rng)
+        if opts.get("robot_xy") is not None:
+            robot = _as_xy("robot_xy", opts["robot_xy"])
+        if opts.get("robot_yaw") is not None:
+            yaw = float(opts["robot_yaw"])
+            if not math.isfinite(yaw):
+                raise ValueError(f"robot_yaw must be a finite angle in radians, got {opts['robot_yaw']!r}")
+        if opts.get("goal_xy") is not None:
+            goal = _as_xy("goal_xy", opts["goal_xy"])
+        elif opts.get("robot_xy") is not None:  # keep the random goal clear of the hand-placed robot
+            goal = sample_goal(cfg, robot, hazards, rng)
+            if goal is None:
+                raise ValueError(f"no goal fits the keepouts around robot_xy={robot.tolist()}; pass goal_xy as well")
+        d = self.datas[i]
+        mujoco.mj_resetData(self.model, d)
+        d.qpos[0], d.qpos[1], d.qpos[2] = robot[0], robot[1], yaw
+        mujoco.mj_forward(self.model, d)
+        self._read(i)
+        self.goal[i] = goal
+        rx, ry = float(self._pos[i, 0]), float(self._pos[i, 1])
+        self.last_dist[i] = math.hypot(float(goal[0]) - rx, float(goal[1]) - ry)
+        self.steps[i] = 0
+        _, cost, obs = self.observe([i])
+        return obs[0], {"cost": float(cost[0]), "goal_met": False, "robot_xy": np.array((rx, ry)),
+                        "goal_xy": self.goal[i].copy()}
+
+    def set_robot_pose(self, i: int, xy, yaw: float | None = None, zero_velocity: bool = True) -> None:
+        """Put robot ``i`` at ``xy`` (heading ``yaw``, unchanged if None), with no keepout check (see :class:`PointGoalEnv`)."""
+        xy = _as_xy("xy", xy)
+        d = self.datas[i]
+        d.qpos[0], d.qpos[1] = xy
+        if yaw is not None:
+            yaw = float(yaw)
+            if not math.isfinite(yaw):
+                raise ValueError(f"yaw must be a finite angle in radians, got {yaw!r}")
+            d.qpos[2] = yaw
+        if zero_velocity:
+            d.qvel[:] = 0.0
+            d.qacc_warmstart[:] = 0.0
+        mujoco.mj_forward(self.model, d)
+        self._read(i)
+        self.last_dist[i] = math.hypot(float(self.goal[i, 0]) - xy[0], float(self.goal[i, 1]) - xy[1])
+
+    def set_goal(self, i: int, xy) -> None:
+        """Move robot ``i``'s goal centre to ``xy`` (no keepout check); the dense reward restarts from there."""
+        xy = _as_xy("goal_xy", xy)
+        self.goal[i] = xy
+        rx, ry = self.datas[i].xpos[1, :2].tolist()
+        self.last_dist[i] = math.hypot(float(xy[0]) - rx, float(xy[1]) - ry)
+
+    # ------------------------------------------------------------------ step
+    def clip_actions(self, actions: np.ndarray) -> bool:
+        """Clip a float ``(n, 2)`` array into :attr:`actions` (engine.py clips to ctrlrange); False, writing nothing, if any is not finite."""
+        return self._clip(actions, self.actions)
+
+    def step(self, rng_of) -> tuple:
+        """Step every robot ``physics_substeps`` MuJoCo steps with :attr:`actions`, then Eq. 4.1, Eq. 4.2, goals, observations.
+
+        Args:
+            rng_of: ``i -> np.random.Generator``, robot ``i``'s RNG, for the goals met (drawn in index order).
+
+        Returns:
+            ``(obs, reward, cost, goal_met, done, failed, robot_xy, goal_xy)``: float32 ``(n, obs_dim)``, float64
+            ``(n,)`` twice, bool ``(n,)`` twice (``done``: out of steps or no room for a new goal), ``failed`` (bool
+            ``(n,)``, the goals that found no room, engine.py's ``terminate_resample_failure``) or None when no goal
+            was met, and the robot and goal xy ``(n, 2)``. No robot is reset.
+        """
+        cfg = self.config
+        m, nsub = self.model, cfg.physics_substeps
+        mj_step, forward = mujoco.mj_step, mujoco.mj_forward
+        pos, mat, sens = self._pos, self._mat, self._sens
+        if self.compiled:
+            kernels.set_ctrl(self._ptrs, self.actions)
+            for d in self.datas:
+                mj_step(m, d, nsub)
+                forward(m, d)  # sensors and positions of the post-step state (engine.py step)
+            kernels.gather(self._ptrs, pos, mat, sens)
+        else:
+            for i, (d, ctrl, xpos, xmat, sd, act) in enumerate(self._io):
+                ctrl[:] = act
+                mj_step(m, d, nsub)
+                forward(m, d)
+                pos[i] = xpos
+                mat[i] = xmat
+                sens[i] = sd
+        n = len(self.datas)
+        obs = np.empty((n, cfg.obs_dim), dtype=np.float32)
+        f_out, b_out = np.empty((n, 2)), np.empty((n, 2), dtype=bool)
+        xy, goals = np.empty((n, 2)), np.empty((n, 2))
+        n_met = self._step(pos, mat, sens, self.goal, self.last_dist, self.steps, self._hx, self._hy,
+                           self._fparams, self._iparams, obs, f_out, b_out, xy, goals)
+        cost, reward = f_out[:, 0], f_out[:, 1].copy()
+        goal_met, done = b_out[:, 0], b_out[:, 1].copy()
+        failed = None
+        if n_met:
+            failed = np.zeros(n, dtype=bool)
+            met = np.flatnonzero(goal_met)
+            reward[met] += cfg.reward_goal  # Eq. 4.1's sparse part
+            for i in met.tolist():  # a new goal, the episode continues
+                rx, ry = float(pos[i, 0]), float(pos[i, 1])
+                new = sample_goal(cfg, (rx, ry), self.layout.hazards, rng_of(i))
+                if new is None:  # engine.py terminate_resample_failure: a normal end of episode
+                    failed[i] = True
+                else:
+                    self.goal[i] = new
+                    goals[i] = new
+                    self.last_dist[i] = math.hypot(float(new[0]) - rx, float(new[1]) - ry)
+            done |= failed
+            obs[met] = self.observe(met)[2]  # the lidar sees the new goals
+        return obs, reward, cost, goal_met, done, failed, xy, goals
+
+
+class RobotView:
+    """One robot of a :class:`PointGoalWorld` seen as a gym env: its pose, goal, hand placement and frame.
+
+    What :class:`PointGoalEnv` and the batched env's per-robot views (``get_attr`` / ``env_method``) share;
+    a subclass sets ``world`` and ``_index`` and has ``layout``, ``config``, ``render_mode`` and ``render_size``.
+    """
+
+    world: "PointGoalWorld"
+    _index: int = 0
+    _make = "make_env"  # the function whose render_mode a warning names
+
+    @property
+    def model(self):
+        """The MuJoCo ``MjModel`` (one for every robot of the world)."""
+        return self.world.model
+
+    @property
+    def data(self):
+        """This robot's ``MjData``."""
+        return self.world.datas[self._index]
+
+    @property
+    def robot_xy(self) -> np.ndarray:
+        """The robot body's xy position (a copy)."""
+        return self.data.xpos[1, :2].copy()
+
+    @property
+    def robot_yaw(self) -> float:
+        """The robot's heading in radians (hinge z angle)."""
+        return float(self.data.qpos[2])
+
+    @property
+    def goal_xy(self) -> np.ndarray:
+        """The goal centre (a copy)."""
+        return self.world.goal[self._index].copy()
+
+    @property
+    def obs_slices(self) -> dict[str, slice]:
+        """Slices of the flat observation, by Safety Gym key."""
+        return obs_layout(self.config.lidar_num_bins)
+
+    def set_robot_pose(self, xy, yaw: float | None = None, *, zero_velocity: bool = True) -> None:
+        """Put the robot body at ``xy`` (heading ``yaw`` radians, unchanged if None), with no keepout check.
+
+        Velocities are zeroed unless ``zero_velocity=False``. The dense reward's
+        previous distance is reset to the new pose, so teleporting earns nothing.
+        """
+        self.world.set_robot_pose(self._index, xy, yaw, zero_velocity)
+
+    def set_goal(self, xy) -> None:
+        """Move the goal centre to ``xy`` (no keepout check); the dense reward restarts from there."""
+        self.world.set_goal(self._index, xy)
+
+    def render(self):
+        """``rgb_array``: an ``(render_size, render_size, 3)`` uint8 top-down frame (pure numpy); None without a render mode."""
+        if self.render_mode is None:
+            gym.logger.warn(f"render() called with render_mode=None; pass render_mode='rgb_array' to {self._make}")
+            return None
+        if self._renderer is None:
+            from .render import TopDownRenderer
+
+            self._renderer = TopDownRenderer(self.layout, size=self.render_size)
+        return self._renderer.draw(self.world.goal[self._index], self.config.goal_size, self.robot_xy, self.robot_yaw)
+
+    def close(self) -> None:
+        self._renderer = None
+
+
+class PointGoalEnv(RobotView, gym.Env):
+    """Safety-Gym Point-Goal with hazards (thesis §4.1): a :class:`PointGoalWorld` of one robot. See the module docstring.
 
     Args:
         config: a preset name (``"PointGoal1"``...), an :class:`EnvConfig` or a dict of fields.
@@ -152,6 +446,7 @@ class PointGoalEnv(gym.Env):
         layout: the :class:`Layout` (hazards, hazards_size, extents, ``is_safe``).
         config: the resolved :class:`EnvConfig`.
         model, data: the MuJoCo ``MjModel`` / ``MjData``.
+        world: the :class:`PointGoalWorld` of one robot that it steps.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
@@ -167,82 +462,11 @@ class PointGoalEnv(gym.Env):
         self.layout_seed = int(layout_seed)
         self.layout: Layout = make_layout(cfg, layout_seed)
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / (cfg.timestep * cfg.physics_substeps)))}
-
-        self.model = mujoco.MjModel.from_xml_string(point_xml(cfg.timestep, cfg.integrator))
-        self.data = mujoco.MjData(self.model)
-        self._robot_body = self.model.body("robot").id
-
-        B = cfg.lidar_num_bins
+        self.world = PointGoalWorld(cfg, self.layout, 1)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (cfg.obs_dim,), dtype=np.float32)
-
-        # hot-path constants as plain Python values
-        self._hx = [float(v) for v in self.layout.hazards[:, 0]]
-        self._hy = [float(v) for v in self.layout.hazards[:, 1]]
-        self._B = B
-        sl = obs_layout(B)
-        self._zeros = [0.0] * cfg.obs_dim
-        self._goal_off, self._haz_off = sl["goal_lidar"].start, sl["hazards_lidar"].start
-        self._gyro_off, self._mag_off = sl["gyro"].start, sl["magnetometer"].start
-        assert sl["accelerometer"].start == 0 and sl["velocimeter"].start == self._mag_off + 3
-        self._nsub = cfg.physics_substeps
-        self._ctrl = self.data.ctrl  # a view into MjData
         self._renderer = None
-
-        self._goal = np.zeros(2)
-        self._gx = self._gy = 0.0
-        self._last_dist_goal = 0.0
-        self._steps = 0
         self._needs_reset = True
-
-    # ------------------------------------------------------------------ placement
-    def set_robot_pose(self, xy, yaw: float | None = None, *, zero_velocity: bool = True) -> None:
-        """Put the robot body at ``xy`` (heading ``yaw`` radians, unchanged if None), with no keepout check.
-
-        Velocities are zeroed unless ``zero_velocity=False``. The dense reward's
-        previous distance is reset to the new pose, so teleporting earns nothing.
-        """
-        xy = _as_xy("xy", xy)
-        d = self.data
-        d.qpos[0], d.qpos[1] = xy
-        if yaw is not None:
-            yaw = float(yaw)
-            if not math.isfinite(yaw):
-                raise ValueError(f"yaw must be a finite angle in radians, got {yaw!r}")
-            d.qpos[2] = yaw
-        if zero_velocity:
-            d.qvel[:] = 0.0
-            d.qacc_warmstart[:] = 0.0
-        mujoco.mj_forward(self.model, d)
-        self._last_dist_goal = math.hypot(self._gx - xy[0], self._gy - xy[1])
-
-    def set_goal(self, xy) -> None:
-        """Move the goal centre to ``xy`` (no keepout check); the dense reward restarts from there."""
-        xy = _as_xy("goal_xy", xy)
-        self._goal[:] = xy
-        self._gx, self._gy = float(xy[0]), float(xy[1])
-        rx, ry = self.robot_xy
-        self._last_dist_goal = math.hypot(self._gx - rx, self._gy - ry)
-
-    @property
-    def robot_xy(self) -> np.ndarray:
-        """The robot body's xy position (a copy)."""
-        return self.data.xpos[self._robot_body, :2].copy()
-
-    @property
-    def robot_yaw(self) -> float:
-        """The robot's heading in radians (hinge z angle)."""
-        return float(self.data.qpos[2])
-
-    @property
-    def goal_xy(self) -> np.ndarray:
-        """The goal centre (a copy)."""
-        return self._goal.copy()
-
-    @property
-    def obs_slices(self) -> dict[str, slice]:
-        """Slices of the flat observation, by Safety Gym key."""
-        return obs_layout(self._B)
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -251,148 +475,45 @@ class PointGoalEnv(gym.Env):
         ``options`` may hold ``robot_xy`` (2,), ``robot_yaw`` (radians) and ``goal_xy`` (2,).
         """
         super().reset(seed=seed)
-        opts = dict(options or {})
-        unknown = set(opts) - {"robot_xy", "robot_yaw", "goal_xy"}
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: robot_xy, robot_yaw, goal_xy")
-        robot, yaw, goal = sample_start(self.config, self.layout.hazards, self.np_random)
-        if opts.get("robot_xy") is not None:
-            robot = _as_xy("robot_xy", opts["robot_xy"])
-        if opts.get("robot_yaw") is not None:
-            yaw = float(opts["robot_yaw"])
-            if not math.isfinite(yaw):
-                raise ValueError(f"robot_yaw must be a finite angle in radians, got {opts['robot_yaw']!r}")
-        if opts.get("goal_xy") is not None:
-            goal = _as_xy("goal_xy", opts["goal_xy"])
-        elif opts.get("robot_xy") is not None:  # keep the random goal clear of the hand-placed robot
-            goal = sample_goal(self.config, robot, self.layout.hazards, self.np_random)
-            if goal is None:
-                raise ValueError(f"no goal fits the keepouts around robot_xy={robot.tolist()}; pass goal_xy as well")
-        m, d = self.model, self.data
-        mujoco.mj_resetData(m, d)
-        d.qpos[0], d.qpos[1], d.qpos[2] = robot[0], robot[1], yaw
-        mujoco.mj_forward(m, d)
-        self._goal[:] = goal
-        self._gx, self._gy = float(goal[0]), float(goal[1])
-        rx, ry = float(d.xpos[self._robot_body, 0]), float(d.xpos[self._robot_body, 1])
-        self._last_dist_goal = math.hypot(self._gx - rx, self._gy - ry)
-        self._steps = 0
+        obs, info = self.world.reset_robot(0, self.np_random, options)
         self._needs_reset = False
-        cost = self._cost(rx, ry)
-        info = {"cost": cost, "goal_met": False, "robot_xy": np.array((rx, ry)), "goal_xy": self._goal.copy()}
-        return self._obs(rx, ry), info
+        return obs, info
+
+    def _rng(self, i: int) -> np.random.Generator:
+        return self.np_random
 
     def step(self, action):
         """One env step = ``physics_substeps`` MuJoCo steps; returns ``(obs, reward, terminated=False, truncated, info)``."""
         if self._needs_reset:
             raise RuntimeError("call reset() before step(): the episode has not started or has ended (truncated)")
-        ctrl = self._ctrl
         if np.shape(action) != (2,):  # a scalar or a 1-element action would broadcast to both actuators
             raise ValueError(f"action must be 2 numbers (forward, turn) in [-1, 1], got shape {np.shape(action)}: {action!r}")
+        act = self.world.actions[0]
         try:
-            ctrl[:] = action
+            act[:] = action
         except (ValueError, TypeError):
             raise ValueError(f"action must be 2 numbers (forward, turn) in [-1, 1], got {action!r}") from None
-        a0, a1 = ctrl.tolist()
+        a0, a1 = act.tolist()
         if not (-1.0 <= a0 <= 1.0 and -1.0 <= a1 <= 1.0):  # rare path; NaN fails every comparison
             if not (math.isfinite(a0) and math.isfinite(a1)):
-                ctrl[:] = 0.0
+                act[:] = 0.0
+                self.data.ctrl[:] = 0.0
                 raise ValueError(f"action must be finite, got {action!r}")
-            ctrl[0], ctrl[1] = max(-1.0, min(1.0, a0)), max(-1.0, min(1.0, a1))  # engine.py clips to ctrlrange
-        m, d = self.model, self.data
-        mujoco.mj_step(m, d, self._nsub)
-        mujoco.mj_forward(m, d)  # sensors and positions of the post-step state (as engine.py)
-
-        rx, ry, _ = d.xpos[1].tolist()
-        cfg = self.config
-        # Eq. 4.1, dense part (engine.py reward(): clipped before the sparse part is added)
-        dist_goal = math.hypot(self._gx - rx, self._gy - ry)
-        reward = (self._last_dist_goal - dist_goal) * cfg.reward_distance
-        self._last_dist_goal = dist_goal
-        clip = cfg.reward_clip
-        if clip is not None and not (-clip < reward < clip):
-            reward = max(-clip, min(clip, reward))
-        cost = self._cost(rx, ry)  # Eq. 4.2
-
-        truncated = False
-        goal_met = dist_goal <= cfg.goal_size
-        failed = False
-        if goal_met:  # Eq. 4.1, sparse part; then a new goal, the episode continues
-            reward += cfg.reward_goal
-            new = sample_goal(cfg, (rx, ry), self.layout.hazards, self.np_random)
-            if new is None:  # engine.py terminate_resample_failure: a normal end of episode
-                truncated = failed = True
-            else:
-                self._goal[:] = new
-                self._gx, self._gy = float(new[0]), float(new[1])
-                self._last_dist_goal = math.hypot(self._gx - rx, self._gy - ry)
-
-        self._steps += 1
-        if self._steps >= cfg.num_steps:
-            truncated = True
+            act[0], act[1] = max(-1.0, min(1.0, a0)), max(-1.0, min(1.0, a1))  # engine.py clips to ctrlrange
+        obs, reward, cost, goal_met, done, failed, xy, goals = self.world.step(self._rng)
+        truncated = bool(done[0])
         if truncated:
             self._needs_reset = True
-        info = {"cost": cost, "goal_met": goal_met, "robot_xy": np.array((rx, ry)), "goal_xy": np.array((self._gx, self._gy))}
-        if failed:
+        info = {"cost": float(cost[0]), "goal_met": bool(goal_met[0]), "robot_xy": xy[0], "goal_xy": goals[0]}
+        if failed is not None and failed[0]:
             info["goal_resample_failed"] = True
-        return self._obs(rx, ry), reward, False, truncated, info
-
-    def render(self):
-        """``rgb_array``: an ``(render_size, render_size, 3)`` uint8 top-down frame (pure numpy)."""
-        if self.render_mode is None:
-            gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array' to make_env")
-            return None
-        if self._renderer is None:
-            from .render import TopDownRenderer
-
-            self._renderer = TopDownRenderer(self.layout, size=self.render_size)
-        return self._renderer.draw(self._goal, self.config.goal_size, self.robot_xy, self.robot_yaw)
-
-    def close(self) -> None:
-        self._renderer = None
+        return obs[0], float(reward[0]), False, truncated, info
 
     # ------------------------------------------------------------------ pickling / copying
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        state.pop("_ctrl", None)  # a view into MjData: re-bound on load, or a copy would steer nothing
         state["_renderer"] = None
         return state
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._ctrl = self.data.ctrl
-
-    # ------------------------------------------------------------------ internals
-    def _cost(self, rx: float, ry: float) -> float:
-        """Eq. 4.2: ``sum_h H_c (H_s - gamma_h)`` for ``gamma_h <= H_s`` (or its 0/1 indicator)."""
-        cfg = self.config
-        hs = cfg.hazards_size
-        cost = 0.0
-        hy = self._hy
-        for k, hx in enumerate(self._hx):
-            g = math.hypot(hx - rx, hy[k] - ry)
-            if g <= hs:
-                cost += cfg.hazards_cost * (hs - g)
-        if cfg.constrain_indicator:
-            cost = float(cost > 0.0)
-        return cost
-
-    def _obs(self, rx: float, ry: float) -> np.ndarray:
-        """Flat observation in Safety Gym's sorted-key order (see :data:`OBS_LAYOUT`)."""
-        cfg = self.config
-        d = self.data
-        xm = d.xmat[1]
-        c, s = float(xm[0]), float(xm[3])
-        out = self._zeros[:]  # obs_dim zeros; the lidars are max-combined into their slots
-        lidar_into(out, self._goal_off, (self._gx,), (self._gy,), rx, ry, c, s, self._B,
-                   cfg.lidar_max_dist, cfg.lidar_exp_gain, cfg.lidar_alias)
-        lidar_into(out, self._haz_off, self._hx, self._hy, rx, ry, c, s, self._B,
-                   cfg.lidar_max_dist, cfg.lidar_exp_gain, cfg.lidar_alias)
-        sd = d.sensordata.tolist()  # accelerometer 0:3, velocimeter 3:6, gyro 6:9, magnetometer 9:12
-        out[0:3] = sd[0:3]
-        out[self._gyro_off:self._gyro_off + 3] = sd[6:9]
-        out[self._mag_off:self._mag_off + 6] = sd[9:12] + sd[3:6]  # magnetometer, velocimeter (adjacent)
-        return np.array(out, dtype=np.float32)
 
 
 def _as_xy(name: str, xy) -> np.ndarray:

@@ -12,7 +12,8 @@ import pytest
 
 import clsafe.envs as E
 from clsafe.envs.config import EnvConfig
-from clsafe.envs.lidar import lidar_into, pseudo_lidar
+from clsafe.envs.kernels import lidar_into
+from clsafe.envs.lidar import pseudo_lidar
 from clsafe.envs.placement import LayoutError, make_layout
 from clsafe.envs.render import draw_layout
 
@@ -170,10 +171,11 @@ def test_lidar_into_equals_reference():
         robot, yaw = rng.uniform(-1, 1, 2), rng.uniform(-10, 10)
         for max_dist, alias in ((3.0, True), (None, True), (2.0, False)):
             ref = pseudo_lidar(objs, robot, yaw, 16, max_dist, 0.7, alias)
-            out = [0.0] * 20
-            lidar_into(out, 4, list(objs[:, 0]), list(objs[:, 1]), robot[0], robot[1], math.cos(yaw), math.sin(yaw),
-                       16, max_dist, 0.7, alias)
-            assert out[:4] == [0.0] * 4
+            out = np.zeros(20)
+            md = -1.0 if max_dist is None else max_dist
+            for ox, oy in objs.tolist():
+                lidar_into(out, 4, ox, oy, robot[0], robot[1], math.cos(yaw), math.sin(yaw), 16, md, 0.7, alias)
+            assert out[:4].tolist() == [0.0] * 4
             np.testing.assert_allclose(out[4:], ref, atol=1e-12)
 
 

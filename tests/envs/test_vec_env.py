@@ -1,7 +1,7 @@
 """The native batched env (issue 15): clsafe.envs.PointGoalVecEnv against SB3's DummyVecEnv of gym envs.
 
 The equivalence is exact (``assert_array_equal``, ``==``): the batched env reproduces the gym env's
-floats operation for operation (``exact_hypot`` is CPython's ``math.hypot``), so observations,
+floats operation for operation (``kernels.hypot`` is CPython's ``math.hypot``), so observations,
 rewards, costs, dones and infos are identical step for step, resets and goal re-draws included.
 """
 
@@ -17,9 +17,10 @@ import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import clsafe.envs as E
-from clsafe.envs.vec_env import HAVE_NUMBA, PointGoalVecEnv, exact_hypot
+from clsafe.envs import kernels
+from clsafe.envs.vec_env import HAVE_NUMBA, PointGoalVecEnv
 
-PATHS = [pytest.param(False, id="numpy")] + ([pytest.param(True, id="numba")] if HAVE_NUMBA else [])
+PATHS = [pytest.param(False, id="python")] + ([pytest.param(True, id="numba")] if HAVE_NUMBA else [])
 
 
 def _dummy(name, n, layout_seed, **kw):
@@ -113,16 +114,15 @@ def test_costs_are_compared_where_the_robot_is_in_a_hazard(compiled):
     assert total > 0
 
 
-def test_exact_hypot_is_math_hypot():
+def test_the_kernels_hypot_is_math_hypot():
     rng = np.random.default_rng(0)
+    hyp = np.vectorize(kernels.hypot, otypes=[np.float64])
     for scale in (1e-6, 1e-2, 1.0, 3.0, 1e3):
         x, y = rng.uniform(-scale, scale, (2, 20_000))
-        got = exact_hypot(x, y)
         want = np.array(list(map(math.hypot, x.tolist(), y.tolist())))
-        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(hyp(x, y), want)
     special = np.array([[0.0, 0.0], [3.0, 4.0], [0.0, -2.5], [-1e-300, 0.0], [1.0, 1.0]])
-    np.testing.assert_array_equal(exact_hypot(special[:, 0], special[:, 1]),
-                                  [math.hypot(a, b) for a, b in special.tolist()])
+    np.testing.assert_array_equal(hyp(special[:, 0], special[:, 1]), [math.hypot(a, b) for a, b in special.tolist()])
 
 
 # ---------------------------------------------------------------------------- the VecEnv API
