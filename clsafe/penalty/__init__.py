@@ -5,7 +5,8 @@ Introduced in Chapter 05, "Training with prior knowledge"; the channel mode in C
 * :func:`neighbourhood` / :func:`neighbourhood_offsets` -- the 32 points of N(i) (Fig. 4.5; drawn by
   :func:`clsafe.viz.plot_neighbourhood`);
 * :func:`neighbourhood_penalty` -- p(i) of Eq. 4.9 for one position or a batch;
-* :func:`penalty_step` -- one step of Eq. 4.9-4.10, the pure function both wrappers call;
+* :func:`penalty_step` -- one step of Eq. 4.9-4.10, the pure function both wrappers call (through
+  :class:`~clsafe.penalty.step.PenaltyBase`, the penalty of a batch of steps that both wrappers are);
 * :class:`NeighbourhoodPenalty` -- gymnasium wrapper, ``r_p = r - p`` (Eq. 4.10);
 * :class:`VecNeighbourhoodPenalty` -- stable-baselines3 VecEnv wrapper, one batched
   formula evaluation per step (§5.3);

@@ -22,26 +22,12 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
-from clsafe.penalty.coefficient import (
-    DEFAULT_P,
-    make_coefficient,
-    resolve_rewards,
-)
-from clsafe.penalty.neighbourhood import NeighbourhoodScorer
-from clsafe.penalty.step import UNCHECKED_MODES, check_mode, penalty_step
-from clsafe.penalty.wrapper import read_cost, read_position
+from clsafe.penalty.step import PenaltyBase
 
 __all__ = ["VecNeighbourhoodPenalty", "from_config"]
 
 
-def _venv_config(venv: VecEnv) -> Any:
-    try:
-        return venv.get_attr("config", indices=[0])[0]
-    except (AttributeError, IndexError):
-        return None
-
-
-class VecNeighbourhoodPenalty(VecEnvWrapper):
+class VecNeighbourhoodPenalty(PenaltyBase, VecEnvWrapper):
     """SB3 VecEnv wrapper: ``r_p = r - p`` for every env, with one batched formula evaluation per step.
 
     Args:
@@ -51,56 +37,23 @@ class VecNeighbourhoodPenalty(VecEnvWrapper):
             first env's ``config`` (via ``venv.get_attr("config")``), else 1.0.
     """
 
-    def __init__(
-        self,
-        venv: VecEnv,
-        formula: Any,
-        d_s: float,
-        P: Any = DEFAULT_P,
-        *,
-        reward_goal: float | None = None,
-        reward_distance: float | None = None,
-        position_key: str = "robot_xy",
-        compile: bool = True,
-        mode: str = "absolute",
-    ) -> None:
-        super().__init__(venv)
-        self.mode = check_mode(mode)
-        self.scorer = NeighbourhoodScorer(formula, d_s, compile=compile)
-        self.reward_goal, self.reward_distance = resolve_rewards(_venv_config(venv), reward_goal, reward_distance)
-        self.coefficient = make_coefficient(P, self.reward_goal, self.reward_distance, check_rule=self.mode not in UNCHECKED_MODES)
-        self.position_key = position_key
-        self._episode_cost = np.zeros(self.num_envs, dtype=np.float64)
+    def _n_envs(self) -> int:
+        return self.num_envs
 
-    @property
-    def formula(self) -> Any:
-        return self.scorer.formula
-
-    @property
-    def d_s(self) -> float:
-        return self.scorer.d_s
+    def _env_config(self) -> Any:
+        try:
+            return self.venv.get_attr("config", indices=[0])[0]
+        except (AttributeError, IndexError):
+            return None
 
     def reset(self):
-        self._episode_cost[:] = 0.0
+        self._reset_episode_costs()
         return self.venv.reset()
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
-        key = self.position_key
-        positions = [read_position(info, key) for info in infos]
-        unsafe = self.scorer.unsafe_count_list(positions)  # one batched scoring for all envs
-        coef = self.coefficient.value
         out = np.array(rewards, copy=True)
-        mode = self.mode
-        for i, (info, n) in enumerate(zip(infos, unsafe)):
-            out[i], keys = penalty_step(rewards[i], n, coef, mode)  # Eq. 4.9-4.10, in float64, then the rewards' dtype
-            info.update(keys)
-        if self.coefficient.adaptive:
-            for i, info in enumerate(infos):
-                self._episode_cost[i] += read_cost(info)
-                if dones[i]:
-                    self.coefficient.episode_end(float(self._episode_cost[i]))
-                    self._episode_cost[i] = 0.0
+        out[:] = self.penalise(rewards, infos, dones)  # Eq. 4.9-4.10 in float64, then the rewards' dtype
         return obs, out, dones, infos
 
 

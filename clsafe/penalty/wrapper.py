@@ -26,57 +26,19 @@ outside it, Monitor logs the penalised returns.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 
-from clsafe.penalty.coefficient import (
-    DEFAULT_P,
-    make_coefficient,
-    resolve_rewards,
-)
-from clsafe.penalty.neighbourhood import NeighbourhoodScorer
-from clsafe.penalty.step import MODES, UNCHECKED_MODES, check_mode, penalty_step
+from clsafe.penalty.step import MODES, UNCHECKED_MODES, PenaltyBase, check_mode, read_cost, read_position
 
 __all__ = ["NeighbourhoodPenalty", "read_position", "read_cost", "MODES", "UNCHECKED_MODES", "check_mode"]
 
-def read_position(info: dict, key: str = "robot_xy") -> tuple[float, float]:
-    """The robot position ``(x, y)`` from a step's info, or a clear ``KeyError``/``ValueError``.
 
-    Plain Python on the two numbers: a step's penalty should cost as few numpy calls as possible.
-    """
-    try:
-        xy = info[key]
-    except (KeyError, TypeError):
-        raise KeyError(
-            f"step info has no {key!r}: the neighbourhood penalty needs the robot position (x, y) in every "
-            f"step's info (clsafe.envs provides info['robot_xy']); pass position_key= if your env names it otherwise"
-        ) from None
-    try:
-        n = len(xy)
-        x, y = float(xy[0]), float(xy[1])
-    except (TypeError, IndexError, ValueError):
-        n, x, y = 0, math.nan, math.nan
-    if n != 2 or not (math.isfinite(x) and math.isfinite(y)):
-        raise ValueError(f"info[{key!r}] must be a finite (x, y) position of shape (2,), got {xy!r}")
-    return x, y
-
-
-def read_cost(info: dict) -> float:
-    """The true step cost ``info["cost"]`` (needed by an adaptive P), or a clear ``KeyError``."""
-    try:
-        return float(info["cost"])
-    except (KeyError, TypeError):
-        raise KeyError(
-            "step info has no 'cost': P='adaptive' follows the episode cost, so the env must report "
-            "info['cost'] at every step (clsafe.envs does); use a constant P otherwise"
-        ) from None
-
-
-class NeighbourhoodPenalty(gym.Wrapper):
+class NeighbourhoodPenalty(PenaltyBase, gym.Wrapper):
     """Gymnasium wrapper: ``r_p(i) = r(i) - p(i)`` with the neighbourhood penalty of Eq. 4.9-4.10.
+
+    The penalty is :class:`~clsafe.penalty.step.PenaltyBase`'s, the VecEnv wrapper's, on a batch of one step.
 
     Args:
         env: the environment; every step's info must hold the robot position.
@@ -94,48 +56,17 @@ class NeighbourhoodPenalty(gym.Wrapper):
         mode: ``"absolute"`` (Eq. 4.10, default) or ``"channel"`` (:mod:`clsafe.penalty.step`).
     """
 
-    def __init__(
-        self,
-        env: gym.Env,
-        formula: Any,
-        d_s: float,
-        P: Any = DEFAULT_P,
-        *,
-        reward_goal: float | None = None,
-        reward_distance: float | None = None,
-        position_key: str = "robot_xy",
-        compile: bool = True,
-        mode: str = "absolute",
-    ) -> None:
-        super().__init__(env)
-        self.mode = check_mode(mode)
-        self.scorer = NeighbourhoodScorer(formula, d_s, compile=compile)
-        self.reward_goal, self.reward_distance = resolve_rewards(getattr(env.unwrapped, "config", None), reward_goal, reward_distance)
-        self.coefficient = make_coefficient(P, self.reward_goal, self.reward_distance, check_rule=self.mode not in UNCHECKED_MODES)
-        self.position_key = position_key
-        self._episode_cost = 0.0
+    def _n_envs(self) -> int:
+        return 1
 
-    @property
-    def formula(self) -> Any:
-        return self.scorer.formula
-
-    @property
-    def d_s(self) -> float:
-        return self.scorer.d_s
+    def _env_config(self) -> Any:
+        return getattr(self.env.unwrapped, "config", None)
 
     def reset(self, **kwargs):
-        self._episode_cost = 0.0
+        self._reset_episode_costs()
         return self.env.reset(**kwargs)
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        unsafe = self.scorer.unsafe_count_list([read_position(info, self.position_key)])[0]
-        coef = self.coefficient.value
-        reward_p, keys = penalty_step(reward, unsafe, coef, self.mode)  # Eq. 4.9-4.10
-        info.update(keys)
-        if self.coefficient.adaptive:
-            self._episode_cost += read_cost(info)
-            if terminated or truncated:
-                self.coefficient.episode_end(self._episode_cost)
-                self._episode_cost = 0.0
+        (reward_p,) = self.penalise((reward,), [info], (terminated or truncated,))
         return obs, reward_p, terminated, truncated, info
