@@ -3,13 +3,15 @@
 One set of kernels for both envs: :class:`~clsafe.envs.point_goal.PointGoalWorld` calls them, and the
 gym env (one robot) and the batched VecEnv (N robots) are views of that world. They are numba
 kernels (``njit``, ``fastmath=False``) when numba is installed and the same functions run by the
-interpreter otherwise (:data:`HAVE_NUMBA`); ``PointGoalWorld(compiled=False)`` runs their Python source
-(``py_func``) with numba installed too, which is how the tests compare the two.
+interpreter otherwise (:data:`HAVE_NUMBA`). ``PointGoalWorld(compiled=False)`` runs the Python source
+(``py_func``) of :func:`observe`, :func:`step` and :func:`clip_actions` with numba installed too (the
+helpers they call stay compiled), which is how the tests compare the two.
 
-Exactness: Safety Gym's arithmetic is Python's, whose ``math.hypot`` (since Python 3.10) is not the C
-library's: :func:`hypot` is CPython's algorithm operation for operation, so every distance, and
-everything after it, is the float ``math.hypot`` gives. ``atan2`` and ``exp`` are the C library's in
-both. All kernels live in this one file: numba's cache does not see a change in another file.
+Exactness: the env's floats are those of its first implementation, on Python floats, whose ``math.hypot``
+(since Python 3.10) is not the C library's: :func:`hypot` is CPython's algorithm operation for operation,
+so every distance, and everything after it (the stored artifacts, the golden digests), is the float
+``math.hypot`` gives. ``atan2`` and ``exp`` are the C library's, compiled or not. All kernels live in this
+one file: numba's cache does not see a change in another file.
 """
 
 from __future__ import annotations

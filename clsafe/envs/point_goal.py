@@ -157,8 +157,8 @@ class PointGoalWorld:
         config: the resolved :class:`EnvConfig`.
         layout: the hazard :class:`Layout`.
         n: number of robots (>= 1).
-        compiled: True: the numba kernels; False: their Python source; None: numba when installed.
-            Both give the same floats.
+        compiled: True: the numba kernels; False: their Python source (:mod:`clsafe.envs.kernels`);
+            None: numba when installed. Both give the same floats.
 
     Attributes:
         model, datas: the ``MjModel`` and each robot's ``MjData``.
@@ -204,10 +204,8 @@ class PointGoalWorld:
     def _bind(self) -> None:
         """Per-robot views into MjData and the kernels of the chosen path (re-made after unpickling)."""
         self._io = [(d, d.ctrl, d.xpos[1], d.xmat[1], d.sensordata, self.actions[i]) for i, d in enumerate(self.datas)]
-        plain = lambda f: getattr(f, "py_func", f)  # noqa: E731 -- the Python source of a numba kernel
-        k = kernels
-        self._observe, self._step = (k.observe, k.step) if self.compiled else (plain(k.observe), plain(k.step))
-        self._clip = k.clip_actions if self.compiled else plain(k.clip_actions)
+        chosen = (lambda f: f) if self.compiled else (lambda f: getattr(f, "py_func", f))  # a numba kernel's source
+        self._observe, self._step, self._clip = (chosen(f) for f in (kernels.observe, kernels.step, kernels.clip_actions))
         if self.compiled:  # addresses of each robot's ctrl, xpos[1], xmat[1] and sensordata (MjData never moves them)
             for d in self.datas:
                 if not all(a.flags.c_contiguous for a in (d.ctrl, d.xpos, d.xmat, d.sensordata)):

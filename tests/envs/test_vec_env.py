@@ -1,8 +1,10 @@
 """The native batched env (issue 15): clsafe.envs.PointGoalVecEnv against SB3's DummyVecEnv of gym envs.
 
-The equivalence is exact (``assert_array_equal``, ``==``): the batched env reproduces the gym env's
-floats operation for operation (``kernels.hypot`` is CPython's ``math.hypot``), so observations,
-rewards, costs, dones and infos are identical step for step, resets and goal re-draws included.
+The equivalence is exact (``assert_array_equal``, ``==``): both envs are views of one PointGoalWorld, so
+observations, rewards, costs, dones and infos are identical step for step, resets and goal re-draws
+included; what this guards is the VecEnv's side (auto-reset, infos, per-robot RNGs, placement) and, with
+``compiled=False``, the kernels' Python source against the numba kernels the gym env runs
+(``kernels.hypot`` is CPython's ``math.hypot``).
 """
 
 from __future__ import annotations
