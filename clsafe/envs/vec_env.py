@@ -35,8 +35,8 @@ from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from .config import EnvConfig, resolve_config
-from .layout import Layout
 from .kernels import HAVE_NUMBA
+from .layout import Layout
 from .placement import make_layout
 from .point_goal import PointGoalWorld, RobotView
 

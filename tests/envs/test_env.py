@@ -63,6 +63,17 @@ def test_spaces_and_registered_ids():
     assert set(info) >= {"cost", "goal_met", "robot_xy", "goal_xy"}
 
 
+def test_the_gym_env_and_the_batched_env_are_views_of_one_world():
+    """One physics: PointGoalEnv steps a PointGoalWorld of one robot, PointGoalVecEnv one of N."""
+    from clsafe.envs.point_goal import PointGoalWorld
+
+    env = E.make_env("PointGoal1", layout_seed=0)
+    venv = E.make_vec_env("PointGoal1", 3, layout_seed=0)
+    assert isinstance(env.world, PointGoalWorld) and env.world.n == 1 and env.data is env.world.datas[0]
+    assert isinstance(venv.world, PointGoalWorld) and venv.world.n == 3
+    assert venv.get_attr("data", indices=[2])[0] is venv.world.datas[2]
+
+
 def test_info_keys_types_and_truncation():
     env = E.make_env("PointGoal1", layout_seed=0, num_steps=5)
     env.reset(seed=0)
