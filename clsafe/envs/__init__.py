@@ -1,7 +1,8 @@
 """The Point-Goal world with hazards (thesis §4.1): configs, layouts, the environment.
 
-Importing this package pulls in numpy and gymnasium only; ``mujoco`` is imported
-when an environment is built (:func:`make_env`, ``gym.make``), so
+Importing this package pulls in numpy and gymnasium only; ``mujoco`` and numba (the
+kernels of :mod:`clsafe.envs.kernels`) are imported when an environment is built
+(:func:`make_env`, ``gym.make``), so
 :mod:`clsafe.support` and the notebooks can use :func:`make_layout` and
 :class:`Layout` without the simulator.
 
@@ -16,7 +17,8 @@ Public API::
 
 Gym ids ``clsafe/PointGoal{1,2,3}-v0`` are registered on import (thesis
 Environment-1/2/3, Table 5.1 and Fig. 4.1). See :mod:`clsafe.envs.point_goal`
-for the physics, reward, cost and observation semantics.
+for the physics, reward, cost and observation semantics: they are written once, in
+``PointGoalWorld``, of which the gym env is a view of one robot and the VecEnv of N.
 """
 
 from __future__ import annotations
