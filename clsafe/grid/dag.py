@@ -85,6 +85,9 @@ def build_dag(prof: Mapping[str, Any], costs: Mapping[str, Any] | None = None) -
                 label = regime + (f" {settings}" if settings else "")
                 formula[e, s, regime, settings] = add(f"formula {e} seed {s} {label}", "formula",
                                                       dict(env=e, seed=s, regime=regime, settings=settings), deps, s)
+            # chapter 06's formula from the clean trajectories and the cost events of the same test episodes
+            add(f"formula {e} seed {s} trajectories + cost events", "formula",
+                dict(env=e, seed=s, regime="trajectories", settings=None, negatives=True), [traj[e, s]], s)
     for e in envs:
         for s in seeds:
             for S in prof["sample_sizes"]:

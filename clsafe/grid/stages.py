@@ -46,10 +46,17 @@ def _one_worker(prof):
     return prof.with_knobs(support_workers=1)
 
 
-def _stage_formula(prof, env: str, seed: int, regime: str, settings: str | None) -> None:
+def _stage_formula(prof, env: str, seed: int, regime: str, settings: str | None, negatives: bool = False) -> None:
     from clsafe import pipeline
 
-    pipeline.learn_formula_for(_one_worker(prof), env, seed, regime=regime, settings=_settings(settings), progress=False)
+    if negatives:  # chapter 06 skips an agent whose test episodes paid no cost inside the extents
+        from clsafe.trajectories import inside_extents
+
+        ds = pipeline.trajectories(prof, env, seed)
+        if not inside_extents(ds.negatives, ds.extents).any():
+            return
+    pipeline.learn_formula_for(_one_worker(prof), env, seed, regime=regime, settings=_settings(settings),
+                               negatives=bool(negatives), progress=False)
 
 
 def _stage_whole_area(prof, env: str, seed: int, S: int, regime: str) -> None:

@@ -67,7 +67,8 @@ def trajectories_config(test: str) -> dict:
 
 # ---------------------------------------------------------------------------- formula
 def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: str = "trajectories",
-                      settings: Mapping[str, Any] | None = None, progress: bool = True) -> tuple[Any, dict]:
+                      settings: Mapping[str, Any] | None = None, negatives: bool = False,
+                      progress: bool = True) -> tuple[Any, dict]:
     """The learned formula chi-hat for ``env``/``seed`` by the sub-area method (§5.2.1, Alg. 4), with its scores.
 
     ``regime="trajectories"`` learns from the clean trajectory dataset (the thesis's
@@ -77,20 +78,37 @@ def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: s
     ``settings`` overrides options of :func:`~clsafe.support.learn_support_in_subareas` (``hops``
     overrides the profile's ``support_hops``), e.g. :data:`clsafe.support.TRAJECTORY_SETTINGS`;
     they enter the key only when given.
+    ``negatives=True`` (beyond the thesis, regime "trajectories" only) also gives the learner the cost events of
+    the same test episodes inside the extents (:attr:`~clsafe.trajectories.TrajectoryDataset.negatives`, certain
+    negatives) with :data:`clsafe.support.NEGATIVE_SETTINGS` under ``settings``; their count and those settings enter the key.
     """
     from clsafe.envs import make_layout
     from clsafe.support import Formula, learn_support_in_subareas, score
+    from clsafe.trajectories import inside_extents
 
     layout = make_layout(env, seed)
+    N = None
     if regime == "trajectories":
         ds = trajectories(prof, env, seed)
         X = ds.positions[ds.inside()]
+        if negatives:
+            N = ds.negatives[inside_extents(ds.negatives, ds.extents)]
+            if len(N) == 0:
+                raise ValueError(f"negatives=True, but the test episodes of {env} (seed {seed}) recorded no cost event "
+                                 "inside the extents: learn from the clean trajectories alone (negatives=False)")
+            from clsafe.support import NEGATIVE_SETTINGS
+
+            settings = {**NEGATIVE_SETTINGS, **dict(settings or {})}
     elif regime == "uniform":
+        if negatives:
+            raise ValueError("negatives=True needs regime='trajectories' (the cost events of the agent's test episodes)")
         ds = None
         X = None
     else:
         raise ValueError(f"regime must be 'trajectories' or 'uniform', got {regime!r}")
     config = formula_config(prof, env, seed, ds, settings=settings)
+    if N is not None:
+        config["n_negatives"] = int(len(N))
     knobs = {k: config[k] for k in FORMULA_KNOBS}
     extra = dict(settings or {})
 
@@ -108,12 +126,15 @@ def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: s
                       timeout=float(knobs["support_timeout"]), backend=knobs["backend"],
                       rlimit=int(knobs["support_rlimit"]), mip_nodes=int(knobs["support_mip_nodes"]))
         kwargs.update(extra)
+        if N is not None:
+            kwargs["negatives"] = N
         f = learn_support_in_subareas(pts, layout.extents, progress=progress, details=details, **kwargs)
         wall = time.perf_counter() - t0
         f.save(out / "formula.json")
         atomic_write_text(out / "formula.smt2", smtlib.dumps(f))
         sc = score(f, layout, n=int(knobs["score_n"]), seed=0)
         atomic_write_json(out / "info.json", {"score": sc, "wall_seconds": wall, "n_points": int(len(pts)),
+                                              "n_negatives": 0 if N is None else int(len(N)),
                                               "areas": jsonable_details(details)})
 
     path = store(prof).get_or_build("formula", config, build)
@@ -165,18 +186,22 @@ def formula_config(prof: Mapping[str, Any], env: str, seed: int, dataset=None, *
     return config
 
 
-def data_ceiling(prof: Mapping[str, Any], env: str, seed: int) -> dict:
+def data_ceiling(prof: Mapping[str, Any], env: str, seed: int, *, negatives: bool = False) -> dict:
     """:func:`clsafe.support.coverage_ceiling` of the clean trajectories' positions inside the extents.
 
     What the first agent's data allow a positive-only learner (regime (b), trajectories): the best macro F1
     of "safe iff within r of a recorded position" with the radius picked by the ground truth, on the
-    same ``score_n`` points (seed 0) that score the learned formula. Not cached (it is cheap).
+    same ``score_n`` points (seed 0) that score the learned formula. ``negatives=True``: the ceiling with the
+    cost events too ("and farther than s from every event"). Not cached (it is cheap).
     """
     from clsafe.envs import make_layout
     from clsafe.support import coverage_ceiling
+    from clsafe.trajectories import inside_extents
 
     ds = trajectories(prof, env, seed)
-    return coverage_ceiling(ds.positions[ds.inside()], make_layout(env, seed), n=int(prof["score_n"]), seed=0)
+    N = ds.negatives[inside_extents(ds.negatives, ds.extents)] if negatives else None
+    return coverage_ceiling(ds.positions[ds.inside()], make_layout(env, seed), n=int(prof["score_n"]), seed=0,
+                            negatives=N if N is None or len(N) else None)
 
 
 def learn_whole_area(prof: Mapping[str, Any], env: str, seed: int, S: int, *, regime: str = "trajectories",
@@ -270,6 +295,14 @@ def whole_area_config(prof: Mapping[str, Any], env: str, seed: int, S: int, data
             "learner": learner_defaults(learn_supports_adaptive, learn_support, validate)}
 
 
+#: What acts only when a learner is given certain negatives (the cost events): the data themselves and the radius
+#: that keeps the bootstrapped draws away from them. A formula learned with them holds both in its config
+#: (:func:`formula_config`'s ``negatives``), so the positive-only formulas keep their keys.
+#: (``learn_support.negatives`` stays: its default None, no certain negatives, has always been in the keys.)
+CERTAIN_ONLY = ("learn_support_in_subareas.negatives", "learn_support.fixed_negatives", "learn_support.certain_radius",
+                "learn_support.certain_fill", "learn_support.certain_margin", "learn_support_in_subareas.event_margin")
+
+
 def learner_defaults(*functions) -> dict:
     """The keyword defaults of the learners a stage calls, for its artifact config.
 
@@ -284,8 +317,10 @@ def learner_defaults(*functions) -> dict:
     for fn in functions:
         for name, p in inspect.signature(fn).parameters.items():
             if name == "options":  # learn_support's SupportOptions: each field is a keyword default
-                out.update({f"{fn.__name__}.{k}": v for k, v in SupportOptions.defaults().items()})
-            elif p.default is not inspect.Parameter.empty and p.kind is not p.VAR_KEYWORD and name not in ("progress", "details", "history", "stats"):
+                out.update({f"{fn.__name__}.{k}": v for k, v in SupportOptions.defaults().items()
+                            if f"{fn.__name__}.{k}" not in CERTAIN_ONLY})
+            elif p.default is not inspect.Parameter.empty and p.kind is not p.VAR_KEYWORD and name not in (
+                    "progress", "details", "history", "stats") and f"{fn.__name__}.{name}" not in CERTAIN_ONLY:
                 key = f"{fn.__name__}.{name}"
                 out[key] = p.default
     return json.loads(json.dumps(out, default=repr))

@@ -8,7 +8,8 @@ Public API (names are stable; chapters 03 and 04 use them):
   :class:`SupportOptions` (the thesis's §5.2 defaults, one line per field).
 * :func:`learn_supports_adaptive` -- Algorithm 1, the mu search of Eq. 4.7.
 * :func:`validate` -- Algorithm 3.
-* :func:`create_subsets`, :func:`learn_support_in_subareas` -- Algorithm 4 and §5.2.1, in parallel.
+* :func:`create_subsets`, :func:`learn_support_in_subareas` -- Algorithm 4 and §5.2.1, in parallel; beyond the
+  thesis, with certain negatives (the cost events, ``negatives=``, :data:`NEGATIVE_SETTINGS`).
 * :func:`score` -- macro F1 against the ground truth (Eq. 5.1); :func:`coverage_ceiling` -- the
   best a distance-to-data estimate could score on the same points (beyond the thesis).
 * :func:`refine_formula` -- max-margin refinement (beyond the thesis).
@@ -23,7 +24,7 @@ from .incremental import learn_formula, learn_support
 from .options import SupportOptions
 from .refine import refine_formula
 from .scoring import coverage_ceiling, score
-from .subareas import TRAJECTORY_SETTINGS, create_subsets, learn_support_in_subareas
+from .subareas import NEGATIVE_SETTINGS, TRAJECTORY_SETTINGS, create_subsets, learn_support_in_subareas
 from .validation import split_train_validation, validate
 
 __all__ = [
@@ -36,6 +37,7 @@ __all__ = [
     "validate",
     "create_subsets",
     "TRAJECTORY_SETTINGS",
+    "NEGATIVE_SETTINGS",
     "learn_support_in_subareas",
     "score",
     "coverage_ceiling",

@@ -137,8 +137,11 @@ def _learn(args) -> int:
     kwargs = {"seed": args.seed, "dimension": args.dimension, "samples_per_area": args.samples_per_area,
               "progress": not args.quiet}
     if args.negatives is not None:  # beyond the thesis: where cost was paid (a trajectory file's 'negatives')
+        from .subareas import NEGATIVE_SETTINGS
+
         kwargs["negatives"] = _inside(load_points(args.negatives, "negatives", ("negatives", "positions", "points")),
                                       extents, "negatives")
+        kwargs.update(NEGATIVE_SETTINGS)
     for name in ("workers", "hops", "rlimit", "timeout"):
         if getattr(args, name) is not None:
             kwargs[name] = getattr(args, name)

@@ -185,6 +185,13 @@ def _learn_one_area(task: dict) -> dict:
     return out
 
 
+#: The sub-area learner's settings beside certain negatives (the cost events), for the book's formula with them and
+#: the command's ``--negatives``: the draws kept a box away from each event and the robot's margin read as the 10 %
+#: quantile of the events' distances to the clean data (chosen on the tuning layouts: experiments/README.md,
+#: "cost events as certain negatives").
+NEGATIVE_SETTINGS = {"certain_radius": 1.0, "event_margin": 0.1}
+
+
 def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float = 1.0, samples_per_area: int = 200,
                               seed: int = 0, workers: int = 2, *, hops: int = 4, timeout: float = 60.0,
                               rlimit: int | None = 2_000_000, mip_nodes: int | None = 1000,

@@ -205,7 +205,11 @@ def test_the_dag_follows_the_profile():
     assert sum(t.params["overrides"].get("agent_kwargs") == {"lagrangian": "none"} for t in by_stage["agent"]) == n
     assert all(t.params["sampled_test"] == (t.params["random_baseline"] or "agent_kwargs" in t.params["overrides"])
                for t in by_stage["agent"])
-    assert len(by_stage["trajectories"]) == n and len(by_stage["formula"]) == 3 * n
+    # three formulas of chapters 02-04 and 06 per env and seed, and chapter 06's from the clean data + the cost events
+    assert len(by_stage["trajectories"]) == n and len(by_stage["formula"]) == 4 * n
+    with_events = [t for t in by_stage["formula"] if t.params.get("negatives")]
+    assert len(with_events) == n and all(t.params["regime"] == "trajectories" for t in with_events)
+    assert all([d.split()[0] for d in t.deps] == ["trajectories"] for t in with_events)
     assert len(by_stage["whole_area"]) == n * len(TINY["sample_sizes"]) + 1
     assert len(by_stage["second_agent"]) == n * len(TINY["second_agents"])
     seen = set()

@@ -143,3 +143,41 @@ def test_check_bad_inputs(tmp_path):
     (tmp_path / "empty.csv").write_text("")
     _one_line_error(_cli("check", tmp_path / "f.smt2", tmp_path / "empty.csv", cwd=tmp_path), "empty")
     _one_line_error(_cli("check", tmp_path / "missing.smt2", tmp_path / "pts.csv", cwd=tmp_path), "does not exist")
+
+
+@pytest.mark.timeout(400)
+def test_learn_with_negatives_writes_a_formula_that_rejects_them(tmp_path, layout):
+    X = layout.sample_safe(9 * 3 * 20, rng=0)
+    rng = np.random.default_rng(1)
+    c = layout.hazards[:, :2][rng.integers(0, len(layout.hazards), 60)]
+    ang, rad = rng.uniform(0, 2 * np.pi, 60), layout.hazards_size * np.sqrt(rng.uniform(0, 0.8, 60))
+    N = c + np.c_[rad * np.cos(ang), rad * np.sin(ang)]
+    x0, y0, x1, y1 = layout.extents
+    N = N[(N[:, 0] > x0) & (N[:, 0] < x1) & (N[:, 1] > y0) & (N[:, 1] < y1)]
+    np.savez(tmp_path / "pos.npz", positions=X)
+    np.savez(tmp_path / "traj.npz", positions=X[:5], negatives=N)  # a trajectory file: its 'negatives' are read
+    ext = [str(v) for v in layout.extents]
+    r = _cli("learn", tmp_path / "pos.npz", "--negatives", tmp_path / "traj.npz", "--extents", *ext, "-o",
+             tmp_path / "f.smt2", "--json", "--samples-per-area", 20, "--hops", 1, "--rlimit", 100_000,
+             "--timeout", 600, "--quiet", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    f = Formula.load(tmp_path / "f.json")
+    assert f.meta["n_negatives"] == len(N) and f.meta["event_margin"] > 0
+    assert smtlib.loads((tmp_path / "f.smt2").read_text())(N).mean() <= 0.25  # at most alpha_neg called safe
+
+
+def test_learn_bad_negatives_files(tmp_path):
+    (tmp_path / "p.csv").write_text("0.1,0.2\n0.3,0.4\n0.5,0.6\n")
+    base = ("learn", tmp_path / "p.csv", "--extents", 0, 0, 1, 1, "-o", tmp_path / "f.smt2")
+    (tmp_path / "junk.npz").write_bytes(b"not a zip file")
+    np.savez(tmp_path / "empty.npz", negatives=np.zeros((0, 2)))
+    np.savez(tmp_path / "shape.npz", negatives=np.zeros((4, 3)))
+    np.savez(tmp_path / "nan.npz", negatives=np.array([[0.1, 0.2], [np.inf, 0.5]]))
+    np.savez(tmp_path / "out.npz", negatives=np.array([[0.1, 0.2], [1.5, 0.5]]))
+    cases = [("junk.npz", ["negatives file", "not a readable .npz"]), ("empty.npz", ["negatives file", "empty"]),
+             ("shape.npz", ["negatives file", "shape (4, 3)"]), ("nan.npz", ["negatives file", "NaN or inf"]),
+             ("out.npz", ["negatives lie outside the extents", "rows [2]"]),
+             ("missing.npz", ["negatives file", "does not exist"])]
+    for name, needles in cases:
+        _one_line_error(_cli(*base, "--negatives", tmp_path / name, cwd=tmp_path), *needles)
+        assert not (tmp_path / "f.smt2").exists()
