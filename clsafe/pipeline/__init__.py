@@ -30,8 +30,8 @@ from clsafe.pipeline.agents import (AGENT_KNOBS, UNCONSTRAINED, AgentRun, agent_
 from clsafe.pipeline.episodes import TEST_DETERMINISTIC, TEST_SEED_OFFSET, percentage_outside, test_agent, test_random
 from clsafe.pipeline.formulas import (data_ceiling, learn_formula_for, learn_whole_area, learner_defaults,
                                       outside_is_safe, trajectories)
-from clsafe.pipeline.prior_knowledge import (CONTROL_LABEL, REPEAT_SEED_STRIDE, second_agent, second_agent_variants,
-                                             second_agents)
+from clsafe.pipeline.prior_knowledge import (CONTROL_LABEL, REPEAT_SEED_STRIDE, penalty_P, second_agent,
+                                             second_agent_variants, second_agents)
 
 __all__ = [
     "AgentRun",
@@ -44,6 +44,7 @@ __all__ = [
     "second_agent",
     "second_agents",
     "second_agent_variants",
+    "penalty_P",
     "CONTROL_LABEL",
     "test_agent",
     "test_random",

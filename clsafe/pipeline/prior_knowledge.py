@@ -15,12 +15,19 @@ from clsafe.pipeline.agents import AgentRun, agent_config, first_agent, load_run
 from clsafe.pipeline.agents import agent_kwargs as _resolve_agent_kwargs  # second_agent's keyword shadows the name
 from clsafe.pipeline.episodes import test_agent
 from clsafe.pipeline.formulas import learn_formula_for, outside_is_safe, trajectories
+from clsafe.penalty.coefficient import DEFAULT_P
 
-__all__ = ["second_agent", "second_agent_config", "penalty_config", "second_agents", "second_agent_variants",
-           "CONTROL_LABEL", "REPEAT_SEED_STRIDE"]
+__all__ = ["second_agent", "second_agent_config", "penalty_config", "penalty_P", "second_agents",
+           "second_agent_variants", "CONTROL_LABEL", "REPEAT_SEED_STRIDE"]
 
 #: Training seed of a second agent's ``repeat`` k: ``seed + REPEAT_SEED_STRIDE * k`` (:func:`second_agent`).
 REPEAT_SEED_STRIDE = 100
+
+
+def penalty_P(prof: Mapping[str, Any]) -> float:
+    """The P of a second agent that names none: the profile's ``penalty_P`` knob where it sets one, else
+    :data:`clsafe.penalty.DEFAULT_P` (the thesis's P = R_s / 10, §5.3.1)."""
+    return float(prof.get("penalty_P", DEFAULT_P))
 
 
 def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | None = None,
@@ -133,10 +140,10 @@ def penalty_config(prof: Mapping[str, Any], formula: str, d_s: float, *, P: floa
     :func:`clsafe.penalty.vec_wrapper.from_config` builds the penalised env from it.
 
     Args:
-        prof: the profile, for its ``penalty_P``.
+        prof: the profile, for its default P (:func:`penalty_P`).
         formula: the key of the learned formula (the hash of its :func:`~clsafe.pipeline.formulas.formula_config`).
         d_s: the step distance of the first agent's clean trajectories (§4.3.1).
-        P: the penalty's coefficient; None takes the profile's ``penalty_P``.
+        P: the penalty's coefficient; None takes the profile's default (:func:`penalty_P`).
         adaptive: P set by a PI controller on the episode cost (§5.3.1's future work).
         coefficient: the adaptive P's arguments; they enter the key only when given.
         mode: the penalty's mode (:func:`clsafe.penalty.vec_wrapper.from_config`); None keeps Eq. 4.10. It enters
@@ -147,7 +154,7 @@ def penalty_config(prof: Mapping[str, Any], formula: str, d_s: float, *, P: floa
 
     The options are taken as :func:`second_agent` checks them.
     """
-    P = float(prof["penalty_P"] if P is None else P)
+    P = penalty_P(prof) if P is None else float(P)
     penalty = {"formula": formula, "d_s": d_s, "P": P, "adaptive": bool(adaptive),
                "outside_extents": str(outside_extents)}
     if coefficient is not None:
@@ -190,9 +197,9 @@ def second_agent_variants(prof: Mapping[str, Any]) -> dict[str, dict]:
 
     ``prof["second_agents"]`` is book.toml's list of tables, each a ``label`` and :func:`second_agent`'s keywords
     (``P``, ``adaptive``, ``mode``, ``agent_kwargs``, ...; ``repeat`` comes from ``second_agent_repeats``).
-    An entry without ``P`` takes ``penalty_P`` (the thesis's P, §5.3.1). ``P = 0`` gives no prior knowledge,
-    so the one entry with it is the control and must be labelled :data:`CONTROL_LABEL` (the goal checks leave
-    it out). Chapters 05-07 all read this, so their tables cannot disagree on what was trained.
+    An entry without ``P`` takes the profile's default, :func:`penalty_P` (the thesis's P, §5.3.1). ``P = 0`` gives
+    no prior knowledge, so the one entry with it is the control and must be labelled :data:`CONTROL_LABEL` (the
+    goal checks leave it out). Chapters 05-07 all read this, so their tables cannot disagree on what was trained.
 
     Raises ValueError naming the entry's label and the key for an unknown key, a missing or repeated label,
     or a misused control label.
@@ -221,7 +228,7 @@ def second_agent_variants(prof: Mapping[str, Any]) -> dict[str, dict]:
             raise ValueError(f"second_agents entry {label!r}: unknown key(s) {unknown}{hint}; use some of "
                              f"{allowed} (pipeline.second_agent's keywords)")
         kw = {k: v for k, v in entry.items() if k != "label"}
-        P = kw.get("P", prof["penalty_P"])
+        P = kw.get("P", penalty_P(prof))
         if isinstance(P, bool) or not isinstance(P, (int, float)) or not P >= 0:
             raise ValueError(f"second_agents entry {label!r}: P must be a number >= 0 (the thesis's is 0.1), got {P!r}")
         kw["P"] = float(P)

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from clsafe import book, pipeline
+from clsafe.penalty import DEFAULT_P
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -97,7 +98,8 @@ def test_second_agent_variants_follow_the_profile_list():
     v = pipeline.second_agent_variants(prof)
     assert list(v) == [e["label"] for e in prof.second_agents]
     assert v["P = 0.1"] == {"P": 0.1}
-    assert v["adaptive P"] == {"P": prof.penalty_P, "adaptive": True}
+    assert v["adaptive P"] == {"P": pipeline.penalty_P(prof), "adaptive": True}
+    assert pipeline.penalty_P(prof) == DEFAULT_P and "penalty_P" not in prof  # one default: clsafe.penalty's
     assert v["channel w = 2, outside unsafe"] == {"P": 0.1, "mode": "channel", "outside_extents": "unsafe",
                                                   "agent_kwargs": {"penalty_advantage_weight": 2.0}}
     assert list(v)[-1] == pipeline.CONTROL_LABEL and v[pipeline.CONTROL_LABEL] == {"P": 0.0}
@@ -108,7 +110,7 @@ def test_second_agent_variants_follow_the_profile_list():
     def with_list(entries, **knobs):
         return book.Profile("t", {**dict(prof), "second_agents": entries, **knobs})
 
-    # P defaults to penalty_P, numbers become floats (so `w = 2` and `w = 2.0` give one artifact key)
+    # P defaults to the profile's penalty_P where it has one, numbers become floats (so `w = 2` and `w = 2.0` give one artifact key)
     got = pipeline.second_agent_variants(with_list([{"label": "a", "mode": "channel",
                                                      "agent_kwargs": {"penalty_advantage_weight": 2}}], penalty_P=0.2))
     assert got == {"a": {"P": 0.2, "mode": "channel", "agent_kwargs": {"penalty_advantage_weight": 2.0}}}
