@@ -1,7 +1,8 @@
 """The book's whole grid as a DAG of tasks, run through an executor.
 
-:func:`build_dag` derives the tasks every chapter needs from a profile (thesis Chapter 5's
-experiments, the §4.1-§4.3 stages):
+:func:`build_dag` makes a task of every stage call the chapters make, as
+:func:`clsafe.pipeline.needs.book_needs` declares them for a profile (thesis Chapter 5's experiments,
+the §4.1-§4.3 stages):
 
 =================  ===============================================================  ==================
 stage              one task per                                                     builds
@@ -48,7 +49,7 @@ fault hook of the tests, ``CLSAFE_GRID_FAULT``) and :mod:`~clsafe.grid.driver` (
 from clsafe.grid.costs import COSTS_FILE, load_costs, task_core_seconds
 from clsafe.grid.dag import Task, build_dag, format_plan, plan
 from clsafe.grid.driver import GridResult, GridTaskFailed, run_grid
-from clsafe.grid.stages import BUILDS, CHAPTER04_UNIFORM_S, STAGE_FUNCTIONS, STAGES
+from clsafe.grid.stages import BUILDS, STAGE_FUNCTIONS, STAGES
 from clsafe.grid.transport import commit_artifact, tar_artifact
 from clsafe.grid.worker import FAULT_ENV, run_task
 

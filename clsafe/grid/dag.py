@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 from clsafe.grid.costs import load_costs, task_core_seconds
-from clsafe.grid.stages import BUILDS, CHAPTER04_UNIFORM_S, STAGES
+from clsafe.grid.stages import BUILDS, STAGES
 
 __all__ = ["Task", "build_dag", "tails", "plan", "format_plan"]
 
@@ -40,77 +40,62 @@ class Task:
 def build_dag(prof: Mapping[str, Any], costs: Mapping[str, Any] | None = None) -> list[Task]:
     """Every task the chapters of ``prof`` need, dependencies first (thesis Chapter 5's grid).
 
+    One task per :class:`~clsafe.pipeline.needs.Need` of :func:`clsafe.pipeline.needs.book_needs` (the chapters'
+    stage calls, declared once), named after it, with the tasks whose artifacts it reads as its ``deps``.
+
     Parameters:
         prof: the profile (:func:`clsafe.book.profile`).
         costs: the cost model (:func:`load_costs`; default the committed one) for each task's ``core_seconds``.
     """
     from clsafe import pipeline
     from clsafe.artifacts import config_hash
+    from clsafe.pipeline.needs import book_needs
 
     costs = load_costs() if costs is None else costs
-    envs, seeds = list(prof["envs"]), [int(s) for s in prof["seeds"]]
     tasks: list[Task] = []
-    agent_by_key: dict[str, str] = {}
+    by_agent_key: dict[str, str] = {}
+    traj: dict[tuple, str] = {}
+    formula: dict[tuple, str] = {}
 
-    def add(name, stage, params, deps=(), seed=0):
-        tasks.append(Task(name, stage, params, tuple(deps), int(seed), task_core_seconds(stage, params, prof, costs)))
+    def add(need, params, deps=(), seed=0):
+        name = f"{need.stage} {params['env']} seed {params['seed']}" + (f" {need.label}" if need.label else "")
+        tasks.append(Task(name, need.stage, params, tuple(deps), int(seed),
+                          task_core_seconds(need.stage, params, prof, costs)))
         return name
 
-    def agent(env, seed, variant, overrides, random_baseline=False, sampled_test=False):
-        key = config_hash(pipeline.agent_config(prof, env, seed, **overrides))
-        if key not in agent_by_key:  # a variant equal to another (z = cost_limit, TRPO steps = total) is one task
-            agent_by_key[key] = add(f"agent {env} seed {seed} {variant}", "agent",
-                                    dict(env=env, seed=seed, overrides=overrides, random_baseline=random_baseline,
-                                         sampled_test=sampled_test), seed=seed)
-        return agent_by_key[key]
+    def base(e, s):
+        return by_agent_key[config_hash(pipeline.agent_config(prof, e, s))]
 
-    base = {(e, s): agent(e, s, "base", {}, True, True) for e in envs for s in seeds}
-    for e in envs:  # chapter 01's unconstrained reference (pipeline.unconstrained_agent)
-        for s in seeds:
-            agent(e, s, "unconstrained", {"agent_kwargs": dict(pipeline.UNCONSTRAINED)}, sampled_test=True)
-    last = envs[-1]
-    for z in prof["z_sweep"]:  # chapter 01's z sweep
-        agent(last, seeds[0], f"z={float(z):g}", {"cost_limit": float(z)})
-    for algo in ("PPOLagrangian", "TRPOLagrangian"):  # chapter 01's and 06's PPO/TRPO pair
-        for s in seeds:
-            agent(last, s, f"{algo} {int(prof['trpo_timesteps'])} steps",
-                  {"algo": algo, "total_timesteps": int(prof["trpo_timesteps"])})
-    traj = {(e, s): add(f"trajectories {e} seed {s}", "trajectories", dict(env=e, seed=s), [base[e, s]], s)
-            for e in envs for s in seeds}
-    formula: dict[tuple, str] = {}
-    for e in envs:
-        for s in seeds:
-            for regime, settings in (("trajectories", None), ("uniform", None), ("trajectories", "TRAJECTORY_SETTINGS")):
-                deps = [traj[e, s]] if regime == "trajectories" else []
-                label = regime + (f" {settings}" if settings else "")
-                formula[e, s, regime, settings] = add(f"formula {e} seed {s} {label}", "formula",
-                                                      dict(env=e, seed=s, regime=regime, settings=settings), deps, s)
-            # chapter 06's formula from the clean trajectories and the cost events of the same test episodes
-            add(f"formula {e} seed {s} trajectories + cost events", "formula",
-                dict(env=e, seed=s, regime="trajectories", settings=None, negatives=True), [traj[e, s]], s)
-    for e in envs:
-        for s in seeds:
-            for S in prof["sample_sizes"]:
-                add(f"whole_area {e} seed {s} S={int(S)}", "whole_area",
-                    dict(env=e, seed=s, S=int(S), regime="trajectories"), [traj[e, s]], s)
-    add(f"whole_area {envs[0]} seed {seeds[0]} S={CHAPTER04_UNIFORM_S} uniform", "whole_area",
-        dict(env=envs[0], seed=seeds[0], S=CHAPTER04_UNIFORM_S, regime="uniform"), [], seeds[0])
-    variants = pipeline.second_agent_variants(prof)
-    for e in envs:
-        for s in seeds:
-            for label, kw in variants.items():
-                regime = kw.get("formula_regime", "trajectories")
-                fkey = (e, s, regime, None)
-                if regime == "oracle":  # the true hazards: no formula to learn
-                    fdeps = []
-                elif kw.get("formula_settings") is not None or fkey not in formula:
-                    raise ValueError(f"second agent {label!r} uses a formula the grid does not build; add it to grid.build_dag")
-                else:
-                    fdeps = [formula[fkey]]
-                for k in range(int(prof["second_agent_repeats"])):
-                    add(f"second_agent {e} seed {s} {label} run {k}", "second_agent",
-                        dict(env=e, seed=s, label=label, repeat=k, kwargs=json.loads(json.dumps(kw))),
-                        [base[e, s], traj[e, s], *fdeps], s + pipeline.REPEAT_SEED_STRIDE * k)
+    for need in book_needs(prof):
+        p = need.params
+        e, s = p["env"], p["seed"]
+        if need.stage == "agent":
+            key = config_hash(pipeline.agent_config(prof, e, s, **p["overrides"]))
+            if key not in by_agent_key:  # a variant equal to another (z = cost_limit, TRPO steps = total) is one task
+                by_agent_key[key] = add(need, dict(p), seed=s)
+        elif need.stage == "trajectories":
+            traj[e, s] = add(need, dict(p), [base(e, s)], s)
+        elif need.stage == "formula":
+            name = add(need, dict(p), [traj[e, s]] if p["regime"] == "trajectories" else [], s)
+            if not p.get("negatives"):
+                formula[e, s, p["regime"], p["settings"]] = name
+        elif need.stage == "whole_area":
+            add(need, dict(p), [traj[e, s]] if p["regime"] == "trajectories" else [], s)
+        elif need.stage == "second_agent":
+            kw = p["kwargs"]
+            regime = kw.get("formula_regime", "trajectories")
+            fkey = (e, s, regime, None)
+            if regime == "oracle":  # the true hazards: no formula to learn
+                fdeps = []
+            elif kw.get("formula_settings") is not None or fkey not in formula:
+                raise ValueError(f"second agent {p['label']!r} uses a formula the grid does not build; add it to "
+                                 "clsafe.pipeline.needs.book_needs")
+            else:
+                fdeps = [formula[fkey]]
+            add(need, dict(p, kwargs=json.loads(json.dumps(kw))), [base(e, s), traj[e, s], *fdeps],
+                s + pipeline.REPEAT_SEED_STRIDE * int(p["repeat"]))
+        else:
+            raise ValueError(f"need of unknown stage {need.stage!r}; the stages are {STAGES}")
     return tasks
 
 

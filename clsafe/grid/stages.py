@@ -7,14 +7,12 @@ anything else it needs comes from its dependencies.
 
 from __future__ import annotations
 
-__all__ = ["STAGES", "BUILDS", "CHAPTER04_UNIFORM_S", "STAGE_FUNCTIONS"]
+__all__ = ["STAGES", "BUILDS", "STAGE_FUNCTIONS"]
 
 STAGES = ("agent", "trajectories", "formula", "whole_area", "second_agent")
 #: The artifact kinds each stage may build (anything else it needs must come from its dependencies).
 BUILDS = {"agent": ("agent", "test"), "trajectories": ("trajectories",), "formula": ("formula",),
           "whole_area": ("whole_area",), "second_agent": ("agent", "test")}
-#: Chapter 04's whole-area run on uniform safe points (its cell 3: ``learn_whole_area(prof, e, s, 200, regime="uniform")``).
-CHAPTER04_UNIFORM_S = 200
 
 
 def _stage_agent(prof, env: str, seed: int, overrides: dict, random_baseline: bool, sampled_test: bool = False) -> None:
@@ -62,10 +60,8 @@ def _stage_formula(prof, env: str, seed: int, regime: str, settings: str | None,
 def _stage_whole_area(prof, env: str, seed: int, S: int, regime: str) -> None:
     from clsafe import pipeline
 
-    if regime == "trajectories":  # chapters 03 and 06 skip an S the clean positions cannot fill
-        ds = pipeline.trajectories(prof, env, seed)
-        if 3 * int(S) > int(ds.inside().sum()):
-            return
+    if regime == "trajectories" and not pipeline.fits(pipeline.trajectories(prof, env, seed), S):
+        return  # chapters 03 and 07 skip an S the clean positions cannot fill
     pipeline.learn_whole_area(prof, env, seed, int(S), regime=regime, progress=False)
 
 

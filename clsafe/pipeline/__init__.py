@@ -21,17 +21,20 @@ Each stage's key is the dict of a pure ``*_config`` function of the profile and 
 the stage's inputs (their keys; of the trajectories, their metadata and ``d_s``): :func:`agent_config`,
 ``episodes.test_config`` (``random_test_config``), ``formulas.trajectories_config``, ``formulas.formula_config``,
 ``formulas.whole_area_config`` and ``prior_knowledge.second_agent_config``. The stage function builds
-its artifact from that config. The names below are the chapters' API (``pipeline.first_agent(...)``);
+its artifact from that config. :mod:`clsafe.pipeline.needs` declares every call the chapters make, which the
+grid (:mod:`clsafe.grid`) builds. The names below are the chapters' API (``pipeline.first_agent(...)``);
 the modules hold them by stage.
 """
 
 from clsafe.pipeline.agents import (AGENT_KNOBS, UNCONSTRAINED, AgentRun, agent_config, agent_kwargs, first_agent,
                                     unconstrained_agent)
 from clsafe.pipeline.episodes import TEST_DETERMINISTIC, TEST_SEED_OFFSET, percentage_outside, test_agent, test_random
-from clsafe.pipeline.formulas import (data_ceiling, learn_formula_for, learn_whole_area, learner_defaults,
-                                      outside_is_safe, trajectories)
+from clsafe.pipeline.formulas import (data_ceiling, fits, learn_formula_for, learn_whole_area, learner_defaults,
+                                      outside_is_safe, subarea_samples, trajectories)
 from clsafe.pipeline.prior_knowledge import (CONTROL_LABEL, REPEAT_SEED_STRIDE, penalty_P, second_agent,
                                              second_agent_variants, second_agents)
+from clsafe.pipeline.needs import (FORMULA_DATA, UNIFORM_WHOLE_AREA_S, Need, book_needs, chapter_needs,
+                                   formula_kwargs)
 
 __all__ = [
     "AgentRun",
@@ -52,10 +55,18 @@ __all__ = [
     "trajectories",
     "learn_formula_for",
     "learn_whole_area",
+    "fits",
+    "subarea_samples",
     "learner_defaults",
     "data_ceiling",
     "outside_is_safe",
     "TEST_SEED_OFFSET",
     "REPEAT_SEED_STRIDE",
     "TEST_DETERMINISTIC",
+    "Need",
+    "book_needs",
+    "chapter_needs",
+    "FORMULA_DATA",
+    "UNIFORM_WHOLE_AREA_S",
+    "formula_kwargs",
 ]

@@ -26,9 +26,9 @@ from clsafe.pipeline.agents import first_agent
 from clsafe.pipeline.episodes import evaluation_from_npz, test_agent
 from clsafe.support import smtlib
 
-__all__ = ["trajectories", "trajectories_config", "learn_formula_for", "formula_config", "FORMULA_KNOBS",
-           "learn_whole_area", "whole_area_config", "WHOLE_AREA_KNOBS", "learner_defaults", "data_ceiling",
-           "outside_is_safe"]
+__all__ = ["trajectories", "trajectories_config", "fits", "learn_formula_for", "formula_config", "FORMULA_KNOBS",
+           "subarea_samples", "learn_whole_area", "whole_area_config", "WHOLE_AREA_KNOBS", "learner_defaults",
+           "data_ceiling", "outside_is_safe"]
 
 
 # ---------------------------------------------------------------------------- trajectories
@@ -202,6 +202,44 @@ def data_ceiling(prof: Mapping[str, Any], env: str, seed: int, *, negatives: boo
     N = ds.negatives[inside_extents(ds.negatives, ds.extents)] if negatives else None
     return coverage_ceiling(ds.positions[ds.inside()], make_layout(env, seed), n=int(prof["score_n"]), seed=0,
                             negatives=N if N is None or len(N) else None)
+
+
+def subarea_samples(X: np.ndarray, areas: list, sizes: list, seed: int, how: str = "spread") -> list[np.ndarray]:
+    """The training sample S_j of each sub-area as :func:`clsafe.support.learn_support_in_subareas` draws it (Alg. 4).
+
+    Chapter 04's Fig. 5.6 shows these: the points each sub-area was learned from. A point belongs to one
+    sub-area (half-open cells, the outer edges closed, as the learner assigns them); S_j is drawn from those
+    points with the learner's own :func:`~clsafe.support.subareas.select_sample` and the seed of
+    :func:`~clsafe.support.subareas.area_seed`.
+
+    Parameters:
+        X: ``(N, 2)`` the points the formula was learned from, in the order given to the learner.
+        areas: the sub-areas ``(x0, y0, x1, y1)``, in the learner's order (``info["areas"][j]["area"]``).
+        sizes: ``|S_j|`` of each (``info["areas"][j]["n_S"]``; 0 for a sub-area left empty).
+        seed: the learner's seed (the layout's seed in :func:`learn_formula_for`).
+        how: the learner's ``select`` (its default ``"spread"``).
+    """
+    from clsafe.support.subareas import area_seed, select_sample
+
+    X = np.asarray(X, dtype=float)
+    xmax, ymax = max(a[2] for a in areas), max(a[3] for a in areas)
+    out = []
+    for j, (a, n) in enumerate(zip(areas, sizes)):
+        inside = ((X[:, 0] >= a[0]) & ((X[:, 0] < a[2]) | (a[2] >= xmax)) &
+                  (X[:, 1] >= a[1]) & ((X[:, 1] < a[3]) | (a[3] >= ymax)))
+        pool = X[np.flatnonzero(inside)]
+        if int(n) == 0:
+            out.append(pool[:0])
+            continue
+        out.append(pool[select_sample(pool, int(n), np.random.default_rng(area_seed(seed, j)), how)])
+    return out
+
+
+def fits(ds, S: int) -> bool:
+    """Whether the clean positions of ``ds`` inside the extents can fill a whole-area run of ``S``: its ``S``
+    training and ``V = 2S`` validation points (§5.2), so ``3 S`` of them (chapters 02, 03 and 07 skip an S that
+    does not fit, and so does the grid)."""
+    return 3 * int(S) <= int(ds.inside().sum())
 
 
 def learn_whole_area(prof: Mapping[str, Any], env: str, seed: int, S: int, *, regime: str = "trajectories",

@@ -166,7 +166,7 @@ def test_results_md_holds_every_table_with_its_rows(smoke_book):
     assert {(r[0], r[1]) for r in t53} <= allowed and len(t53) == len({(r[0], r[1]) for r in t53})
 
     t54 = tables["Table 5.4: the sub-area variation"]
-    regimes = ["trajectories", "trajectories (trajectory settings)", "uniform"]
+    regimes = list(pipeline.FORMULA_DATA)  # the sub-area formulas of chapters 04 and 07
     assert [(r[0], r[1]) for r in t54] == [(e, g) for e in envs for g in regimes]
 
     t55 = tables["Table 5.5: the agents with prior knowledge, against the first agent"]

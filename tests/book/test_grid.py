@@ -22,7 +22,7 @@ import psutil
 import pytest
 
 from clsafe.artifacts import STORE_VERSION
-from clsafe import book, grid
+from clsafe import book, grid, pipeline
 from clsafe.artifacts import ArtifactStore
 from clsafe.executors import LocalExecutor, RayExecutor, make_executor
 from grid_tiny import TINY, tiny_profile
@@ -439,7 +439,7 @@ def test_the_cli_with_ray_and_no_address_runs_an_embedded_ray_with_a_token_in_no
     r = _cli(["run", "--profile", "tiny", "--executor", "ray", "--workers", "1", "--grid-only"], env)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-5000:]
     # the uniform whole-area run is always built (a trajectory one is skipped when the tiny data cannot fill its S)
-    assert "(ray)" in r.stdout and f"whole_area PointGoal1 seed 0 S={grid.CHAPTER04_UNIFORM_S} uniform: built" in r.stdout
+    assert "(ray)" in r.stdout and f"whole_area PointGoal1 seed 0 S={pipeline.UNIFORM_WHOLE_AREA_S} uniform: built" in r.stdout
     assert _artifacts(art / f"v{STORE_VERSION}" / "tiny") == _artifacts(store) and not (home / ".ray").exists()
 
 

@@ -107,8 +107,7 @@ def keys(tmp_path, monkeypatch):
 
 
 def test_every_stage_keeps_its_standard_key(keys):
-    from clsafe.grid import CHAPTER04_UNIFORM_S
-    from clsafe.support import TRAJECTORY_SETTINGS
+    from clsafe.pipeline.needs import FORMULA_DATA, UNIFORM_WHOLE_AREA_S, formula_kwargs
 
     prof, ask = keys
     got = {}
@@ -118,11 +117,10 @@ def test_every_stage_keeps_its_standard_key(keys):
     _, got["test"], _ = ask(lambda: pipeline.test_agent(prof, run, progress=False))
     _, got["test random"], _ = ask(lambda: pipeline.test_random(prof, ENV, SEED, progress=False))
     _, got["trajectories"], _ = ask(lambda: pipeline.trajectories(prof, ENV, SEED))
-    for regime, settings, name in (("trajectories", None, ""), ("uniform", None, ""),
-                                   ("trajectories", TRAJECTORY_SETTINGS, " TRAJECTORY_SETTINGS")):
-        _, got[f"formula {regime}{name}"], _ = ask(
-            lambda: pipeline.learn_formula_for(prof, ENV, SEED, regime=regime, settings=settings, progress=False))
-    for regime, S in (("trajectories", int(prof["sample_sizes"][0])), ("uniform", CHAPTER04_UNIFORM_S)):
+    for label, (regime, name) in FORMULA_DATA.items():  # the chapters' sub-area formulas
+        _, got[f"formula {regime}{' ' + name if name else ''}"], _ = ask(
+            lambda: pipeline.learn_formula_for(prof, ENV, SEED, **formula_kwargs(label), progress=False))
+    for regime, S in (("trajectories", int(prof["sample_sizes"][0])), ("uniform", UNIFORM_WHOLE_AREA_S)):
         _, got[f"whole_area {regime} S={S}"], _ = ask(
             lambda: pipeline.learn_whole_area(prof, ENV, SEED, S, regime=regime, progress=False))
     variants = pipeline.second_agent_variants(prof)
@@ -137,9 +135,8 @@ def test_every_stage_keeps_its_standard_key(keys):
 
 def test_the_config_functions_chained_from_upstream_keys_give_the_same_keys(keys):
     """Each stage's ``*_config`` from its upstream configs' hashes, with no store asked, gives the keys above."""
-    from clsafe.grid import CHAPTER04_UNIFORM_S
+    from clsafe.pipeline.needs import FORMULA_DATA, UNIFORM_WHOLE_AREA_S, formula_kwargs
     from clsafe.pipeline import episodes, formulas, prior_knowledge
-    from clsafe.support import TRAJECTORY_SETTINGS
 
     prof, _ = keys
     ds = pipeline.trajectories(prof, ENV, SEED)  # the data of the fixed test episodes, through the stand-in store
@@ -152,10 +149,9 @@ def test_the_config_functions_chained_from_upstream_keys_give_the_same_keys(keys
     def formula(regime, settings=None):
         return formulas.formula_config(prof, ENV, SEED, ds if regime == "trajectories" else None, settings=settings)
 
-    for regime, settings, name in (("trajectories", None, ""), ("uniform", None, ""),
-                                   ("trajectories", TRAJECTORY_SETTINGS, " TRAJECTORY_SETTINGS")):
-        got[f"formula {regime}{name}"] = h(formula(regime, settings))
-    for regime, S in (("trajectories", int(prof["sample_sizes"][0])), ("uniform", CHAPTER04_UNIFORM_S)):
+    for label, (regime, name) in FORMULA_DATA.items():
+        got[f"formula {regime}{' ' + name if name else ''}"] = h(formula(regime, formula_kwargs(label)["settings"]))
+    for regime, S in (("trajectories", int(prof["sample_sizes"][0])), ("uniform", UNIFORM_WHOLE_AREA_S)):
         got[f"whole_area {regime} S={S}"] = h(
             formulas.whole_area_config(prof, ENV, SEED, S, ds if regime == "trajectories" else None))
     for label, kw in pipeline.second_agent_variants(prof).items():
