@@ -140,7 +140,8 @@ def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
 
 # ---------------------------------------------------------------------------- observing the store
 class ArtifactMissing(LookupError):
-    """Raised by :meth:`ArtifactStore.get_or_build` on a miss that the active :func:`observe` forbids building."""
+    """Raised by :meth:`ArtifactStore.get_or_build` on a miss that the active :func:`observe` forbids building,
+    or in a store that only loads (``may_build=False``)."""
 
     def __init__(self, kind: str, key: str, reason: str) -> None:
         super().__init__(f"artifact {kind}/{key} is {reason} and may not be built here")
@@ -202,9 +203,10 @@ class ArtifactStore:
         path = store.get_or_build("formula", cfg, lambda out: formula.save(out / "formula.json"))
     """
 
-    def __init__(self, root: str | os.PathLike, *, verbose: bool = True) -> None:
+    def __init__(self, root: str | os.PathLike, *, verbose: bool = True, may_build: bool = True) -> None:
         self.root = Path(root)
         self.verbose = verbose
+        self.may_build = bool(may_build)  # False: a miss raises ArtifactMissing (a book that only loads)
 
     def path(self, kind: str, config: Any) -> Path:
         """Where the artifact of ``kind`` made by ``config`` lives (whether or not it exists)."""
@@ -260,6 +262,8 @@ class ArtifactStore:
             return final
         if _OBSERVERS and _OBSERVERS[-1]["allow"] is not None and kind not in _OBSERVERS[-1]["allow"]:
             raise ArtifactMissing(kind, final.name, reason)
+        if not self.may_build:
+            raise ArtifactMissing(kind, final.name, reason + " in a store that only loads")
         if reason != "missing":
             self._say(f"[artifacts] rebuild {kind}/{final.name}: {reason}")
         final.parent.mkdir(parents=True, exist_ok=True)

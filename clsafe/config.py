@@ -40,6 +40,7 @@ __all__ = [
     "ROOT_ENV",
     "BUILD_ENV",
     "ARTIFACTS_ENV",
+    "LOAD_ONLY_ENV",
     "PROFILE_OWN_KNOBS",
 ]
 
@@ -48,6 +49,9 @@ PROFILE_ENV = "CLSAFE_PROFILE"
 ROOT_ENV = "CLSAFE_ROOT"
 BUILD_ENV = "CLSAFE_BUILD_DIR"
 ARTIFACTS_ENV = "CLSAFE_ARTIFACTS_DIR"
+#: Set to ``1`` by :func:`clsafe.book.run_book` (``load_only=True``) for the chapters' kernels: the profile of
+#: :func:`clsafe.book.profile` then only loads (:meth:`Profile.loading_only`).
+LOAD_ONLY_ENV = "CLSAFE_LOAD_ONLY"
 
 
 class BookError(ValueError):
@@ -81,14 +85,17 @@ class Profile(Mapping[str, Any]):
         artifacts: the store's base folder (:func:`store`); None: ``$CLSAFE_ARTIFACTS_DIR``, else ``artifacts/``.
         training_bars: whether a training run draws its progress bar (a grid task's do not: the driver
             draws one bar for the grid).
+        may_build: whether its store builds what it misses; False: a miss raises
+            :class:`clsafe.artifacts.ArtifactMissing` (chapters that read what the grid built, :meth:`loading_only`).
     """
 
     def __init__(self, name: str, knobs: Mapping[str, Any], *, artifacts: str | os.PathLike | None = None,
-                 training_bars: bool = True) -> None:
+                 training_bars: bool = True, may_build: bool = True) -> None:
         self._name = name
         self._knobs = dict(knobs)
         self._artifacts = Path(artifacts) if artifacts is not None else None
         self._training_bars = bool(training_bars)
+        self._may_build = bool(may_build)
 
     @property
     def name(self) -> str:
@@ -104,14 +111,26 @@ class Profile(Mapping[str, Any]):
         """Whether a training run of this profile draws its progress bar."""
         return self._training_bars
 
-    def with_store(self, artifacts: str | os.PathLike, *, training_bars: bool = True) -> "Profile":
+    @property
+    def may_build(self) -> bool:
+        """Whether this profile's store builds what it misses (:meth:`loading_only`)."""
+        return self._may_build
+
+    def with_store(self, artifacts: str | os.PathLike, *, training_bars: bool = True,
+                   may_build: bool = True) -> "Profile":
         """The same knobs, with the store based at ``artifacts`` (``<artifacts>/v<N>/<name>``)."""
-        return Profile(self._name, self._knobs, artifacts=artifacts, training_bars=training_bars)
+        return Profile(self._name, self._knobs, artifacts=artifacts, training_bars=training_bars,
+                       may_build=may_build)
 
     def with_knobs(self, **knobs: Any) -> "Profile":
         """The same profile, store and bars, with ``knobs`` changed."""
         return Profile(self._name, {**self._knobs, **knobs}, artifacts=self._artifacts,
-                       training_bars=self._training_bars)
+                       training_bars=self._training_bars, may_build=self._may_build)
+
+    def loading_only(self) -> "Profile":
+        """The same profile, whose store builds nothing: every artifact a stage asks for must be there."""
+        return Profile(self._name, self._knobs, artifacts=self._artifacts, training_bars=self._training_bars,
+                       may_build=False)
 
     def __getitem__(self, key: str) -> Any:
         try:
@@ -319,5 +338,5 @@ def store(prof: Profile | str | None = None) -> ArtifactStore:
     base = getattr(prof, "artifacts", None)
     if base is None:
         base = Path(os.environ[ARTIFACTS_ENV]) if os.environ.get(ARTIFACTS_ENV) else find_root() / "artifacts"
-    return ArtifactStore(base / f"v{STORE_VERSION}" / name)
+    return ArtifactStore(base / f"v{STORE_VERSION}" / name, may_build=getattr(prof, "may_build", True))
 

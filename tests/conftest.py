@@ -8,7 +8,10 @@
 * **The smoke book** (:func:`smoke_book`, session-scoped) executes chapters in the smoke profile
   into a fresh temporary folder: ``build/`` for the pages and ``artifacts/`` for the store
   (``CLSAFE_ARTIFACTS_DIR``), so every test session exercises the code as it is now, never agents
-  or formulas cached by an older version. Each chapter runs at most once per session; the chapter
+  or formulas cached by an older version. As ``make book`` does, the smoke grid builds every artifact
+  first (:func:`clsafe.book.build_grid`, the local pool); the chapters then run with a store that only
+  loads (``run_book(load_only=True)``), so a chapter that loads what the grid did not build fails.
+  Each chapter runs at most once per session; the chapter
   tests (``book`` marker) and the browser tests (``browser`` marker) share those runs. Browser
   tests are collected last (by their marker, whatever their file's name), so they find the
   chapters already built; run alone, they build the book themselves.
@@ -67,12 +70,23 @@ class SmokeBook:
         artifacts: the artifact store's base folder (``CLSAFE_ARTIFACTS_DIR`` of the runs).
         results: chapter file -> its :class:`clsafe.book.ChapterResult` (this session's run).
         figures: chapter file -> the figures (PNG and GIF paths) that its run wrote or rewrote.
+        grid: the :class:`clsafe.grid.GridResult` of the smoke grid, built before the first chapter ran.
     """
 
     build: Path
     artifacts: Path
     results: dict = field(default_factory=dict)
     figures: dict = field(default_factory=dict)
+    grid: object = None
+
+    def build_grid(self):
+        """Build the smoke grid into this book's store (once): every artifact a chapter loads."""
+        if self.grid is None:
+            from clsafe import book
+
+            self.grid = book.build_grid(self.book.profile("smoke").with_store(self.artifacts), "local",
+                                        build=self.build)
+        return self.grid
 
     @property
     def book(self):
@@ -86,12 +100,13 @@ class SmokeBook:
             return self.results[chapter]
         from clsafe import book
 
+        self.build_grid()
         figs = self.build / "figures"
         before = _stamps(figs)
         saved = os.environ.get(book.ARTIFACTS_ENV)
         os.environ[book.ARTIFACTS_ENV] = str(self.artifacts)
         try:
-            result = book.run_book("smoke", [chapter], self.build, book=self.book)[0]
+            result = book.run_book("smoke", [chapter], self.build, book=self.book, load_only=True)[0]
         except book.ChapterFailed as exc:
             result = book.ChapterResult(self.book.select([chapter])[0], False, 0.0, str(exc))
         finally:

@@ -14,9 +14,10 @@ say. The rooms behind these names:
 from clsafe.book.cli import main
 from clsafe.book.profiles import load_book, profile
 from clsafe.book.runner import KERNEL_ENV, ChapterFailed, ChapterResult, build_grid, run_book
-from clsafe.config import (ARTIFACTS_ENV, BUILD_ENV, DEFAULT_PROFILE, PROFILE_ENV, PROFILE_OWN_KNOBS, ROOT_ENV, Book,
-                           BookError, Chapter, Profile, build_dir, figures_dir, find_root, store)
+from clsafe.config import (ARTIFACTS_ENV, BUILD_ENV, DEFAULT_PROFILE, LOAD_ONLY_ENV, PROFILE_ENV, PROFILE_OWN_KNOBS,
+                           ROOT_ENV, Book, BookError, Chapter, Profile, build_dir, figures_dir, find_root, store)
 
 __all__ = ["Book", "BookError", "Chapter", "Profile", "ChapterFailed", "ChapterResult", "find_root", "load_book",
            "profile", "store", "build_dir", "figures_dir", "run_book", "build_grid", "main", "KERNEL_ENV",
-           "ARTIFACTS_ENV", "BUILD_ENV", "DEFAULT_PROFILE", "PROFILE_ENV", "PROFILE_OWN_KNOBS", "ROOT_ENV"]
+           "ARTIFACTS_ENV", "BUILD_ENV", "DEFAULT_PROFILE", "LOAD_ONLY_ENV", "PROFILE_ENV", "PROFILE_OWN_KNOBS",
+           "ROOT_ENV"]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 
-from clsafe.config import Book, BookError, Profile, read_book
+from clsafe.config import LOAD_ONLY_ENV, Book, BookError, Profile, read_book
 
 __all__ = ["load_book", "profile"]
 
@@ -38,5 +38,10 @@ def load_book(path: str | os.PathLike | None = None) -> Book:
 
 
 def profile(name: str | None = None) -> Profile:
-    """The active profile: ``name``, else ``$CLSAFE_PROFILE``, else ``standard``."""
-    return load_book().profile(name)
+    """The active profile: ``name``, else ``$CLSAFE_PROFILE``, else ``standard``.
+
+    In a chapter run with ``load_only`` (:func:`clsafe.book.run_book`, ``$CLSAFE_LOAD_ONLY``) its store only loads
+    (:meth:`clsafe.config.Profile.loading_only`): a chapter asking for what the grid did not build fails.
+    """
+    prof = load_book().profile(name)
+    return prof.loading_only() if os.environ.get(LOAD_ONLY_ENV) == "1" else prof

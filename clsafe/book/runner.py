@@ -22,7 +22,7 @@ from typing import Any, Sequence
 from clsafe.artifacts import atomic_write_text
 from clsafe.book.pages import install_mathjax, to_html, write_index
 from clsafe.book.profiles import load_book
-from clsafe.config import BUILD_ENV, PROFILE_ENV, ROOT_ENV, Book, BookError, Chapter, Profile, find_root
+from clsafe.config import BUILD_ENV, LOAD_ONLY_ENV, PROFILE_ENV, ROOT_ENV, Book, BookError, Chapter, Profile, find_root
 
 __all__ = ["ChapterFailed", "ChapterResult", "run_book", "build_grid", "KERNEL_ENV"]
 
@@ -144,8 +144,12 @@ def _write_grid_timings(out_dir: Path, prof: Profile, result, executor: str, wor
 
 
 def run_book(profile_name: str | None = None, chapters: Sequence[str] | None = None, build: str | os.PathLike | None = None,
-             *, book: Book | None = None, stream=None) -> list[ChapterResult]:
-    """Execute chapters in order; raises :class:`ChapterFailed` on the first failing chapter."""
+             *, book: Book | None = None, stream=None, load_only: bool = False) -> list[ChapterResult]:
+    """Execute chapters in order; raises :class:`ChapterFailed` on the first failing chapter.
+
+    ``load_only``: the chapters' store builds nothing (``$CLSAFE_LOAD_ONLY`` for their kernels): a chapter that
+    asks for an artifact the grid (:func:`build_grid`) did not build fails (:class:`clsafe.artifacts.ArtifactMissing`).
+    """
     stream = stream or sys.stdout
     book = book or load_book()
     prof = book.profile(profile_name)
@@ -158,6 +162,8 @@ def run_book(profile_name: str | None = None, chapters: Sequence[str] | None = N
     os.environ[PROFILE_ENV] = prof.name
     os.environ[ROOT_ENV] = str(book.root)
     os.environ[BUILD_ENV] = str(out_dir)
+    if load_only:
+        os.environ[LOAD_ONLY_ENV] = "1"
     os.environ["PYTHONPATH"] = os.pathsep.join([str(book.root), *filter(None, [os.environ.get("PYTHONPATH")])])
     os.environ.setdefault("MPLBACKEND", "Agg")
     # tqdm.auto falls back to text bars without ipywidgets; its warning about that is noise in the book
@@ -171,7 +177,7 @@ def run_book(profile_name: str | None = None, chapters: Sequence[str] | None = N
 
 
 #: The environment variables :func:`run_book` sets for the chapter kernels (and restores afterwards).
-KERNEL_ENV = (PROFILE_ENV, ROOT_ENV, BUILD_ENV, "PYTHONPATH", "MPLBACKEND", "PYTHONWARNINGS", "MUJOCO_GL")
+KERNEL_ENV = (PROFILE_ENV, ROOT_ENV, BUILD_ENV, LOAD_ONLY_ENV, "PYTHONPATH", "MPLBACKEND", "PYTHONWARNINGS", "MUJOCO_GL")
 
 
 def _restore_environ(saved: dict[str, str | None]) -> None:
