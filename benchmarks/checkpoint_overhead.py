@@ -1,4 +1,4 @@
-"""Cost of resumable training: one checkpoint against the training it protects (issue 8).
+"""Cost of resumable training: one checkpoint against the training it protects.
 
 Prints one JSON object. A PPOLagrangian with the book's settings (``MlpPolicy``, one
 PointGoal1 env, ``batch_size`` 1000) trains ``--epochs`` epochs of ``--epoch`` steps

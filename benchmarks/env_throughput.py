@@ -1,4 +1,4 @@
-"""Throughput of the clsafe Point-Goal env against the raw MuJoCo ceiling (issue 3 speed targets).
+"""Throughput of the clsafe Point-Goal env against the raw MuJoCo ceiling (the speed targets).
 
 Prints one JSON object:
 
@@ -9,7 +9,7 @@ Prints one JSON object:
 * ``ratio`` = env / raw (target >= 0.5) and ``meets_targets`` (env >= 10,000 and ratio >= 0.5);
 * extras: the ``gymnasium.make`` wrapped env, ``action_space.sample()`` actions, and
   the Euler vs implicitfast yaw-servo measurement quoted in :mod:`clsafe.envs.point_goal`;
-* ``batched`` (issue 15) -- :class:`clsafe.envs.PointGoalVecEnv` at N = 1, 4, 16, 64 robots
+* ``batched`` -- :class:`clsafe.envs.PointGoalVecEnv` at N = 1, 4, 16, 64 robots
   (``--vec-ns``): env steps per CPU second against the ceiling of N x raw ``mj_step`` (N
   ``MjData`` stepped bare, ``d.ctrl[:] = a; mj_step(m, d, 10)``, in the same round), the ratio
   (goal >= 0.8 at N = 16), and a ``DummyVecEnv`` of N ``make_env`` envs for reference; resets
@@ -224,7 +224,7 @@ def main(argv=None) -> dict:
         "integrator": env.config.integrator,
         "integrators": integrators,
         "batched": batched(args.env, ns, args.vec_steps, args.rounds) if ns else None,
-        "safety_gymnasium_reference_steps_per_s": {"value": 620, "source": "issue 3 (theirs, not re-measured: no py3.11 install)"},
+        "safety_gymnasium_reference_steps_per_s": {"value": 620, "source": "Safety-Gymnasium, as first quoted to us (theirs, not re-measured: no py3.11 install)"},
         "machine": {"python": platform.python_version(), "mujoco": mujoco.__version__, "cpus": os.cpu_count(),
                     "loadavg_1min": round(os.getloadavg()[0], 2)},
     }

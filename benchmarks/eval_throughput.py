@@ -1,4 +1,4 @@
-"""Test-episode throughput: batched ``evaluate`` against the one-env loop, on the same episodes (issue 15).
+"""Test-episode throughput: batched ``evaluate`` against the one-env loop, on the same episodes.
 
 Prints one JSON object:
 

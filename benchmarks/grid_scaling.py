@@ -1,4 +1,4 @@
-"""Wall time of the tiny grid (two environments x two seeds, every stage) on 1 and 2 workers, local and Ray (issue 16).
+"""Wall time of the tiny grid (two environments x two seeds, every stage) on 1 and 2 workers, local and Ray.
 
 Prints one JSON object:
 

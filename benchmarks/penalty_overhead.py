@@ -1,4 +1,4 @@
-"""Overhead of the neighbourhood penalty on training speed (issue 6; thesis §5.3 reports +10-15%).
+"""Overhead of the neighbourhood penalty on training speed (thesis §5.3 reports +10-15%).
 
 Trains plain SB3 PPO on Env-3 (PointGoal3, the largest formula) for a short budget,
 with and without :class:`clsafe.penalty.VecNeighbourhoodPenalty`, in the same run,

@@ -1,4 +1,4 @@
-"""Benchmark: support learning in sub-areas against the ground truth (issue 4; thesis Table 5.4).
+"""Benchmark: support learning in sub-areas against the ground truth (thesis Table 5.4).
 
 For each preset (Env-1/2/3 = PointGoal1/2/3) and layout seed, learn the safe region with
 :func:`clsafe.support.learn_support_in_subareas` and score it with
@@ -11,7 +11,7 @@ Data regimes:
 * (a) default: for every sub-area, ``samples_per_area`` uniform safe points for ``S_j`` plus
   twice as many for ``V_j`` (thesis §5.2.1, Fig. 5.5: "200 data uniformly distributed
   within the safe region"), from ``Layout.sample_safe`` with the layout seed.
-* ``--regime walk`` (issue 19): trajectory-like data instead, smooth random walks that keep a
+* ``--regime walk``: trajectory-like data instead, smooth random walks that keep a
   margin from every hazard (``benchmarks/walk_data.py``), one dataset per ``--margins`` value.
   ``--per-area N`` sets the data's density in both regimes: ``N`` points per sub-area (uniform:
   in every sub-area; walk: ``N`` times the number of sub-areas in all); default ``3 *
@@ -28,7 +28,7 @@ Every run also prints the data's ceiling (:func:`clsafe.support.coverage_ceiling
 "safe iff within r of a data point" with r picked by the truth, on the same 50000 points) and
 the ratio F1 / ceiling beside the F1.
 
-Goals (issue 4): macro F1 >= 0.90 on every preset in regime (a), <= 120 s wall per preset
+Goals: macro F1 >= 0.90 on every preset in regime (a), <= 120 s wall per preset
 on 2 cores. Issue 19: F1 >= 0.95 x the ceiling in both regimes, >= 0.90 at 200 uniform
 points per sub-area, <= 60 s per preset. Thesis Table 5.4: 0.848 / 0.771 / 0.769.
 

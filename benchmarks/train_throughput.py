@@ -1,4 +1,4 @@
-"""Training throughput of PPOLagrangian on Env-1 against plain SB3 PPO with identical settings (issue 5).
+"""Training throughput of PPOLagrangian on Env-1 against plain SB3 PPO with identical settings.
 
 Prints one JSON object.  For each configuration (number of env processes, DummyVecEnv
 or SubprocVecEnv, torch threads) both algorithms train ``--total`` env steps on
@@ -11,7 +11,7 @@ load from other processes hurts both alike.
 * ``fastest`` -- the configuration with the highest PPOLagrangian steps/s;
 * ``targets`` -- ratio >= 0.85 and >= 2500 steps/s, and whether the fastest meets them.
 
-``--compare envs`` (issue 15) instead trains PPO-Lagrangian on the batched
+``--compare envs`` instead trains PPO-Lagrangian on the batched
 :class:`clsafe.envs.PointGoalVecEnv` (``native``) against the book's DummyVecEnv of ``make_env`` envs
 (``dummy``) at the same ``n_envs``, both with the book's settings by default (10k-step epochs,
 batch 1000, target_kl 0.02): ``native_steps_per_s``, ``dummy_steps_per_s`` and their ratio
@@ -19,7 +19,7 @@ batch 1000, target_kl 0.02): ``native_steps_per_s``, ``dummy_steps_per_s`` and t
 spent in the env and in the learner (rollout forwards, buffers, the PPO and cost-critic updates), and
 ``ratio_bound_env_free`` / ``steps_per_s_bound_env_free``: what the batched path would reach if its env
 cost nothing, the most any env work can give. ``--target-kl none`` switches the KL early stop off
-(every update runs all ``n_epochs``), the setting of issue 15's cost-critic goal
+(every update runs all ``n_epochs``), the setting of the cheaper cost critic's goal
 (``--compare algos --batch-size 256 --target-kl none``: PPO-Lagrangian >= 0.9 of PPO).
 
 ``--compare learner`` trains, on the batched env at the book's settings (16 robots, 10k-step epochs, batch 1000,
@@ -66,11 +66,11 @@ ENV_ID = "clsafe/PointGoal1-v0"
 
 
 def _env(n_envs: int, vec: str):
-    if vec == "native":  # the batched env (issue 15)
+    if vec == "native":  # the batched env
         from clsafe.envs import make_vec_env as clsafe_vec_env
 
         return clsafe_vec_env("PointGoal1", n_envs, seed=0, layout_seed=0)
-    if vec == "book":  # the pipeline's path before issue 15: a DummyVecEnv of bare make_env envs
+    if vec == "book":  # the pipeline's path before the batched env: a DummyVecEnv of bare make_env envs
         from clsafe.envs import make_env
 
         venv = DummyVecEnv([lambda: make_env("PointGoal1", layout_seed=0) for _ in range(n_envs)])

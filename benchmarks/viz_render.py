@@ -1,4 +1,4 @@
-"""Cost of the book's pictures (issue 7): exact unsafe polygons, the scene export, episode frames, GIFs.
+"""Cost of the book's pictures: exact unsafe polygons, the scene export, episode frames, GIFs.
 
 Prints one JSON object; every rate comes with the baseline measured in the same run:
 

@@ -1,6 +1,6 @@
 """Trajectory-like test data for support learning: smooth random walks that keep a margin from every hazard.
 
-Beyond the thesis (issue 19). An agent trained under a cost limit visits the safe region
+Beyond the thesis. An agent trained under a cost limit visits the safe region
 unevenly: its positions are correlated along paths and it stays a little away from the
 hazards, so a band around each hazard is never visited. :func:`smooth_walk` imitates that
 without training an agent: ``walkers`` robots move with a constant step and a heading that

@@ -39,7 +39,7 @@ Prints one JSON line per run: F1, the data's ceiling (:func:`clsafe.support.cove
 negative precision / recall, clauses, the mu tried and chosen per sub-area, which limit ended the solves, wall
 seconds, and with ``--clauses`` how many clauses hold no hazard point (gap clauses) and the share of the extents
 they call unsafe. The hop's wall-clock safety net is 600 s, so z3's rlimit alone ends the solves and a loaded
-machine gives the same formula. Lab notes: experiments/README.md, issue 19.
+machine gives the same formula. Lab notes: experiments/README.md, the sparse-data rules.
 
     python experiments/sparse_gaps.py --preset PointGoal2 --seeds 10,11 --per-area 200 --mu-min 0 --gap-rule 0 --hull 0
     python experiments/sparse_gaps.py --preset PointGoal2 --seeds 10,11 --per-area 200

@@ -1,4 +1,4 @@
-"""Shared pytest set-up (issue 20): a fixed hypothesis profile, test isolation, and the session's smoke book.
+"""Shared pytest set-up: a fixed hypothesis profile, test isolation, and the session's smoke book.
 
 * **Hypothesis** runs under the ``ci`` profile: ``derandomize=True`` makes it choose its examples
   from each test's own source (no random seed, no example database), so a run cannot fail on an

@@ -1,4 +1,4 @@
-"""PPO-/TRPO-Lagrangian (issue 5): real training runs on a tiny constrained task, small budgets, CPU.
+"""PPO-/TRPO-Lagrangian: real training runs on a tiny constrained task, small budgets, CPU.
 
 The tiny task (:class:`Tradeoff`): each of ``T`` steps the agent picks ``a in [-1, 1]``,
 earns reward ``a`` and pays cost ``max(a, 0) ** 2``.  The reward-optimal policy ``a = 1``

@@ -1,4 +1,4 @@
-"""``evaluate`` and ``RandomPolicy`` (clsafe.agents.evaluate, §4.2.1, §5.2) unit by unit, with scripted envs (issue 20)."""
+"""``evaluate`` and ``RandomPolicy`` (clsafe.agents.evaluate, §4.2.1, §5.2) unit by unit, with scripted envs."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Batched test episodes (issue 15): clsafe.agents.evaluate on a VecEnv or an env name, against the one-env loop."""
+"""Batched test episodes: clsafe.agents.evaluate on a VecEnv or an env name, against the one-env loop."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Hand-computed checks of the numbers every stage reports (issue 20, item 1).
+"""Hand-computed checks of the numbers every stage reports.
 
 Each test compares a stage's output with the same quantity written out by hand, on inputs
 chosen so that a plausible bug changes the answer:

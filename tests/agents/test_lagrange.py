@@ -1,4 +1,4 @@
-"""The Lagrange multiplier of PPO/TRPO-Lagrangian against hand-computed updates (Eq. 4.4; issue 20).
+"""The Lagrange multiplier of PPO/TRPO-Lagrangian against hand-computed updates (Eq. 4.4).
 
 ``LagrangeMultiplier`` is lambda = softplus(p) with Adam on the raw parameter p; the reference below
 writes torch's Adam out step by step. ``PIDLagrangian`` is Stooke et al.'s Algorithm 2, written out

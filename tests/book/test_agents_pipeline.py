@@ -1,4 +1,4 @@
-"""The agent's artifact key holds its training knobs (issue 5): a changed training default rebuilds."""
+"""The agent's artifact key holds its training knobs: a changed training default rebuilds."""
 
 from __future__ import annotations
 

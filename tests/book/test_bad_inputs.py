@@ -1,4 +1,4 @@
-"""Bad input (issue 8): every entry point rejects nonsense with a clear exception, quickly.
+"""Bad input: every entry point rejects nonsense with a clear exception, quickly.
 
 One parametrised test over more than 30 bad inputs: the env config, trajectory datasets,
 support-learning parameters, penalty parameters, ``book.toml`` and SMT-LIB import. Each

@@ -1,4 +1,4 @@
-"""The book skeleton (issue 2): book.toml validation, profiles, the nbclient runner, the artifact store."""
+"""The book skeleton: book.toml validation, profiles, the nbclient runner, the artifact store."""
 
 from __future__ import annotations
 

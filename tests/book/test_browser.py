@@ -1,4 +1,4 @@
-"""The HTML book in a real browser: headless Debian Chromium driven by selenium (issue 7).
+"""The HTML book in a real browser: headless Debian Chromium driven by selenium.
 
 The built book comes from the session's ``smoke_book`` fixture (``tests/conftest.py``): a fresh
 temporary build of this session, never a stale ``build/smoke``. The ``browser`` marker makes
@@ -358,4 +358,4 @@ def test_book_embeds_a_meshcat_scene(built_book):
     pages = [stem for stem in built
              if 'class="clsafe-scene"' in (built_book / f"{stem}.html").read_text(encoding="utf-8", errors="replace")]
     assert pages, ("no chapter shows the 3D scene: end a cell with clsafe.viz.layout_scene(...) "
-                   "(or its .iframe()) in the chapter on the learned support (issue 7)")
+                   "(or its .iframe()) in the chapter on the learned support")

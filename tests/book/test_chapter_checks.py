@@ -1,4 +1,4 @@
-"""The reader-facing checks of tests/book/test_chapters.py can fail (issue 20): a blank figure, a NaN in an
+"""The reader-facing checks of tests/book/test_chapters.py can fail: a blank figure, a NaN in an
 output or a table, a traceback, each on small hand-made inputs (no chapter is run here)."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The grid on executors (issue 16): the DAG, the plan, artifacts as tars, and real Ray (a loopback-only head).
+"""The grid on executors: the DAG, the plan, artifacts as tars, and real Ray (a loopback-only head).
 
 One Ray head per session (``ray start --head --block`` on a free port, its own temp dir, HOME and
 token in a temporary folder, no dashboard), stopped by its pid -- never ``ray stop``. The tiny

@@ -1,4 +1,4 @@
-"""Isolation (issue 20): the book runner leaves the process environment as it found it, the cached
+"""Isolation: the book runner leaves the process environment as it found it, the cached
 "can MuJoCo render" answer cannot make results depend on test order, and the browser tests are
 ordered by their marker."""
 

@@ -1,4 +1,4 @@
-"""The pipeline on the batched env (issue 15): agents train on clsafe.envs.make_vec_env, tests run batched by profile."""
+"""The pipeline on the batched env: agents train on clsafe.envs.make_vec_env, tests run batched by profile."""
 
 from __future__ import annotations
 

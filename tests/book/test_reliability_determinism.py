@@ -1,4 +1,4 @@
-"""Determinism (issue 8): the same profile and seeds give bit-identical artifacts, run after run.
+"""Determinism: the same profile and seeds give bit-identical artifacts, run after run.
 
 Every stage runs twice through the real pipeline (:mod:`clsafe.pipeline`) into two
 separate artifact stores with a tiny profile: the trained agent's ``metrics.json`` and

@@ -1,4 +1,4 @@
-"""Resumable runs (issue 8): training checkpoints and the book runner, interrupted and resumed.
+"""Resumable runs: training checkpoints and the book runner, interrupted and resumed.
 
 * In-process: a training interrupted after a checkpoint and resumed with
   :func:`clsafe.checkpoint.resume_or_start` ends with bit-identical parameters, optimizer

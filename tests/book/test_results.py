@@ -21,7 +21,7 @@ def test_goal_checks_first_agent_cost_against_z():
 def test_goal_checks_second_agent_safety_and_return():
     firsts = [_t(15.8, 91.0, 6.8)]
     g = results.goal_checks(cost_limit=5.0, firsts=firsts, seconds={"P = 0.1": [_t(2.1, 97.0, 1.74)]})
-    by = {x["goal"].split(": ", 1)[1].split(" (issue")[0]: x for x in g if x["goal"].startswith("second")}
+    by = {x["goal"].split(": ", 1)[1]: x for x in g if x["goal"].startswith("second")}
     assert by["PercentageSafe above the first agent's"]["met"] is True
     assert by["PercentageSafe >= 95 %"]["met"] is True
     ret = by["AvgEpRet within 15% of the first agent's"]

@@ -1,4 +1,4 @@
-"""The artifact key of every stage in the standard profile, pinned without training (issue 18).
+"""The artifact key of every stage in the standard profile, pinned without training.
 
 A changed key rebuilds the artifact and everything made from it, so a refactor of the pipeline must leave
 every key as it is. The stages run for real against a stand-in for the artifact store that records what

@@ -1,4 +1,4 @@
-"""PointGoalEnv.step beyond the happy path (issue 20): action clipping as engine.py, refused actions,
+"""PointGoalEnv.step beyond the happy path: action clipping as engine.py, refused actions,
 episode ends, a failed goal resample, and the signed reward clip (Eq. 4.1)."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The native batched env (issue 15): clsafe.envs.PointGoalVecEnv against SB3's DummyVecEnv of gym envs.
+"""The native batched env: clsafe.envs.PointGoalVecEnv against SB3's DummyVecEnv of gym envs.
 
 The equivalence is exact (``assert_array_equal``, ``==``): both envs are views of one PointGoalWorld, so
 observations, rewards, costs, dones and infos are identical step for step, resets and goal re-draws

@@ -1,4 +1,4 @@
-"""The neighbourhood of Eq. 4.9 point by point, and NeighbourhoodScorer's checks (issue 20, mutants of
+"""The neighbourhood of Eq. 4.9 point by point, and NeighbourhoodScorer's checks (mutants of
 clsafe.penalty.neighbourhood)."""
 
 from __future__ import annotations

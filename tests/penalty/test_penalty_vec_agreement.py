@@ -1,4 +1,4 @@
-"""The VecEnv penalty wrapper against the gymnasium one and against Eq. 4.9-4.10 by hand (issue 20).
+"""The VecEnv penalty wrapper against the gymnasium one and against Eq. 4.9-4.10 by hand.
 
 Unlike the zero-penalty agreement tests, every case here has many NON-ZERO penalties with
 partial neighbourhood counts (so a wrong 1/|N(i)| scale changes the rewards), short

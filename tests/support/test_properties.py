@@ -1,4 +1,4 @@
-"""Property tests (issue 8, hypothesis): SMT-LIB round trip, numpy vs z3 evaluation, random env configs.
+"""Property tests (hypothesis): SMT-LIB round trip, numpy vs z3 evaluation, random env configs.
 
 * Any :class:`~clsafe.support.Formula` -- any number of parts, areas or none, empty clauses,
   tiny and large coefficients -- written to SMT-LIB and read back evaluates exactly like
@@ -7,7 +7,7 @@
   rational arithmetic), on every point that is not within float rounding (1e-9 relative)
   of a halfspace's boundary line: there the float64 and the exact answers may legitimately
   differ. Area edges are comparisons of two floats, which the exact writer keeps exact, so
-  points ON an area's edges are tested too (issue 20: area (0, 0, 1.1, 1.1), point (1.1, 0.5)).
+  points ON an area's edges are tested too (area (0, 0, 1.1, 1.1), point (1.1, 0.5)).
 
 Hypothesis runs derandomized under the fixed profile of ``tests/conftest.py``.
 * A random valid :class:`~clsafe.envs.EnvConfig` builds an env that passes gymnasium's

@@ -1,4 +1,4 @@
-"""Solver faults (issue 8): time limits, unsat, solver exceptions and killed workers are reported cleanly.
+"""Solver faults: time limits, unsat, solver exceptions and killed workers are reported cleanly.
 
 None of them hangs (every test has a hard ``timeout`` mark), and no formula is ever made up
 for a solve that did not produce one: a timed-out or unsat solve gives ``None``; a sub-area

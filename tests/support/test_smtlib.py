@@ -1,4 +1,4 @@
-"""The SMT-LIB writer and reader (clsafe.support.smtlib) and Formula evaluation, unit by unit (issue 20).
+"""The SMT-LIB writer and reader (clsafe.support.smtlib) and Formula evaluation, unit by unit.
 
 Fast, exact checks (no solver) of the text the writer produces, of every form the reader accepts,
 and of every malformed input it must refuse with a message naming the problem; and of Eq. 5.2's

@@ -1,4 +1,4 @@
-"""Tests of clsafe.support (issue 4): formulas, SMT-LIB, backends, Algorithms 1-4, scoring, refinement."""
+"""Tests of clsafe.support: formulas, SMT-LIB, backends, Algorithms 1-4, scoring, refinement."""
 
 from __future__ import annotations
 

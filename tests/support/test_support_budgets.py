@@ -1,4 +1,4 @@
-"""Deterministic solver budgets and worker start-up (issue 19).
+"""Deterministic solver budgets and worker start-up.
 
 A solve limited by z3's ``rlimit`` or HiGHS's node count ends at the same point on any machine,
 so the same call gives the same SMT-LIB text twice, and with 1 or 2 worker processes, even when

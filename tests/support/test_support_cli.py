@@ -1,4 +1,4 @@
-"""``python -m clsafe.support learn / check`` (issue 19): real subprocesses, real files."""
+"""``python -m clsafe.support learn / check``: real subprocesses, real files."""
 
 from __future__ import annotations
 

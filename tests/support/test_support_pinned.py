@@ -4,7 +4,7 @@ Each case learns one formula (or none) from small fixed data and hashes what cam
 text, the formula's JSON (its ``meta`` included) and the ``stats`` the call filled in. The digests
 were taken before ``learn_support``'s options became :class:`~clsafe.support.SupportOptions`; a
 refactor of the learner must leave every one of them as it is. The ``sparse-rules`` case and the sub-area
-learner's digest were taken when issue 19's rules (``gap_rule``, ``hull_grow``, ``mu_min``) landed, after a run
+learner's digest were taken when the sparse-data rules (``gap_rule``, ``hull_grow``, ``mu_min``) landed, after a run
 with them gave the same formulas as the experiment script that first applied them (the same truth values;
 the package reuses a literal that a clause already holds). The budgets are deterministic
 (``rlimit`` / ``mip_nodes``) and the wall-clock limit generous, so the digests do not depend on the

@@ -1,4 +1,4 @@
-"""The three sparse-data rules of issue 19: the mu floor, the chance-gap rule and the hull cut."""
+"""The three sparse-data rules: the mu floor, the chance-gap rule and the hull cut."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``theta_data="veto"`` of learn_support_in_subareas (issue 19): Eq. 4.5 measured on every point that vetoes."""
+"""``theta_data="veto"`` of learn_support_in_subareas: Eq. 4.5 measured on every point that vetoes."""
 
 from __future__ import annotations
 

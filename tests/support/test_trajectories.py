@@ -1,4 +1,4 @@
-"""clsafe.trajectories (issue 5, thesis §4.2.1, §5.2): clean episodes, npz storage, S/V samples, d_s."""
+"""clsafe.trajectories (thesis §4.2.1, §5.2): clean episodes, npz storage, S/V samples, d_s."""
 
 from __future__ import annotations
 

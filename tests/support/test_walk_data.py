@@ -1,4 +1,4 @@
-"""The trajectory-like generator of benchmarks/walk_data.py (issue 19)."""
+"""The trajectory-like generator of benchmarks/walk_data.py."""
 
 from __future__ import annotations
 

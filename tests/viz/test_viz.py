@@ -1,4 +1,4 @@
-"""clsafe.viz.plots and clsafe.viz.style: every helper on a real Layout and a real Formula (issue 7)."""
+"""clsafe.viz.plots and clsafe.viz.style: every helper on a real Layout and a real Formula."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""clsafe.viz.scene: exact unsafe polygons from a Formula and the server-free meshcat export (issue 7)."""
+"""clsafe.viz.scene: exact unsafe polygons from a Formula and the server-free meshcat export."""
 
 from __future__ import annotations
 

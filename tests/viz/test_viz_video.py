@@ -1,4 +1,4 @@
-"""clsafe.viz.video: frames of a real PointGoal episode, GIF writing and inline display (issue 7)."""
+"""clsafe.viz.video: frames of a real PointGoal episode, GIF writing and inline display."""
 
 from __future__ import annotations
 
