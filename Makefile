@@ -31,7 +31,7 @@ ifeq ($(findstring not browser,$(PYTEST_ARGS)),)
 endif
 	$(PY) -m pytest $(PYTEST_ARGS)
 
-# Mutation testing (issue 20), not part of CI: mutmut on the core of each stage, score per module.
+# Mutation testing, not part of CI: mutmut on the core of each stage, score per module.
 # CPU-heavy: one worker, a hard limit (MUTATION_TIMEOUT seconds, default 5400).
 mutation: $(STAMP)
 	PY=$(PY) bash .ci/mutation
