@@ -77,8 +77,8 @@ def build_dag(prof: Mapping[str, Any], costs: Mapping[str, Any] | None = None) -
             traj[e, s] = add(need, dict(p), [base(e, s)], s)
         elif need.stage == "formula":
             name = add(need, dict(p), [traj[e, s]] if p["regime"] == "trajectories" else [], s)
-            if not p.get("negatives"):
-                formula[e, s, p["regime"], p["settings"]] = name
+            # a second agent's formula_regime "cost_events" is the formula learned with the cost events
+            formula[e, s, "cost_events" if p.get("negatives") else p["regime"], p["settings"]] = name
         elif need.stage == "whole_area":
             add(need, dict(p), [traj[e, s]] if p["regime"] == "trajectories" else [], s)
         elif need.stage == "second_agent":

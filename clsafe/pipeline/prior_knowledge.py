@@ -47,7 +47,9 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     ``formula_regime="uniform"`` penalises with the formula learned from uniform safe points
     (:func:`learn_formula_for`'s regime) instead of the trajectories': an upper bound on what a
     better trajectory formula could give, not the thesis's pipeline. ``"oracle"`` penalises with the true
-    hazards (:func:`oracle_formula`): the best the penalty mechanism can do. It enters the key only then.
+    hazards (:func:`oracle_formula`): the best the penalty mechanism can do. ``"cost_events"`` (beyond the
+    thesis) penalises with the formula learned from the clean trajectories and the cost events of the same test
+    episodes (:func:`learn_formula_for`'s ``negatives=True``). It enters the key only when not ``"trajectories"``.
     ``formula_settings``: :func:`learn_formula_for`'s ``settings`` for the penalty's formula (e.g.
     :data:`clsafe.support.TRAJECTORY_SETTINGS`); None keeps the default learner. It enters the key only when given.
     ``outside_extents``: ``"safe"`` (default) scores the neighbours past the layout's extents as safe
@@ -64,8 +66,8 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
 
     # every check that needs no artifact comes first: a typo must not cost a first agent's training
     if formula_regime not in FORMULA_REGIMES:
-        raise ValueError(f"formula_regime must be 'trajectories' (the thesis), 'uniform' or 'oracle' (the true "
-                         f"hazards), got {formula_regime!r}")
+        raise ValueError(f"formula_regime must be 'trajectories' (the thesis), 'uniform', 'oracle' (the true "
+                         f"hazards) or 'cost_events' (the trajectories and the cost events), got {formula_regime!r}")
     if formula_regime == "oracle":
         if formula_settings:
             raise ValueError("formula_settings are the learner's; formula_regime='oracle' learns nothing: drop them")
@@ -86,7 +88,9 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
     if formula_regime == "oracle":  # the exact discs: true outside every hazard, past the extents too
         formula, formula_key = oracle_formula(env, seed), oracle_formula_key(env, seed)
     else:
-        formula, finfo = learn_formula_for(prof, env, seed, regime=formula_regime, settings=formula_settings)
+        events = formula_regime == "cost_events"
+        formula, finfo = learn_formula_for(prof, env, seed, regime="trajectories" if events else formula_regime,
+                                           settings=formula_settings, negatives=events)
         formula_key = finfo["hash"]
         if outside_extents == "safe":
             formula = outside_is_safe(formula, make_layout(env, seed).extents)
@@ -104,9 +108,9 @@ def second_agent(prof: Mapping[str, Any], env: str, seed: int, *, P: float | Non
 
 
 #: Where a second agent's formula comes from: the first agent's clean trajectories (the thesis), uniform safe
-#: points (an upper bound on what a better trajectory formula could give), or the true hazards (the oracle row:
-#: what the penalty mechanism does with a perfect formula).
-FORMULA_REGIMES = ("trajectories", "uniform", "oracle")
+#: points (an upper bound on what a better trajectory formula could give), the true hazards (the oracle row:
+#: what the penalty mechanism does with a perfect formula), or the clean trajectories and the cost events.
+FORMULA_REGIMES = ("trajectories", "uniform", "oracle", "cost_events")
 
 
 def oracle_formula(env: str, seed: int):

@@ -452,3 +452,22 @@ def test_the_oracle_second_agents_wait_for_the_first_agent_and_its_trajectories_
         assert sorted(tasks[d].stage for d in t.deps) == ["agent", "trajectories"], t.deps
     learned = [t for t in tasks.values() if t.stage == "second_agent" and "formula_regime" not in t.params["kwargs"]]
     assert learned and all("formula" in [tasks[d].stage for d in t.deps] for t in learned)
+
+
+def test_a_second_agent_on_the_cost_events_formula_waits_for_that_formula():
+    entries = [{"label": "P = 0.1, cost events", "P": 0.1, "formula_regime": "cost_events"}]
+    tasks = grid.build_dag(tiny_profile().with_knobs(second_agents=entries))
+    by_name = {t.name: t for t in tasks}
+    agents = [t for t in tasks if t.stage == "second_agent"]
+    assert agents and all(t.params["kwargs"]["formula_regime"] == "cost_events" for t in agents)
+    for t in agents:
+        formulas = [by_name[d] for d in t.deps if d.startswith("formula")]
+        assert len(formulas) == 1 and formulas[0].params.get("negatives") is True
+        assert formulas[0].params["env"] == t.params["env"] and formulas[0].params["seed"] == t.params["seed"]
+
+
+def test_an_unknown_formula_regime_names_the_four():
+    from clsafe import pipeline
+
+    with pytest.raises(ValueError, match="'cost_events'"):
+        pipeline.second_agent(tiny_profile(), "PointGoal1", 0, formula_regime="events")
