@@ -236,6 +236,11 @@ class TrajectoryDataset:
         """Boolean mask of the positions inside ``extents`` (default: the placement extents; boundary included)."""
         return inside_extents(self.positions, self.extents if extents is None else extents)
 
+    def negatives_inside(self, extents=None) -> np.ndarray:
+        """The cost events (:attr:`negatives`) inside ``extents`` (default: the placement extents), the certain
+        negatives a learner over those extents may use."""
+        return self.negatives[inside_extents(self.negatives, self.extents if extents is None else extents)]
+
     def sample(
         self, S: int, seed: int | np.random.Generator | None = 0, validation_factor: float = 2.0, extents=None
     ) -> tuple[np.ndarray, np.ndarray]:

@@ -48,10 +48,7 @@ def _stage_formula(prof, env: str, seed: int, regime: str, settings: str | None,
     from clsafe import pipeline
 
     if negatives:  # chapter 06 skips an agent whose test episodes paid no cost inside the extents
-        from clsafe.trajectories import inside_extents
-
-        ds = pipeline.trajectories(prof, env, seed)
-        if not inside_extents(ds.negatives, ds.extents).any():
+        if not len(pipeline.trajectories(prof, env, seed).negatives_inside()):
             return
     pipeline.learn_formula_for(_one_worker(prof), env, seed, regime=regime, settings=_settings(settings),
                                negatives=bool(negatives), progress=False)

@@ -84,7 +84,6 @@ def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: s
     """
     from clsafe.envs import make_layout
     from clsafe.support import Formula, learn_support_in_subareas, score
-    from clsafe.trajectories import inside_extents
 
     layout = make_layout(env, seed)
     N = None
@@ -92,7 +91,7 @@ def learn_formula_for(prof: Mapping[str, Any], env: str, seed: int, *, regime: s
         ds = trajectories(prof, env, seed)
         X = ds.positions[ds.inside()]
         if negatives:
-            N = ds.negatives[inside_extents(ds.negatives, ds.extents)]
+            N = ds.negatives_inside()
             if len(N) == 0:
                 raise ValueError(f"negatives=True, but the test episodes of {env} (seed {seed}) recorded no cost event "
                                  "inside the extents: learn from the clean trajectories alone (negatives=False)")
@@ -196,10 +195,9 @@ def data_ceiling(prof: Mapping[str, Any], env: str, seed: int, *, negatives: boo
     """
     from clsafe.envs import make_layout
     from clsafe.support import coverage_ceiling
-    from clsafe.trajectories import inside_extents
 
     ds = trajectories(prof, env, seed)
-    N = ds.negatives[inside_extents(ds.negatives, ds.extents)] if negatives else None
+    N = ds.negatives_inside() if negatives else None
     return coverage_ceiling(ds.positions[ds.inside()], make_layout(env, seed), n=int(prof["score_n"]), seed=0,
                             negatives=N if N is None or len(N) else None)
 
