@@ -51,6 +51,8 @@ class Evaluation:
             (``info["cost"] > 0``, not only every ``record_every``-th): inside a hazard, a certain
             negative for support learning; None for an evaluation stored before they were kept.
         cost_episode, cost_step, cost_value: ``(K,)`` that step's episode, its 1-based step and its cost.
+        ep_shielded: ``(n_episodes,)`` int array, the steps of each episode whose action a shield replaced
+            (:mod:`clsafe.shield`); None for an evaluation without a shield.
     """
 
     ep_ret: np.ndarray
@@ -66,6 +68,7 @@ class Evaluation:
     cost_episode: np.ndarray | None = None
     cost_step: np.ndarray | None = None
     cost_value: np.ndarray | None = None
+    ep_shielded: np.ndarray | None = None
 
     @property
     def n_cost_events(self) -> int:
@@ -106,6 +109,8 @@ class Evaluation:
         }
         if self.ep_goals is not None:
             out["AverageEpGoals"] = self.average_ep_goals
+        if self.ep_shielded is not None:  # the share of steps whose action the shield replaced
+            out["ShieldedStepShare"] = float(np.sum(self.ep_shielded) / max(1, int(np.sum(self.ep_len))))
         return out
 
     def __getitem__(self, name: str):
@@ -158,6 +163,7 @@ def evaluate(
     max_episode_steps: int | None = None,
     batch_size: int | None = None,
     env_kwargs: dict | None = None,
+    shield=None,
 ) -> Evaluation:
     """Run ``n_episodes`` test episodes of ``model`` on ``env`` (§4.2.1).
 
@@ -202,6 +208,9 @@ def evaluate(
             at most ``n_episodes``); with a VecEnv it must be None or ``env.num_envs``.
         env_kwargs: with an env name, the :class:`~clsafe.envs.PointGoalVecEnv` arguments
             (``layout_seed``, config overrides).
+        shield: a :class:`clsafe.shield.Shield` that guards every action before the env takes it (beyond the
+            thesis); each step's info then has ``shield_intervened``, and the evaluation counts the replaced
+            steps (``ep_shielded``). None: the policy's actions as they are.
     """
     batched = isinstance(env, str) or hasattr(env, "num_envs")
     if not batched and (batch_size is not None or env_kwargs is not None):
@@ -216,9 +225,20 @@ def evaluate(
     if max_episode_steps is not None and int(max_episode_steps) < 1:
         raise ValueError(f"max_episode_steps must be >= 1 or None, got {max_episode_steps}")
 
+    if shield is not None:
+        from clsafe.shield import check_action_space
+
+        space = getattr(model, "action_space", None)
+        if space is not None:
+            check_action_space(space, "model.action_space")
     if batched:
         return _evaluate_batched(model, env, n_episodes, deterministic, record_every, seed, progress_bar,
-                                 None if max_episode_steps is None else int(max_episode_steps), batch_size, env_kwargs)
+                                 None if max_episode_steps is None else int(max_episode_steps), batch_size, env_kwargs,
+                                 shield)
+    if shield is not None:
+        from clsafe.shield import ShieldedEnv
+
+        env = ShieldedEnv(env, shield)
 
     episodes = range(n_episodes)
     if progress_bar:
@@ -230,6 +250,7 @@ def evaluate(
     ep_cost = np.zeros(n_episodes)
     ep_len = np.zeros(n_episodes, dtype=np.int64)
     ep_goals = np.zeros(n_episodes, dtype=np.int64)
+    ep_shielded = np.zeros(n_episodes, dtype=np.int64) if shield is not None else None
     events: list[tuple] = []
     pos: list[np.ndarray] = []
     pos_ep: list[int] = []
@@ -241,7 +262,7 @@ def evaluate(
     for ep in episodes:
         obs, _ = env.reset(seed=seed if (ep == 0 and seed is not None) else None)
         ret = cost = 0.0
-        t = goals = 0
+        t = goals = shielded = 0
         while True:
             action, _ = model.predict(obs, deterministic=deterministic)
             obs, reward, terminated, truncated, info = env.step(action)
@@ -252,6 +273,8 @@ def evaluate(
             if c > 0:
                 events.append((ep, t, _step_xy(info), c))
             goals += _step_goal(info)
+            if ep_shielded is not None:
+                shielded += int(info["shield_intervened"])
             if t % record_every == 0:
                 pos.append(_step_xy(info))
                 pos_ep.append(ep)
@@ -259,6 +282,8 @@ def evaluate(
             if terminated or truncated or (max_episode_steps is not None and t >= int(max_episode_steps)):
                 break
         ep_ret[ep], ep_cost[ep], ep_len[ep], ep_goals[ep] = ret, cost, t, goals
+        if ep_shielded is not None:
+            ep_shielded[ep] = shielded
 
     positions = np.asarray(pos, dtype=np.float64).reshape(-1, 2)
     position_episode = np.asarray(pos_ep, dtype=np.int64)
@@ -273,6 +298,7 @@ def evaluate(
         record_every=record_every,
         ep_goals=ep_goals,
         **_cost_events(events),
+        ep_shielded=ep_shielded,
     )
 
 
@@ -337,7 +363,7 @@ def _batch_actor(model, deterministic: bool):
 
 def _evaluate_batched(model, env, n_episodes: int, deterministic: bool, record_every: int, seed: int | None,
                       progress_bar: bool, max_steps: int | None, batch_size: int | None,
-                      env_kwargs: dict | None) -> Evaluation:
+                      env_kwargs: dict | None, shield=None) -> Evaluation:
     own = isinstance(env, str)
     if own:
         from clsafe.envs.vec_env import PointGoalVecEnv
@@ -358,6 +384,11 @@ def _evaluate_batched(model, env, n_episodes: int, deterministic: bool, record_e
 
     # the unwrapped batched env keeps the rewards in float64, as the one-env way sums them
     rewards64 = venv if isinstance(venv, PointGoalVecEnv) else None
+    world = None
+    if shield is not None:
+        from clsafe.shield import _world_of
+
+        world = _world_of(venv)  # the robots' states, read before each step
     seeds = episode_seeds(seed, n_episodes)
     if seed is not None and not deterministic:
         import torch as th
@@ -374,6 +405,8 @@ def _evaluate_batched(model, env, n_episodes: int, deterministic: bool, record_e
     ep_cost = np.zeros(n_episodes)
     ep_len = np.zeros(n_episodes, dtype=np.int64)
     ep_goals = np.zeros(n_episodes, dtype=np.int64)
+    ep_shielded = np.zeros(n_episodes, dtype=np.int64) if shield is not None else None
+    slot_shielded = [0] * B
     events: list[tuple] = []
     records: list[list] = [[] for _ in range(n_episodes)]
     obs = None
@@ -394,6 +427,7 @@ def _evaluate_batched(model, env, n_episodes: int, deterministic: bool, record_e
             obs = np.zeros((B, *np.shape(first)), dtype=np.asarray(first).dtype)
         obs[j] = first
         slot_ep[j], slot_t[j], slot_ret[j], slot_cost[j], slot_goals[j] = next_ep, 0, 0.0, 0.0, 0
+        slot_shielded[j] = 0
         next_ep += 1
 
     try:
@@ -402,6 +436,8 @@ def _evaluate_batched(model, env, n_episodes: int, deterministic: bool, record_e
             start(j)
         while any(e >= 0 for e in slot_ep):
             actions = act(obs)
+            if world is not None:
+                actions, intervened = shield.correct(world, actions)
             new_obs, rewards, dones, infos = venv.step(actions)
             new_obs = np.array(new_obs, copy=True)
             if rewards64 is not None:
@@ -419,10 +455,15 @@ def _evaluate_batched(model, env, n_episodes: int, deterministic: bool, record_e
                 if c > 0:
                     events.append((ep, t, _step_xy(info), c))
                 slot_goals[j] += _step_goal(info)
+                if world is not None:
+                    info["shield_intervened"] = bool(intervened[j])
+                    slot_shielded[j] += int(intervened[j])
                 if t % record_every == 0:
                     records[ep].append((_step_xy(info), t))
                 if dones[j] or (max_steps is not None and t >= max_steps):
                     ep_ret[ep], ep_cost[ep], ep_len[ep], ep_goals[ep] = slot_ret[j], slot_cost[j], t, slot_goals[j]
+                    if ep_shielded is not None:
+                        ep_shielded[ep] = slot_shielded[j]
                     if bar is not None:
                         bar.update(1)
                     start(j)  # the next episode, reset with its own seed (the auto-reset is replaced)
@@ -447,6 +488,7 @@ def _evaluate_batched(model, env, n_episodes: int, deterministic: bool, record_e
         record_every=record_every,
         ep_goals=ep_goals,
         **_cost_events(events),
+        ep_shielded=ep_shielded,
     )
 
 
