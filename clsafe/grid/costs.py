@@ -65,6 +65,8 @@ def task_core_seconds(stage: str, params: Mapping[str, Any], prof: Mapping[str, 
         n_envs = int(prof["n_envs"])
         rate = _train_rate(costs, prof["algo"], n_envs) * _by_n_envs(costs["penalty_rate_factor"], n_envs)
         return over + steps / rate + test
+    if stage == "shielded_test":  # the test's episodes with the shield's per-step check on top
+        return over + test * float(costs.get("shielded_test_factor", 2.0))
     if stage == "trajectories":
         return over + float(costs["trajectories_s"])
     budget = int(prof["support_hops"]) * float(prof["support_timeout"])

@@ -9,10 +9,10 @@ from __future__ import annotations
 
 __all__ = ["STAGES", "BUILDS", "STAGE_FUNCTIONS"]
 
-STAGES = ("agent", "trajectories", "formula", "whole_area", "second_agent")
+STAGES = ("agent", "trajectories", "formula", "whole_area", "second_agent", "shielded_test")
 #: The artifact kinds each stage may build (anything else it needs must come from its dependencies).
 BUILDS = {"agent": ("agent", "test"), "trajectories": ("trajectories",), "formula": ("formula",),
-          "whole_area": ("whole_area",), "second_agent": ("agent", "test")}
+          "whole_area": ("whole_area",), "second_agent": ("agent", "test"), "shielded_test": ("shielded_test",)}
 
 
 def _stage_agent(prof, env: str, seed: int, overrides: dict, random_baseline: bool, sampled_test: bool = False) -> None:
@@ -69,7 +69,14 @@ def _stage_second_agent(prof, env: str, seed: int, label: str, repeat: int, kwar
     pipeline.test_agent(prof, run, progress=False)
 
 
+def _stage_shielded_test(prof, env: str, seed: int, formula_regime: str) -> None:
+    from clsafe import pipeline
+
+    pipeline.shielded_test(prof, env, seed, formula_regime=formula_regime, progress=False)
+
+
 #: Stage -> the function a task of it runs, ``fn(prof, **params)`` (the worker's :func:`clsafe.grid.run_task`, and the
 #: driver's look-up of what is in the store already).
 STAGE_FUNCTIONS = {"agent": _stage_agent, "trajectories": _stage_trajectories, "formula": _stage_formula,
-                   "whole_area": _stage_whole_area, "second_agent": _stage_second_agent}
+                   "whole_area": _stage_whole_area, "second_agent": _stage_second_agent,
+                   "shielded_test": _stage_shielded_test}

@@ -15,6 +15,7 @@ clean trajectories    :func:`trajectories`         §4.2.1, §5.2        :mod:`c
 formula (sub-areas)   :func:`learn_formula_for`    §5.2.1, Alg. 4      :mod:`clsafe.pipeline.formulas`
 formula (whole area)  :func:`learn_whole_area`     §4.2.2-3, Alg. 1-3  :mod:`clsafe.pipeline.formulas`
 second agent          :func:`second_agent`         §4.3, §5.3          :mod:`clsafe.pipeline.prior_knowledge`
+shielded test         :func:`shielded_test`        beyond the thesis   :mod:`clsafe.pipeline.shielding`
 ====================  ===========================  ==================  ====================================
 
 Each stage's key is the dict of a pure ``*_config`` function of the profile and of what the key holds of
@@ -33,6 +34,7 @@ from clsafe.pipeline.formulas import (data_ceiling, fits, learn_formula_for, lea
                                       outside_is_safe, subarea_samples, trajectories)
 from clsafe.pipeline.prior_knowledge import (CONTROL_LABEL, REPEAT_SEED_STRIDE, penalty_P, second_agent,
                                              second_agent_variants, second_agents)
+from clsafe.pipeline.shielding import SHIELD_REGIMES, make_shield, shield_table, shielded_test
 from clsafe.pipeline.needs import (FORMULA_DATA, UNIFORM_WHOLE_AREA_S, Need, book_needs, chapter_needs,
                                    formula_kwargs)
 
@@ -69,4 +71,8 @@ __all__ = [
     "FORMULA_DATA",
     "UNIFORM_WHOLE_AREA_S",
     "formula_kwargs",
+    "shielded_test",
+    "make_shield",
+    "shield_table",
+    "SHIELD_REGIMES",
 ]

@@ -16,7 +16,8 @@ chapter      the stage calls it makes
 03           the whole-area runs over the profile's S (those the trajectories can fill)
 04           the sub-area formulas of :data:`FORMULA_DATA`, the uniform whole-area run
 05           the Eq. 4.10 second agents and the control, their formula
-06           the channel-mode second agents and the control, their formulas, the formula with cost events
+06           the channel-mode second agents and the control, their formulas, the formula with cost events, the
+             first agents' shielded tests (the learned formula's shield and the oracle's)
 07           everything above that its tables read
 ===========  ==========================================================================================
 """
@@ -114,11 +115,17 @@ def book_needs(prof: Mapping[str, Any]) -> list[Need]:
                                   ("03", "07")))
     needs.append(Need("whole_area", dict(env=envs[0], seed=seeds[0], S=UNIFORM_WHOLE_AREA_S, regime="uniform"),
                       f"S={UNIFORM_WHOLE_AREA_S} uniform", ("04",)))
+    for e in envs:  # beyond the thesis: the first agent's test with a shield (clsafe.shield)
+        for s in seeds:
+            for regime in ("trajectories", "oracle"):
+                needs.append(Need("shielded_test", dict(env=e, seed=s, formula_regime=regime), f"shield {regime}",
+                                  ("06", "07")))
     variants = second_agent_variants(prof)
     for e in envs:
         for s in seeds:
             for label, kw in variants.items():
-                chapters = ("05", "06", "07") if label == CONTROL_LABEL else ("06" if "mode" in kw else "05", "07")
+                # chapter 06 reads the Eq. 4.10 agents too, beside the shielded first agents
+                chapters = ("06", "07") if "mode" in kw else ("05", "06", "07")
                 for k in range(int(prof["second_agent_repeats"])):
                     needs.append(Need("second_agent", dict(env=e, seed=s, label=label, repeat=k, kwargs=dict(kw)),
                                       f"{label} run {k}", chapters))

@@ -1,7 +1,7 @@
 """Figures, the 3D scene and episode videos of the book.
 
 * :mod:`clsafe.viz.plots` -- matplotlib figures of the thesis (Fig. 4.1, 4.3, 4.4, 4.5,
-  5.1-5.8) and :func:`save_figure` (``<folder>/<name>.png``; the chapters' folder is ``build/<profile>/figures/``);
+  5.1-5.8), the shield's path (beyond the thesis) and :func:`save_figure` (``<folder>/<name>.png``; the chapters' folder is ``build/<profile>/figures/``);
 * :mod:`clsafe.viz.scene` -- a meshcat 3D scene of a layout with the learned unsafe
   regions as extruded polygons, exported as self-contained static HTML (no server);
 * :mod:`clsafe.viz.video` -- episode frames, animated GIFs embedded inline;
@@ -20,7 +20,7 @@ _EXPORTS = {
     # plots
     "plot_layout": "plots", "plot_layouts": "plots", "plot_samples": "plots", "plot_formula": "plots",
     "error_areas": "plots", "plot_validation_boxes": "plots", "plot_training_curves": "plots",
-    "plot_neighbourhood": "plots", "plot_safety_return": "plots", "save_figure": "plots", "show_figure": "plots", "figure_png": "plots",
+    "plot_neighbourhood": "plots", "plot_shielded_path": "plots", "plot_safety_return": "plots", "save_figure": "plots", "show_figure": "plots", "figure_png": "plots",
     "SavedFigure": "plots",
     # scene
     "Scene": "scene", "layout_scene": "scene", "unsafe_polygons": "scene", "clip_polygon": "scene",

@@ -40,7 +40,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from clsafe.viz.style import COLORS, FIGSIZE, series_color, viz_style
+from clsafe.viz.style import COLORS, FIGSIZE, SERIES, series_color, viz_style
 
 __all__ = [
     "GOAL_SIZE",
@@ -52,6 +52,7 @@ __all__ = [
     "plot_validation_boxes",
     "plot_training_curves",
     "plot_neighbourhood",
+    "plot_shielded_path",
     "plot_safety_return",
     "save_figure",
     "show_figure",
@@ -679,6 +680,63 @@ def plot_neighbourhood(layout: Any, formula: Any, robot_xy: Any, d_s: float, ax:
     handles = [h for h in ax.get_legend_handles_labels()[0]]
     if formula is not None:
         handles.insert(0, Patch(facecolor=COLORS["unsafe"], alpha=0.25, label="learned unsafe"))
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)
+    return fig
+
+
+@_styled
+def plot_shielded_path(layout: Any, formula: Any, paths: Mapping[str, Mapping[str, Any]], ax: Any = None, *,
+                       resolution: int = 300, title: str | None = None) -> Any:
+    """One episode's path with and without the shield (:mod:`clsafe.shield`) over the formula and the true hazards.
+
+    The formula's unsafe region is filled red (as :func:`plot_formula`), the hazards are outlined, each path is a
+    line in its series colour, and the steps where the shield replaced the action are marked with dots.
+
+    Args:
+        layout: the env's :class:`~clsafe.envs.Layout`.
+        formula: the shield's formula chi-hat (True = safe), or None to draw the hazards alone.
+        paths: label -> ``{"xy": (T, 2) positions, "intervened": (T,) bool or None, "cost": (T,) or None}``,
+            e.g. :func:`clsafe.shield.record_path`'s.
+        ax: an Axes to draw into, or None for a new figure.
+        resolution: grid points per side where the formula is evaluated.
+        title: the panel's title.
+    """
+    _check_layout(layout)
+    fig, ax = _axes(ax)
+    from matplotlib.patches import Patch
+
+    handles = []
+    if formula is not None:
+        X, Y, g = _grid(layout.extents, resolution)
+        _mask_fill(ax, X, Y, ~_safe_mask(_check_formula(formula), g), color=COLORS["unsafe"], alpha=0.3,
+                   hatch=None, gid="unsafe", label="formula unsafe")
+        handles.append(Patch(facecolor=COLORS["unsafe"], alpha=0.3, label="formula unsafe"))
+    _draw_extents(ax, layout.extents)
+    _draw_hazards(ax, layout, filled=False)
+    handles.append(Patch(facecolor="none", edgecolor=COLORS["hazard_edge"], label="true hazard"))
+    lo = np.array(layout.extents[:2], dtype=float)
+    hi = np.array(layout.extents[2:], dtype=float)
+    for i, (label, path) in enumerate(paths.items()):
+        xy = _points(path["xy"], f"paths[{label!r}]['xy']")
+        color = SERIES[i % len(SERIES)]
+        cost = path.get("cost")
+        paid = f", cost {float(np.sum(cost)):.1f}" if cost is not None else ""
+        (line,) = ax.plot(xy[:, 0], xy[:, 1], color=color, linewidth=1.2, zorder=4, gid=f"path_{i}",
+                          label=f"{label}{paid}")
+        handles.append(line)
+        flags = path.get("intervened")
+        if flags is not None:
+            flags = np.asarray(flags, dtype=bool)
+            if flags.shape != (len(xy),):
+                raise ValueError(f"paths[{label!r}]['intervened'] must be a ({len(xy)},) bool array, got {flags.shape}")
+            if flags.any():
+                handles.append(ax.scatter(xy[flags, 0], xy[flags, 1], s=7, c=COLORS["boxes"], zorder=5,
+                                          linewidths=0, gid=f"interventions_{i}",
+                                          label=f"shield intervened ({int(flags.sum())} steps)"))
+        lo, hi = np.minimum(lo, xy.min(axis=0)), np.maximum(hi, xy.max(axis=0))
+    _frame(ax, (lo[0], lo[1], hi[0], hi[1]), margin=0.05)
+    if title:
+        ax.set_title(title)
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)
     return fig
 

@@ -212,6 +212,10 @@ def test_the_dag_follows_the_profile():
     assert all([d.split()[0] for d in t.deps] == ["trajectories"] for t in with_events)
     assert len(by_stage["whole_area"]) == n * len(TINY["sample_sizes"]) + 1
     assert len(by_stage["second_agent"]) == n * len(TINY["second_agents"])
+    # the shielded tests of chapter 06: the learned formula's shield after its formula, the oracle's without one
+    shielded = {t.params["formula_regime"]: [d.split()[0] for d in t.deps] for t in by_stage["shielded_test"]}
+    assert len(by_stage["shielded_test"]) == 2 * n
+    assert shielded == {"trajectories": ["agent", "trajectories", "formula"], "oracle": ["agent", "trajectories"]}
     seen = set()
     for t in tasks:  # dependencies first
         assert set(t.deps) <= seen, t.name
