@@ -341,15 +341,21 @@ class SafetyMap:
         ny = int(math.ceil((y1 - y0) / resolution)) + 1
         xs = x0 + resolution * np.arange(nx)
         ys = y0 + resolution * np.arange(ny)
-        safe = np.empty((nx, ny), dtype=bool)
-        chunk = max(1, 200_000 // ny)
-        for i in range(0, nx, chunk):
-            gx, gy = np.meshgrid(xs[i:i + chunk], ys, indexing="ij")
-            vals = np.asarray(formula(np.c_[gx.ravel(), gy.ravel()]))
-            if vals.dtype != np.bool_ or vals.shape != (gx.size,):
-                raise ValueError(f"formula must return an ({gx.size},) bool array (True = safe) for an "
-                                 f"({gx.size}, 2) array of points, got shape {vals.shape} dtype {vals.dtype}")
-            safe[i:i + chunk] = vals.reshape(gx.shape)
+        parts = getattr(formula, "parts", None)
+        if parts is not None and all(hasattr(p, "cnf") and hasattr(p, "area") for p in parts):
+            # Eq. 5.2 part by part, each CNF on the cells of its own area only (the same test as Part.in_area)
+            safe = np.zeros((nx, ny), dtype=bool)
+            for part in parts:
+                if part.area is None:
+                    i0, i1, j0, j1 = 0, nx, 0, ny
+                else:
+                    ax0, ay0, ax1, ay1 = part.area
+                    i0, i1 = np.searchsorted(xs, ax0, "left"), np.searchsorted(xs, ax1, "right")
+                    j0, j1 = np.searchsorted(ys, ay0, "left"), np.searchsorted(ys, ay1, "right")
+                if i1 > i0 and j1 > j0:
+                    safe[i0:i1, j0:j1] |= _on_grid(part.cnf, xs[i0:i1], ys[j0:j1])
+        else:
+            safe = _on_grid(formula, xs, ys)
         unsafe = ~safe
         counts = unsafe.astype(np.uint8)
         if d_s is not None:
@@ -385,6 +391,20 @@ class SafetyMap:
     def unsafe_share(self) -> float:
         """The share of the map's cells that are unsafe."""
         return float(np.mean(self.counts > 0))
+
+
+def _on_grid(f, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """``f`` (``(N, 2)`` points -> ``(N,)`` bool) on the grid ``xs`` x ``ys``, as an ``(len(xs), len(ys))`` array."""
+    out = np.empty((len(xs), len(ys)), dtype=bool)
+    chunk = max(1, 200_000 // len(ys))
+    for i in range(0, len(xs), chunk):
+        gx, gy = np.meshgrid(xs[i:i + chunk], ys, indexing="ij")
+        vals = np.asarray(f(np.c_[gx.ravel(), gy.ravel()]))
+        if vals.dtype != np.bool_ or vals.shape != (gx.size,):
+            raise ValueError(f"formula must return an ({gx.size},) bool array (True = safe) for an "
+                             f"({gx.size}, 2) array of points, got shape {vals.shape} dtype {vals.dtype}")
+        out[i:i + chunk] = vals.reshape(gx.shape)
+    return out
 
 
 @_kernel

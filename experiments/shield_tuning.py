@@ -2,6 +2,7 @@
 
     python experiments/shield_tuning.py model               # fitted model against an exact MuJoCo lookahead
     python experiments/shield_tuning.py sweep --layouts 10,11 --episodes 100 --horizons 5,10,20,30
+    python experiments/shield_tuning.py formula --envs PointGoal1,PointGoal2 --layouts 10 --scales 1,2,3
 
 ``model``: the fitted PointMotion's predicted positions (the action now, then the brake) against the same
 controls stepped by MuJoCo on a copy of the state, along the book's first agent's own episodes on tuning
@@ -110,6 +111,45 @@ def sweep(layouts, episodes: int, horizons, candidate_sets, rings: bool, seed: i
         venv.close()
 
 
+def formula_sweep(layouts, episodes: int, scales, seed: int, learn_seed: int) -> None:
+    """The learned formula's shield on a tuning layout: the book's agent tested there (seed ``learn_seed``), the
+    sub-area formula learned from its clean trajectories with the standard profile's knobs, then the shield with
+    the rings scaled by each of ``scales`` on fresh episodes (seed ``seed``)."""
+    from clsafe import book, pipeline
+    from clsafe.agents import evaluate
+    from clsafe.envs import PRESETS, make_layout, make_vec_env
+    from clsafe.shield import Shield
+    from clsafe.support import learn_support_in_subareas, score
+    from clsafe.trajectories import TrajectoryDataset
+
+    prof = book.profile("standard")
+    for env_name, layout_seed in layouts:
+        run = _agent(env_name)
+        layout = make_layout(env_name, layout_seed)
+        venv = make_vec_env(env_name, 100, seed=None, layout_seed=layout_seed)
+        first = evaluate(run.model, venv, 250, seed=learn_seed)
+        ds = TrajectoryDataset.from_evaluation(first, layout=layout, env_config=PRESETS[env_name],
+                                               layout_seed=layout_seed, agent_hash=run.hash, env=env_name)
+        t0 = time.perf_counter()
+        f = learn_support_in_subareas(ds.positions[ds.inside()], layout.extents, dimension=prof["subarea_dimension"],
+                                      samples_per_area=prof["samples_per_area"], seed=layout_seed, workers=1,
+                                      hops=prof["support_hops"], timeout=prof["support_timeout"],
+                                      backend=prof["backend"], rlimit=prof["support_rlimit"],
+                                      mip_nodes=prof["support_mip_nodes"])
+        learn_s = time.perf_counter() - t0
+        formula = pipeline.outside_is_safe(f, layout.extents)
+        d_s = float(ds.step_distance())
+        ev = evaluate(run.model, venv, episodes, seed=seed)
+        print(json.dumps({"env": env_name, "layout": layout_seed, "shield": "none", "formula_f1": score(f, layout)["f1"],
+                          "learn_s": learn_s, "d_s": d_s, **_row(ev)}), flush=True)
+        for k in scales:
+            sh = Shield(formula, layout, k * d_s, env_config=env_name)
+            ev = evaluate(run.model, venv, episodes, seed=seed, shield=sh)
+            print(json.dumps({"env": env_name, "layout": layout_seed, "shield": "learned", "ring_scale": k,
+                              **_row(ev)}), flush=True)
+        venv.close()
+
+
 def _row(ev) -> dict:
     s = ev.summary()
     row = {"safe": s["PercentageSafe"], "cost": s["AverageEpCost"], "ret": s["AverageEpRet"],
@@ -124,7 +164,8 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(1)
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=["model", "sweep"])
+    ap.add_argument("what", choices=["model", "sweep", "formula"])
+    ap.add_argument("--scales", default="1,2,3", help="formula: ring radii in units of (d_s, 2 d_s)")
     ap.add_argument("--envs", default="PointGoal1,PointGoal2,PointGoal3")
     ap.add_argument("--layouts", default="10,11")
     ap.add_argument("--episodes", type=int, default=100)
@@ -139,6 +180,8 @@ def main(argv=None) -> int:
     layouts = [(e, int(s)) for e in a.envs.split(",") for s in a.layouts.split(",")]
     if a.what == "model":
         print(json.dumps(model_error(layouts, a.episodes, a.horizon)))
+    elif a.what == "formula":
+        formula_sweep(layouts, a.episodes, [float(v) for v in a.scales.split(",")], a.seed, a.seed + 1)
     else:
         cands = [tuple(int(v) for v in c.split("x")) for c in a.candidates.split(",")]
         sweep(layouts, a.episodes, [int(h) for h in a.horizons.split(",")], cands, not a.no_rings, a.seed,

@@ -177,3 +177,16 @@ def test_bad_input_is_refused_naming_the_field():
         evaluate(ThreeVector(), "PointGoal1", 1, seed=0, shield=sh)
     with pytest.raises(ValueError, match="d_s must be"):
         Shield(EVERYWHERE, layout, -1.0)
+
+
+def test_the_map_of_a_formula_of_parts_is_the_formula_on_the_grid():
+    from clsafe.pipeline import outside_is_safe
+
+    layout = make_layout("PointGoal1", 0)
+    inner = Formula.union([Formula.cnf([[1.0, 0.0, 0.2], [0.0, 1.0, -0.4]], [(0, 1)], area=(-1.5, -1.5, 0.0, 1.5)),
+                           Formula.cnf([[1.0, 1.0, 0.5]], [(0,)], area=(0.0, -1.5, 1.5, 1.5))])
+    f = outside_is_safe(inner, layout.extents)
+    fast = SafetyMap(f, (-2.0, -2.0, 2.0, 2.0), None, resolution=0.02)
+    slow = SafetyMap(lambda p: f(p), (-2.0, -2.0, 2.0, 2.0), None, resolution=0.02)  # a plain callable: every cell
+    np.testing.assert_array_equal(fast.counts, slow.counts)
+    assert 0 < fast.unsafe_share < 1
