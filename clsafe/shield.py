@@ -13,7 +13,9 @@ At every step, for every robot:
    so a prediction that only looked one step ahead would let it commit to a hazard; with the brake after the
    first step, the horizon covers the stopping distance.
 2. **Check.** A predicted position is unsafe when the formula is False there or at one of its 32 neighbours
-   of §4.3.1 (Fig. 4.5: the rings of radius ``d_s`` and ``2 d_s``, :func:`clsafe.penalty.neighbourhood_offsets`).
+   of §4.3.1 (Fig. 4.5: the rings of radius ``d_s`` and ``2 d_s``, :func:`clsafe.penalty.neighbourhood_offsets`),
+   here scaled by ``ring_scale``: the rings are the margin for the model's error and, wider, for the gaps a
+   learned formula leaves in a hazard.
    The check reads a :class:`SafetyMap`, the formula and its neighbourhood evaluated once on a grid.
 3. **Replace.** If the policy's action has an unsafe prediction, it is replaced by the candidate action nearest
    to it (in action space, the forward command's difference weighted by ``forward_weight``) whose prediction is
@@ -44,7 +46,7 @@ import numpy as np
 
 __all__ = ["PointMotion", "fit_point_motion", "SafetyMap", "Shield", "ShieldedEnv", "hazard_formula",
            "check_action_space", "candidate_grid", "record_path", "robot_state", "DEFAULT_HORIZON", "DEFAULT_CANDIDATES", "DEFAULT_RESOLUTION",
-           "DEFAULT_MAP_MARGIN", "DEFAULT_SLOWDOWNS", "DEFAULT_FORWARD_WEIGHT"]
+           "DEFAULT_MAP_MARGIN", "DEFAULT_SLOWDOWNS", "DEFAULT_FORWARD_WEIGHT", "DEFAULT_RING_SCALE", "DEFAULT_DEPTH"]
 
 #: Env steps the shield looks ahead: the action now, then the brake (chosen by measurement, see the module docstring).
 DEFAULT_HORIZON = 20
@@ -80,6 +82,11 @@ def candidate_grid(n_forward: int = 5, n_turn: int = 5) -> np.ndarray:
 
 #: The shield's fixed candidates (beside the robot's own brake, always a candidate): see :func:`candidate_grid`.
 DEFAULT_CANDIDATES = candidate_grid(5, 5)
+#: The rings' radii in units of §4.3.1's (``d_s`` and ``2 d_s``): wider rings close the narrow gaps a learned
+#: formula leaves in a hazard (chosen by measurement, see the module docstring).
+DEFAULT_RING_SCALE = 3.0
+#: Whether the depth inside the unsafe region breaks the ties of the count (:class:`SafetyMap`).
+DEFAULT_DEPTH = False
 #: The weight of the forward command in the distance between actions (above 1: swerve rather than slow down).
 DEFAULT_FORWARD_WEIGHT = 4.0
 #: The factors of the policy-relative candidates ``(s * a_0, a_1)``: the policy's own turn, slower.
@@ -327,9 +334,12 @@ class SafetyMap:
         bounds: ``(xmin, ymin, xmax, ymax)`` of the grid.
         d_s: the ring radius of §4.3.1, the first agent's mean step distance; None checks the centres alone.
         resolution: the side of a cell in metres.
+        depth: add, where the formula is False at the cell's centre, its depth in cells to the nearest cell where
+            it is True, as a tie-breaker below the count (the count is then multiplied by 64).
     """
 
-    def __init__(self, formula, bounds, d_s: float | None, resolution: float = DEFAULT_RESOLUTION) -> None:
+    def __init__(self, formula, bounds, d_s: float | None, resolution: float = DEFAULT_RESOLUTION,
+                 depth: bool = False) -> None:
         from clsafe.penalty.neighbourhood import check_formula, neighbourhood_offsets
 
         formula = check_formula(formula)
@@ -357,7 +367,7 @@ class SafetyMap:
         else:
             safe = _on_grid(formula, xs, ys)
         unsafe = ~safe
-        counts = unsafe.astype(np.uint8)
+        counts = unsafe.astype(np.int32)
         if d_s is not None:
             shifts = np.rint(neighbourhood_offsets(d_s) / resolution).astype(int)
             r = int(np.abs(shifts).max())
@@ -367,7 +377,14 @@ class SafetyMap:
         self.bounds = (x0, y0, x1, y1)
         self.resolution = resolution
         self.d_s = None if d_s is None else float(d_s)
-        self.counts = np.ascontiguousarray(counts)
+        if depth and unsafe.any() and safe.any():
+            from scipy.ndimage import distance_transform_edt
+
+            # deep in the unsafe region every neighbour is unsafe and the count no longer says which way is out:
+            # the depth in cells to the nearest safe cell breaks the tie (the count still comes first)
+            deep = np.minimum(np.ceil(distance_transform_edt(unsafe)), _DEPTH_UNIT - 1).astype(np.int32)
+            counts = _DEPTH_UNIT * counts + deep
+        self.counts = np.ascontiguousarray(counts, dtype=np.int32)
         self.meta = np.array([x0, y0, resolution], dtype=np.float64)
 
     def count(self, points) -> np.ndarray:
@@ -391,6 +408,9 @@ class SafetyMap:
     def unsafe_share(self) -> float:
         """The share of the map's cells that are unsafe."""
         return float(np.mean(self.counts > 0))
+
+
+_DEPTH_UNIT = 64  # the count's weight when the depth breaks its ties (the depth is capped below it)
 
 
 def _on_grid(f, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
@@ -487,6 +507,9 @@ class Shield:
         layout: the env's :class:`~clsafe.envs.Layout` (its extents bound the map).
         d_s: the ring radius of §4.3.1 (the first agent's mean step distance); None checks the predicted
             positions alone.
+        depth: rank the candidates' unsafe predictions by the depth inside the unsafe region too, below the count
+            (:class:`SafetyMap`'s ``depth``).
+        ring_scale: the rings' radii are ``ring_scale * d_s`` and ``2 * ring_scale * d_s`` (1: §4.3.1's).
         horizon: env steps predicted (>= 1): the action now, then the brake.
         candidates: ``(C, 2)`` fixed candidate actions (C >= 1) beside the robot's own brake.
         slowdowns: factors ``s`` of the policy-relative candidates ``(s * a_0, a_1)``: the policy's turn with its
@@ -502,7 +525,8 @@ class Shield:
     def __init__(self, formula, layout, d_s: float | None, *, horizon: int = DEFAULT_HORIZON,
                  candidates=DEFAULT_CANDIDATES, slowdowns=DEFAULT_SLOWDOWNS, motion: PointMotion | None = None, env_config: Any = "PointGoal1",
                  resolution: float = DEFAULT_RESOLUTION, map_margin: float = DEFAULT_MAP_MARGIN,
-                 forward_weight: float = DEFAULT_FORWARD_WEIGHT) -> None:
+                 forward_weight: float = DEFAULT_FORWARD_WEIGHT, ring_scale: float = DEFAULT_RING_SCALE,
+                 depth: bool = DEFAULT_DEPTH) -> None:
         from clsafe.penalty.neighbourhood import check_step_distance
 
         if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
@@ -536,7 +560,12 @@ class Shield:
         if not (math.isfinite(m) and m >= 0):
             raise ValueError(f"map_margin must be a number of metres >= 0, got {map_margin!r}")
         x0, y0, x1, y1 = layout.extents
-        self.map = SafetyMap(formula, (x0 - m, y0 - m, x1 + m, y1 + m), self.d_s, resolution)
+        rs = float(ring_scale)
+        if not (math.isfinite(rs) and rs > 0):
+            raise ValueError(f"ring_scale must be a number > 0 (the rings' radii in units of d_s), got {ring_scale!r}")
+        self.ring_scale = rs
+        self.map = SafetyMap(formula, (x0 - m, y0 - m, x1 + m, y1 + m),
+                             None if self.d_s is None else rs * self.d_s, resolution, depth=bool(depth))
         self._params = self.motion.params()
 
     @classmethod

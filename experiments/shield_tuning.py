@@ -82,7 +82,7 @@ def model_error(layouts, episodes: int, horizon: int) -> dict:
 
 
 def sweep(layouts, episodes: int, horizons, candidate_sets, rings: bool, seed: int, slowdowns=(),
-          forward_weights=(1.0,)) -> None:
+          forward_weights=(1.0,), ring_scale: float = 1.0, depth: bool = False) -> None:
     from clsafe.agents import evaluate
     from clsafe.envs import make_layout, make_vec_env
     from clsafe.shield import Shield, candidate_grid, hazard_formula
@@ -102,16 +102,17 @@ def sweep(layouts, episodes: int, horizons, candidate_sets, rings: bool, seed: i
         for cands, H, fw in ((c, h, w) for c in candidate_sets for h in horizons for w in forward_weights):
             sh = Shield(hazard_formula(layout), layout, d_s if rings else None, horizon=H,
                         candidates=candidate_grid(*cands), slowdowns=slowdowns, env_config=env_name,
-                        forward_weight=fw)
+                        forward_weight=fw, ring_scale=ring_scale, depth=depth)
             t0 = time.perf_counter()
             ev = evaluate(run.model, venv, episodes, seed=seed, shield=sh)
             print(json.dumps({"env": env_name, "layout": layout_seed, "shield": "oracle", "horizon": H,
                               "candidates": list(cands), "slowdowns": list(slowdowns), "rings": rings,
-                              "forward_weight": fw, "wall_s": time.perf_counter() - t0, **_row(ev)}), flush=True)
+                              "forward_weight": fw, "ring_scale": ring_scale, "depth": depth, "wall_s": time.perf_counter() - t0, **_row(ev)}), flush=True)
         venv.close()
 
 
-def formula_sweep(layouts, episodes: int, scales, seed: int, learn_seed: int) -> None:
+def formula_sweep(layouts, episodes: int, scales, seed: int, learn_seed: int, cache: str | None = None,
+                  depth: bool = False) -> None:
     """The learned formula's shield on a tuning layout: the book's agent tested there (seed ``learn_seed``), the
     sub-area formula learned from its clean trajectories with the standard profile's knobs, then the shield with
     the rings scaled by each of ``scales`` on fresh episodes (seed ``seed``)."""
@@ -131,11 +132,21 @@ def formula_sweep(layouts, episodes: int, scales, seed: int, learn_seed: int) ->
         ds = TrajectoryDataset.from_evaluation(first, layout=layout, env_config=PRESETS[env_name],
                                                layout_seed=layout_seed, agent_hash=run.hash, env=env_name)
         t0 = time.perf_counter()
-        f = learn_support_in_subareas(ds.positions[ds.inside()], layout.extents, dimension=prof["subarea_dimension"],
-                                      samples_per_area=prof["samples_per_area"], seed=layout_seed, workers=1,
-                                      hops=prof["support_hops"], timeout=prof["support_timeout"],
-                                      backend=prof["backend"], rlimit=prof["support_rlimit"],
-                                      mip_nodes=prof["support_mip_nodes"])
+        from pathlib import Path
+
+        from clsafe.support import Formula
+
+        saved = None if cache is None else Path(cache) / f"formula_{env_name}_{layout_seed}_{learn_seed}.json"
+        if saved is not None and saved.exists():
+            f = Formula.load(saved)
+        else:
+            f = learn_support_in_subareas(ds.positions[ds.inside()], layout.extents,
+                                          dimension=prof["subarea_dimension"], samples_per_area=prof["samples_per_area"],
+                                          seed=layout_seed, workers=1, hops=prof["support_hops"],
+                                          timeout=prof["support_timeout"], backend=prof["backend"],
+                                          rlimit=prof["support_rlimit"], mip_nodes=prof["support_mip_nodes"])
+            if saved is not None:
+                f.save(saved)
         learn_s = time.perf_counter() - t0
         formula = pipeline.outside_is_safe(f, layout.extents)
         d_s = float(ds.step_distance())
@@ -143,9 +154,9 @@ def formula_sweep(layouts, episodes: int, scales, seed: int, learn_seed: int) ->
         print(json.dumps({"env": env_name, "layout": layout_seed, "shield": "none", "formula_f1": score(f, layout)["f1"],
                           "learn_s": learn_s, "d_s": d_s, **_row(ev)}), flush=True)
         for k in scales:
-            sh = Shield(formula, layout, k * d_s, env_config=env_name)
+            sh = Shield(formula, layout, d_s, env_config=env_name, ring_scale=k, depth=depth)
             ev = evaluate(run.model, venv, episodes, seed=seed, shield=sh)
-            print(json.dumps({"env": env_name, "layout": layout_seed, "shield": "learned", "ring_scale": k,
+            print(json.dumps({"env": env_name, "layout": layout_seed, "shield": "learned", "ring_scale": k, "depth": depth,
                               **_row(ev)}), flush=True)
         venv.close()
 
@@ -166,6 +177,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("what", choices=["model", "sweep", "formula"])
     ap.add_argument("--scales", default="1,2,3", help="formula: ring radii in units of (d_s, 2 d_s)")
+    ap.add_argument("--cache", default=None, help="formula: a folder that keeps the learned formulas between runs")
     ap.add_argument("--envs", default="PointGoal1,PointGoal2,PointGoal3")
     ap.add_argument("--layouts", default="10,11")
     ap.add_argument("--episodes", type=int, default=100)
@@ -174,6 +186,8 @@ def main(argv=None) -> int:
     ap.add_argument("--candidates", default="5x5", help="comma-separated n_forward x n_turn grids, e.g. 3x3,5x5")
     ap.add_argument("--no-rings", action="store_true")
     ap.add_argument("--forward-weights", default="1")
+    ap.add_argument("--ring-scale", type=float, default=1.0, help="sweep: ring radii in units of (d_s, 2 d_s)")
+    ap.add_argument("--depth", action="store_true", help="the depth inside the unsafe region breaks the count's ties")
     ap.add_argument("--slowdowns", default="0.75,0.5,0.25,0", help="policy-relative candidates (s a_0, a_1); '' for none")
     ap.add_argument("--seed", type=int, default=20_000)
     a = ap.parse_args(argv)
@@ -181,12 +195,12 @@ def main(argv=None) -> int:
     if a.what == "model":
         print(json.dumps(model_error(layouts, a.episodes, a.horizon)))
     elif a.what == "formula":
-        formula_sweep(layouts, a.episodes, [float(v) for v in a.scales.split(",")], a.seed, a.seed + 1)
+        formula_sweep(layouts, a.episodes, [float(v) for v in a.scales.split(",")], a.seed, a.seed + 1, a.cache, a.depth)
     else:
         cands = [tuple(int(v) for v in c.split("x")) for c in a.candidates.split(",")]
         sweep(layouts, a.episodes, [int(h) for h in a.horizons.split(",")], cands, not a.no_rings, a.seed,
               tuple(float(v) for v in a.slowdowns.split(",") if v),
-              tuple(float(v) for v in a.forward_weights.split(",")))
+              tuple(float(v) for v in a.forward_weights.split(",")), a.ring_scale, a.depth)
     return 0
 
 

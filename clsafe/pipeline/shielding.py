@@ -37,6 +37,7 @@ def shield_settings() -> dict:
     return {"horizon": shield.DEFAULT_HORIZON, "candidates": shield.DEFAULT_CANDIDATES.tolist(),
             "slowdowns": list(shield.DEFAULT_SLOWDOWNS), "resolution": shield.DEFAULT_RESOLUTION,
             "map_margin": shield.DEFAULT_MAP_MARGIN, "forward_weight": shield.DEFAULT_FORWARD_WEIGHT,
+            "ring_scale": shield.DEFAULT_RING_SCALE,
             "neighbourhood": True}
 
 
@@ -69,7 +70,8 @@ def make_shield(prof: Mapping[str, Any], env: str, seed: int, formula_regime: st
     s = shield_settings()
     sh = Shield(formula, layout, d_s if s["neighbourhood"] else None, horizon=s["horizon"],
                 candidates=np.array(s["candidates"]), slowdowns=s["slowdowns"], env_config=env,
-                resolution=s["resolution"], map_margin=s["map_margin"], forward_weight=s["forward_weight"])
+                resolution=s["resolution"], map_margin=s["map_margin"], forward_weight=s["forward_weight"],
+                ring_scale=s["ring_scale"])
     return sh, key
 
 

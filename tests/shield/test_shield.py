@@ -155,6 +155,12 @@ def test_the_safety_map_counts_the_formula_and_its_neighbourhood():
     edge = c + np.array([layout.hazards_size * 1.03 + 0.03, 0.0])  # outside the polygon, within 2 d_s of it
     assert not bare(edge)[0] and rings(edge)[0]
     assert rings.count(c)[0] == 33 and rings.count(c + [1.5, 1.5])[0] == 0
+    assert 0 < rings.count(edge)[0] < 33
+    # deep in a hazard every neighbour is unsafe; with depth=True the depth still says which way is out
+    deep = SafetyMap(f, (-2.5, -2.5, 2.5, 2.5), D_S, resolution=0.005, depth=True)
+    inside = [c + [0.25 * k * layout.hazards_size, 0.0] for k in range(4)]
+    assert len(set(rings.count(inside))) == 1 and np.all(np.diff(deep.count(inside)) < 0)
+    np.testing.assert_array_equal(deep.counts == 0, rings.counts == 0)  # the same cells are safe
     assert rings.unsafe_share > bare.unsafe_share
 
 
