@@ -34,11 +34,13 @@ def shield_settings() -> dict:
     """The shield's settings that enter the key: :mod:`clsafe.shield`'s defaults (chosen by measurement)."""
     from clsafe import shield
 
-    return {"horizon": shield.DEFAULT_HORIZON, "candidates": shield.DEFAULT_CANDIDATES.tolist(),
-            "slowdowns": list(shield.DEFAULT_SLOWDOWNS), "resolution": shield.DEFAULT_RESOLUTION,
-            "map_margin": shield.DEFAULT_MAP_MARGIN, "forward_weight": shield.DEFAULT_FORWARD_WEIGHT,
-            "ring_scale": shield.DEFAULT_RING_SCALE,
-            "neighbourhood": True}
+    settings = {"horizon": shield.DEFAULT_HORIZON, "candidates": shield.DEFAULT_CANDIDATES.tolist(),
+                "slowdowns": list(shield.DEFAULT_SLOWDOWNS), "resolution": shield.DEFAULT_RESOLUTION,
+                "map_margin": shield.DEFAULT_MAP_MARGIN, "forward_weight": shield.DEFAULT_FORWARD_WEIGHT,
+                "ring_scale": shield.DEFAULT_RING_SCALE, "neighbourhood": True}
+    if shield.DEFAULT_DEPTH:  # in the key only when on
+        settings["depth"] = True
+    return settings
 
 
 def _check_regime(formula_regime: str) -> None:
@@ -71,7 +73,7 @@ def make_shield(prof: Mapping[str, Any], env: str, seed: int, formula_regime: st
     sh = Shield(formula, layout, d_s if s["neighbourhood"] else None, horizon=s["horizon"],
                 candidates=np.array(s["candidates"]), slowdowns=s["slowdowns"], env_config=env,
                 resolution=s["resolution"], map_margin=s["map_margin"], forward_weight=s["forward_weight"],
-                ring_scale=s["ring_scale"])
+                ring_scale=s["ring_scale"], depth=s.get("depth", False))
     return sh, key
 
 
