@@ -360,3 +360,22 @@ def test_plot_safety_return_puts_every_run_on_its_panel():
         plots.plot_safety_return(panels, baseline="nobody")
     with pytest.raises(ValueError, match="panels is empty"):
         plots.plot_safety_return({})
+
+
+def test_plot_shielded_path_draws_each_path_and_marks_the_interventions(tmp_path):
+    t = np.linspace(0, 1, 50)
+    plain = {"xy": np.c_[t, t], "intervened": None, "cost": np.r_[np.zeros(40), np.ones(10)]}
+    flags = np.zeros(50, dtype=bool)
+    flags[[3, 7, 20]] = True
+    shielded = {"xy": np.c_[t, -t], "intervened": flags, "cost": np.zeros(50)}
+    fig = plots.plot_shielded_path(LAYOUT, BOX, {"no shield": plain, "shield": shielded}, title="one episode")
+    (line0,) = _gid(fig, "path_0")
+    np.testing.assert_allclose(np.c_[line0.get_xdata(), line0.get_ydata()], plain["xy"])
+    (marks,) = _gid(fig, "interventions_1")
+    np.testing.assert_allclose(marks.get_offsets(), shielded["xy"][flags])
+    assert not _gid(fig, "interventions_0") and _gid(fig, "unsafe") and len(_gid(fig, "hazard")) == 3
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert "no shield, cost 10.0" in labels and "shield intervened (3 steps)" in labels
+    assert plots.save_figure(fig, "shielded", directory=tmp_path).path.exists()
+    with pytest.raises(ValueError, match=r"paths\['shield'\]\['intervened'\] must be a \(50,\) bool array"):
+        plots.plot_shielded_path(LAYOUT, None, {"shield": {**shielded, "intervened": flags[:10]}})
