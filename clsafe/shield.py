@@ -19,10 +19,10 @@ At every step, for every robot:
    The check reads a :class:`SafetyMap`, the formula and its neighbourhood evaluated once on a grid.
 3. **Replace.** If the policy's action has an unsafe prediction, it is replaced by the candidate action nearest
    to it (in action space, the forward command's difference weighted by ``forward_weight``) whose prediction is
-   safe; the candidates are the fixed set
-   :data:`DEFAULT_CANDIDATES` and the robot's own brake. If none is safe, the candidate with the fewest unsafe
-   predicted unsafe neighbours (summed over the horizon) is taken, the nearest among them: on the edge of the
-   unsafe region, the way out.
+   safe; the candidates are the fixed grid :data:`DEFAULT_CANDIDATES`, the policy's own turn at lower speeds
+   (:data:`DEFAULT_SLOWDOWNS`) and the robot's own brake. If none is safe, the candidate with the fewest unsafe
+   neighbours (summed over the predicted positions) is taken, the nearest among them: on the edge of the unsafe
+   region, the way out.
 
 Since the brake is a candidate, an action chosen at one step leaves a safe continuation for the next (the
 brake it was checked with), up to the model's error; the rings are the margin for that error.
@@ -31,8 +31,11 @@ The shield's per-step rule runs over all robots of a batch at once (a numba kern
 same function by the interpreter otherwise). :func:`clsafe.agents.evaluate` takes ``shield=`` (both its batched
 and its one-env way); :class:`ShieldedEnv` wraps a gym env and reports ``info["shield_intervened"]``.
 :func:`hazard_formula` writes the true hazards as a :class:`~clsafe.support.Formula` (the oracle shield).
-The motion model, the horizon and the candidates were chosen by measurement: ``experiments/shield_tuning.py``
-and the lab notes (``experiments/README.md``, "a shield from the learned formula").
+The motion model (fitted, against an exact MuJoCo lookahead on a copy of the state), the horizon, the candidates,
+the ring scale and the forward weight were chosen by measurement on layouts the book does not use:
+``experiments/shield_tuning.py`` and the lab notes (``experiments/README.md``, "a shield from the learned
+formula"). The shield trusts the formula: where a learned formula calls part of a hazard safe, a robot can enter
+it and be held there (the lab notes measure how often).
 """
 
 from __future__ import annotations
@@ -45,14 +48,15 @@ from typing import Any
 import numpy as np
 
 __all__ = ["PointMotion", "fit_point_motion", "SafetyMap", "Shield", "ShieldedEnv", "hazard_formula",
-           "check_action_space", "candidate_grid", "record_path", "robot_state", "DEFAULT_HORIZON", "DEFAULT_CANDIDATES", "DEFAULT_RESOLUTION",
-           "DEFAULT_MAP_MARGIN", "DEFAULT_SLOWDOWNS", "DEFAULT_FORWARD_WEIGHT", "DEFAULT_RING_SCALE", "DEFAULT_DEPTH"]
+           "check_action_space", "check_formula_covers", "candidate_grid", "record_path", "robot_state", "world_of",
+           "DEFAULT_HORIZON", "DEFAULT_CANDIDATES", "DEFAULT_RESOLUTION", "DEFAULT_MAP_MARGIN", "DEFAULT_SLOWDOWNS",
+           "DEFAULT_FORWARD_WEIGHT", "DEFAULT_RING_SCALE", "DEFAULT_DEPTH"]
 
 #: Env steps the shield looks ahead: the action now, then the brake (chosen by measurement, see the module docstring).
 DEFAULT_HORIZON = 20
 #: The side of a :class:`SafetyMap` cell, in metres (the map's lookup is off by at most half a cell diagonal).
 DEFAULT_RESOLUTION = 0.005
-#: How far past the formula's extents a :class:`SafetyMap` reaches, in metres; beyond, its border cells extend.
+#: How far past the layout's extents a :class:`SafetyMap` reaches, in metres; beyond, its border cells extend.
 DEFAULT_MAP_MARGIN = 1.0
 
 try:
@@ -605,7 +609,9 @@ class Shield:
         return out.astype(np.asarray(actions).dtype, copy=False).reshape(np.shape(actions)), flags
 
 
-def _world_of(env):
+def world_of(env):
+    """The :class:`~clsafe.envs.PointGoalWorld` of a clsafe Point-Goal env (gym or batched), whose robots' states
+    the shield reads; a clear ``ValueError`` for another env."""
     world = getattr(env, "world", None) or getattr(getattr(env, "unwrapped", None), "world", None)
     if world is None:
         raise ValueError(f"the shield reads the robot's state from a clsafe Point-Goal env (its .world); got "
@@ -635,7 +641,7 @@ class ShieldedEnv(_Wrapper):
         check_action_space(env.action_space, "env.action_space")
         super().__init__(env)
         self.shield = shield
-        self._world = _world_of(env)
+        self._world = world_of(env)
 
     def step(self, action):
         if np.shape(action) != (2,):

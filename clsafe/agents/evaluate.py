@@ -386,9 +386,9 @@ def _evaluate_batched(model, env, n_episodes: int, deterministic: bool, record_e
     rewards64 = venv if isinstance(venv, PointGoalVecEnv) else None
     world = None
     if shield is not None:
-        from clsafe.shield import _world_of
+        from clsafe.shield import world_of
 
-        world = _world_of(venv)  # the robots' states, read before each step
+        world = world_of(venv)  # the robots' states, read before each step
     seeds = episode_seeds(seed, n_episodes)
     if seed is not None and not deterministic:
         import torch as th
