@@ -50,7 +50,6 @@ machine gives the same formula. Lab notes: experiments/README.md, the sparse-dat
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import math
 import sys
@@ -68,7 +67,8 @@ from walk_data import smooth_walk  # noqa: E402
 
 import clsafe.support.incremental as incremental  # noqa: E402
 from clsafe.envs import make_layout  # noqa: E402
-from clsafe.support import coverage_ceiling, create_subsets, learn_support_in_subareas, score  # noqa: E402
+from clsafe.support import (SubareaOptions, coverage_ceiling, create_subsets, learn_support_in_subareas,  # noqa: E402
+                            score)
 
 #: a fixed pattern of points filling the unit disk evenly (sunflower), to measure a disk's part inside a rectangle
 _DISK = (lambda i: np.column_stack([np.sqrt((i + 0.5) / 256) * np.cos(i * 2.399963),
@@ -163,8 +163,8 @@ def main(argv=None) -> int:
         if args.gap_rule == 0:
             ap.error("--clip corrects the chance-gap rule: it needs --gap-rule > 0 (or the package's default)")
         incremental.drop_chance_gaps = clipped_gap_rule()
-    defaults = inspect.signature(learn_support_in_subareas).parameters
-    rules = {k: extra.get(k, defaults[k].default) for k in ("mu_min", "gap_rule", "hull_grow")}
+    defaults = SubareaOptions.defaults()
+    rules = {k: extra.get(k, defaults[k]) for k in ("mu_min", "gap_rule", "hull_grow")}
     for s in [int(v) for v in args.seeds.split(",") if v]:
         layout = make_layout(args.preset, s)
         areas = create_subsets(layout.extents, 1.0, "alg4")

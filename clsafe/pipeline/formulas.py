@@ -347,13 +347,14 @@ def learner_defaults(*functions) -> dict:
     """
     import inspect
 
-    from clsafe.support import SupportOptions
+    from clsafe.support import SubareaOptions, SupportOptions, learn_support_in_subareas
 
     out = {}
     for fn in functions:
         for name, p in inspect.signature(fn).parameters.items():
-            if name == "options":  # learn_support's SupportOptions: each field is a keyword default
-                out.update({f"{fn.__name__}.{k}": v for k, v in SupportOptions.defaults().items()
+            if name == "options":  # the learner's options dataclass: each field is a keyword default
+                opts = SubareaOptions if fn is learn_support_in_subareas else SupportOptions
+                out.update({f"{fn.__name__}.{k}": v for k, v in opts.defaults().items()
                             if f"{fn.__name__}.{k}" not in CERTAIN_ONLY})
             elif p.default is not inspect.Parameter.empty and p.kind is not p.VAR_KEYWORD and name not in (
                     "progress", "details", "history", "stats") and f"{fn.__name__}.{name}" not in CERTAIN_ONLY:

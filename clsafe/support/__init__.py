@@ -8,7 +8,8 @@ Public API (names are stable; chapters 03 and 04 use them):
   :class:`SupportOptions` (the thesis's §5.2 defaults, one line per field).
 * :func:`learn_supports_adaptive` -- Algorithm 1, the mu search of Eq. 4.7.
 * :func:`validate` -- Algorithm 3.
-* :func:`create_subsets`, :func:`learn_support_in_subareas` -- Algorithm 4 and §5.2.1, in parallel; beyond the
+* :func:`create_subsets`, :func:`learn_support_in_subareas` -- Algorithm 4 and §5.2.1, in parallel; its options
+  are a :class:`SubareaOptions` (the book's defaults, ``SubareaOptions.thesis()`` the thesis's); beyond the
   thesis, with certain negatives (the cost events, ``negatives=``, :data:`NEGATIVE_SETTINGS`).
 * :func:`score` -- macro F1 against the ground truth (Eq. 5.1); :func:`coverage_ceiling` -- the
   best a distance-to-data estimate could score on the same points (beyond the thesis).
@@ -21,7 +22,7 @@ and torch never.
 from .adaptive import learn_supports_adaptive
 from .formula import Formula, Part
 from .incremental import learn_formula, learn_support
-from .options import SupportOptions
+from .options import SubareaOptions, SupportOptions
 from .refine import refine_formula
 from .scoring import coverage_ceiling, score
 from .subareas import NEGATIVE_SETTINGS, TRAJECTORY_SETTINGS, create_subsets, learn_support_in_subareas
@@ -33,6 +34,7 @@ __all__ = [
     "learn_formula",
     "learn_support",
     "SupportOptions",
+    "SubareaOptions",
     "learn_supports_adaptive",
     "validate",
     "create_subsets",

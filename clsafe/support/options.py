@@ -1,16 +1,19 @@
-"""The options of LEARN SUPPORT (thesis Algorithm 2), one frozen dataclass with a line per field.
+"""The options of LEARN SUPPORT (Algorithm 2) and of divide and learn (Algorithm 4): frozen dataclasses, a line per field.
 
-:class:`SupportOptions` holds every knob of :func:`~clsafe.support.incremental.learn_support`;
-its defaults are the thesis's §5.2 "Parameters Setting" (``mu0 = 1.5``, ``alpha = 0.2``,
-``nb = 1``, ``k0 = 1``, ``h0 = 4``, ``w_k = 3``, ``w_h = 1``, first subset ``|X| / 10``) except
-where a field's line says "beyond the thesis". Every field is checked when the options are
-made, and a bad value raises a ValueError that names the field and says what it accepts::
+:class:`SupportOptions` holds every knob of :func:`~clsafe.support.incremental.learn_support`; its
+defaults are the thesis's §5.2 "Parameters Setting" (``mu0 = 1.5``, ``alpha = 0.2``, ``nb = 1``,
+``k0 = 1``, ``h0 = 4``, ``w_k = 3``, ``w_h = 1``, first subset ``|X| / 10``) except where a field's
+line says "beyond the thesis". :class:`SubareaOptions` holds every knob of
+:func:`~clsafe.support.subareas.learn_support_in_subareas` (Algorithm 4 with Algorithms 1-3 in each
+sub-area); its defaults are the book's, and :meth:`SubareaOptions.thesis` gives §5.2.2's. Every field
+is checked when the options are made, and a bad value raises a ValueError that names the field and
+says what it accepts::
 
     opts = SupportOptions(mu=1.0, timeout=30.0)        # the thesis's method, other knobs
     f = learn_support(X, extents, opts)
     f = learn_support(X, extents, opts, seed=3)        # keywords override single fields
+    g = learn_support_in_subareas(X, extents, SubareaOptions.thesis(), hops=8)
 """
-
 from __future__ import annotations
 
 import dataclasses
@@ -22,7 +25,10 @@ import numpy as np
 
 from .backends import BACKENDS, MARGIN
 
-__all__ = ["SupportOptions"]
+__all__ = ["SupportOptions", "SubareaOptions", "SUBAREA_RULES", "SELECT_MODES"]
+
+SUBAREA_RULES = ("thesis", "alg4")  # create_subsets' rules (Algorithm 4 as printed, or the thesis's reported M)
+SELECT_MODES = ("random", "spread")  # how S_j is drawn from a sub-area's points (select_sample)
 
 
 @dataclass(frozen=True)
@@ -184,6 +190,147 @@ class SupportOptions:
         unknown = sorted(set(changes) - set(self.names()))
         if unknown:
             raise TypeError(f"{unknown} are not options of learn_support; SupportOptions has {list(self.names())}")
+        return dataclasses.replace(self, **changes) if changes else self
+
+
+@dataclass(frozen=True)
+class SubareaOptions:
+    """Options of divide and learn (Algorithm 4, Eq. 5.2): each sub-area runs Algorithms 1-3 with these.
+
+    The defaults differ from the thesis's (§5.2.2) where a field's line says "beyond the thesis"; the thesis's
+    values are :meth:`thesis`. ``learn_support_in_subareas``' keywords override single fields.
+    """
+
+    # -- Algorithm 4
+    dimension: float = 1.0
+    """Algorithm 4's minimal side of a sub-area; thesis 1."""
+    samples_per_area: int = 200
+    """``|S_j|``, the training points of a sub-area (thesis §5.2.2: 200); a sub-area with fewer uses all it has."""
+    rule: str = "alg4"
+    """sub-area rule of ``create_subsets``: ``"alg4"`` (Algorithm 4 as printed) or ``"thesis"`` (its reported M)."""
+    # -- Algorithm 1 (adaptive mu search), per sub-area
+    hops: int = 4
+    """hops N of Algorithm 1 per sub-area; the thesis used 8 (``paper`` profile)."""
+    timeout: float = 60.0
+    """wall-clock seconds of one hop; with ``rlimit`` / ``mip_nodes`` set only the safety net."""
+    rlimit: Any = 2_000_000
+    """z3's deterministic budget of one hop, in resource units (the same formula on any machine); None: the wall clock."""
+    mip_nodes: Any = 1000
+    """the MILP backend's deterministic budget of one hop, in HiGHS nodes; None: the wall clock."""
+    mu0: float = 1.5
+    """Eq. 4.7's first mu; thesis 1.5."""
+    mult: float = 2.0
+    """Eq. 4.7's step multiplier; thesis 2."""
+    mu_min: Any = 0.75
+    """beyond the thesis: the floor of Eq. 4.7's mu (data too sparse for it); None: no floor (the thesis)."""
+    # -- Algorithm 2 (LEARN SUPPORT) in every hop: SupportOptions' fields of the same names
+    tolerance: Any = (0.01, 0.25)
+    """beyond the thesis: alpha, or ``(alpha_pos, alpha_neg)``; thesis 0.2 for both."""
+    nb: float = 5.0
+    """beyond the thesis: the negatives bootstrap coefficient; thesis 1."""
+    backend: str = "z3"
+    """LEARN FORMULA's solver: ``"z3"`` or ``"milp"`` (HiGHS)."""
+    carry: bool = True
+    """beyond the thesis: bootstrap once and start each ``(k, h)`` from the previous level's ``D``."""
+    decompose: bool = True
+    """beyond the thesis: one clause per cluster of bootstrapped negatives, ANDed; False: the thesis's joint search."""
+    min_cluster: int = 8
+    """beyond the thesis: with ``decompose``, clusters of fewer bootstrapped negatives are left out; 1 keeps every one."""
+    refine: bool = True
+    """beyond the thesis: re-solve the accepted formula as a max-margin QP (``clsafe.support.refine``)."""
+    refine_position: float = 0.3
+    """beyond the thesis: where ``refine`` puts the boundary in the gap (0.5 = midway)."""
+    low_factor: Any = 0.5
+    """beyond the thesis: hysteresis negatives down to ``low_factor * theta``; None: the thesis's bootstrap."""
+    clause_sides: Any = (4, 8)
+    """beyond the thesis: Eq. 4.8's levels kept, ``lo k <= h <= hi k``; None: every level."""
+    gap_rule: float = 1.0
+    """beyond the thesis: drop the clusters of negatives that chance gaps of ``S_j`` leave (multiples of the gap)."""
+    hull_grow: Any = 0.5
+    """beyond the thesis: cut each clause to its negatives' hull grown by ``hull_grow * theta``; None: no cut."""
+    # -- the sub-area's sample and Algorithm 3 (validation)
+    select: str = "spread"
+    """beyond the thesis: how ``S_j`` is drawn from a sub-area's points, ``"spread"`` or ``"random"`` (the thesis)."""
+    validation_factor: float = 2.0
+    """``|V_j| = validation_factor * |S_j|``, disjoint from ``S_j`` (thesis ``V = 2S``)."""
+    n_mc: int = 10_000
+    """Monte Carlo points of Algorithm 3 per sub-area."""
+    validation_theta: Any = "V"
+    """beyond the thesis: Algorithm 3's theta, ``"V"`` (one ``W`` for all candidates); None: each candidate's own."""
+    thin: str = "split"
+    """a sub-area with fewer than ``(1 + validation_factor) S_j`` points: ``"split"`` keeps ``V_j`` held out in the
+    thesis's ratio, ``"reuse"`` trains on up to ``S_j`` and validates on the rest (or on ``S_j``)."""
+    coverage: str = "rest"
+    """which points veto a sub-area's bootstrapped negatives: ``"sample"`` (the thesis: ``S_j``), ``"rest"`` (``S_j``
+    and the points in neither ``S_j`` nor ``V_j``) or ``"all"``."""
+    theta_data: str = "sample"
+    """the points Eq. 4.5's ``d`` is measured on: ``"sample"`` (the thesis: ``S_j``) or ``"veto"`` (with ``coverage``)."""
+    on_failure: str = "safe"
+    """what a sub-area without a formula contributes to Eq. 5.2's union: ``"safe"`` (all of it) or ``"unsafe"``."""
+    # -- beyond the thesis: the cost events as certain negatives
+    event_margin: Any = None
+    """with ``negatives``: the quantile of the events' distances to the nearest clean position taken as the margin the
+    robot keeps (every sub-area's vetoing boxes grow by it); None: no growth."""
+
+    def __post_init__(self) -> None:
+        def _set(name: str, value: Any) -> None:  # frozen: the checked value replaces the given one
+            object.__setattr__(self, name, value)
+
+        check_positive(self.dimension, "dimension")
+        if self.rule not in SUBAREA_RULES:
+            raise ValueError(f"rule must be one of {SUBAREA_RULES} (Algorithm 4 as printed, or the thesis's "
+                             f"reported M), got {self.rule!r}")
+        _set("samples_per_area", _integer("samples_per_area", self.samples_per_area, 2, "|S_j|; the thesis uses 200"))
+        _set("hops", _integer("hops", self.hops, 1, "Algorithm 1's hops N; the thesis uses 8"))
+        _set("timeout", check_timeout(self.timeout))
+        _set("rlimit", check_work(self.rlimit, "rlimit"))
+        _set("mip_nodes", check_work(self.mip_nodes, "mip_nodes"))
+        _set("mu_min", check_mu_min(self.mu_min))
+        for name, allowed in (("select", SELECT_MODES), ("thin", ("reuse", "split")),
+                              ("coverage", ("sample", "rest", "all")), ("theta_data", ("sample", "veto")),
+                              ("on_failure", ("safe", "unsafe"))):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be " + ", ".join(repr(a) for a in allowed[:-1])
+                                 + f" or {allowed[-1]!r}, got {getattr(self, name)!r}")
+        if not (_is_number(self.validation_factor) and self.validation_factor > 0):
+            raise ValueError(f"validation_factor must be > 0 (|V_j| = validation_factor |S_j|; the thesis uses 2), "
+                             f"got {self.validation_factor!r}")
+        _set("n_mc", _integer("n_mc", self.n_mc, 1, "Algorithm 3's Monte Carlo points"))
+        if self.event_margin is not None and not (_is_number(self.event_margin) and 0 < self.event_margin < 1):
+            raise ValueError(f"event_margin must be a quantile in (0, 1), or None, got {self.event_margin!r}")
+        # the fields that every hop's learn_support takes fail here, naming the field, not later in a worker, and
+        # take the checked values SupportOptions gives them (lists from JSON settings become tuples, ...)
+        checked = SupportOptions(**self.support_fields())
+        for name in self.support_fields():
+            _set(name, getattr(checked, name))
+
+    def support_fields(self) -> dict[str, Any]:
+        """The fields that are :class:`SupportOptions`' too (Algorithm 2's knobs in every hop)."""
+        return {k: getattr(self, k) for k in self.names() if k in SupportOptions.names() and k != "timeout"}
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The field names, in declaration order."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    @classmethod
+    def defaults(cls) -> dict[str, Any]:
+        """Each field's default as declared (what the formula artifacts' keys hold)."""
+        return {f.name: f.default for f in dataclasses.fields(cls)}
+
+    @classmethod
+    def thesis(cls) -> "SubareaOptions":
+        """The thesis's §5.2.2 method: every "beyond the thesis" field at its thesis value."""
+        return cls(tolerance=0.2, nb=1.0, refine=False, low_factor=None, clause_sides=None, carry=False,
+                   select="random", validation_theta=None, rule="thesis", decompose=False, mu_min=None,
+                   gap_rule=0.0, hull_grow=None)
+
+    def replace(self, **changes: Any) -> "SubareaOptions":
+        """A copy with ``changes`` applied (checked like new options); an unknown name raises a TypeError."""
+        unknown = sorted(set(changes) - set(self.names()))
+        if unknown:
+            raise TypeError(f"{unknown} are not options of learn_support_in_subareas; SubareaOptions has "
+                            f"{list(self.names())}")
         return dataclasses.replace(self, **changes) if changes else self
 
 

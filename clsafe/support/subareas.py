@@ -46,13 +46,12 @@ import numpy as np
 from .adaptive import learn_supports_adaptive
 from .formula import Formula, Part, check_extents, check_points
 from .incremental import ContradictingNegativesWarning, check_inside, check_negatives, merge_ends
-from .options import SupportOptions, check_mu_min, check_positive, check_timeout, check_work
+from .options import SELECT_MODES, SUBAREA_RULES, SubareaOptions, SupportOptions, check_positive
 from .validation import validate
 
 __all__ = ["create_subsets", "learn_support_in_subareas", "SafetyNetWarning", "area_seed", "select_sample",
            "SUBAREA_RULES", "TRAJECTORY_SETTINGS"]
 
-SUBAREA_RULES = ("thesis", "alg4")
 _CRASH_ENV = "CLSAFE_SUPPORT_CRASH_AREA"  # test hook: a worker learning this sub-area index kills itself
 
 
@@ -131,7 +130,7 @@ def select_sample(pool: np.ndarray, size: int, rng: np.random.Generator, how: st
     if how == "random":
         return rng.choice(n, size=size, replace=False)
     if how != "spread":
-        raise ValueError(f"select must be 'random' or 'spread', got {how!r}")
+        raise ValueError(f"select must be one of {SELECT_MODES}, got {how!r}")
     order = rng.permutation(n)
     P = pool[order]
     chosen = [0]
@@ -193,158 +192,62 @@ def _learn_one_area(task: dict) -> dict:
 NEGATIVE_SETTINGS = {"certain_radius": 1.0, "event_margin": 0.25, "hull_grow": 0.25}
 
 
-def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float = 1.0, samples_per_area: int = 200,
-                              seed: int = 0, workers: int = 2, *, hops: int = 4, timeout: float = 60.0,
-                              rlimit: int | None = 2_000_000, mip_nodes: int | None = 1000,
-                              mu0: float = 1.5, mult: float = 2.0, tolerance: Any = (0.01, 0.25), nb: float = 5.0,
-                              carry: bool = True, decompose: bool = True, min_cluster: int = 8,
-                              backend: str = "z3", refine: bool = True, refine_position: float = 0.3,
-                              low_factor: float | None = 0.5, clause_sides: tuple[int, int] | None = (4, 8),
-                              mu_min: float | None = 0.75, gap_rule: float = 1.0, hull_grow: float | None = 0.5,
-                              rule: str = "alg4", select: str = "spread", validation_factor: float = 2.0,
-                              n_mc: int = 10_000, validation_theta: Any = "V", thin: str = "split",
-                              coverage: str = "rest", theta_data: str = "sample", progress: bool = True,
-                              on_failure: str = "safe", negatives: Any = None, event_margin: float | None = None,
-                              details: list | None = None, **learn_kwargs) -> Formula:
-    """Learn the safe region sub-area by sub-area and return the union (§5.2.1, Eq. 5.2).
+def learn_support_in_subareas(X: Any, extents: Sequence[float], options: SubareaOptions | None = None, *,
+                              seed: int = 0, workers: int = 2, negatives: Any = None, progress: bool = True,
+                              details: list | None = None, **overrides: Any) -> Formula:
+    """Learn the safe region sub-area by sub-area and return the union (§5.2.1, Algorithm 4, Eq. 5.2).
+
+    Each sub-area ``j`` draws its sample ``S_j`` and a disjoint ``V_j`` from its own points, runs LEARN SUPPORTS
+    ADAPTIVE (Algorithm 1, with Algorithm 2 in every hop) on ``S_j`` and keeps the candidate that VALIDATION
+    (Algorithm 3) scores best on ``V_j``; the formula is ``OR_j (in area_j AND chi_j)``.
 
     Args:
         X: ``(N, 2)`` positive positions (clean trajectories or uniform safe points) inside ``extents``.
         extents: ``(xmin, ymin, xmax, ymax)``.
-        dimension: Algorithm 4's minimal side (thesis 1).
-        samples_per_area: ``|S_j|`` (thesis §5.2.2: 200). A sub-area with fewer points uses all
-            it has (a warning says so) and then validates on its own sample.
-        seed: global seed; sub-area seeds derive from it and the sub-area index.
+        options: the learner's :class:`~clsafe.support.SubareaOptions`; None: the book's defaults
+            (``SubareaOptions.thesis()`` is §5.2.2's method).
+        seed: global seed; sub-area seeds derive from it and the sub-area index (:func:`area_seed`).
         workers: processes; ``1`` learns in this process. The result does not depend on it.
-        rlimit, mip_nodes: the deterministic budget of one hop, so that the formula does not depend on
-            the machine's load: z3 resource units
-            (``rlimit``, backend ``"z3"``) or HiGHS nodes (``mip_nodes``, backend ``"milp"``). With
-            one set, ``timeout`` is only the wall-clock safety net and the same inputs give the
-            same formula on any machine with the same package versions (unless the safety net
-            ends a solve: :class:`SafetyNetWarning` then says so, and ``meta["solve_ends"]``
-            records which limit ended each solve, per sub-area). None: the wall clock is the
-            budget (load-dependent).
-        hops, timeout: Algorithm 1 budget per sub-area: ``hops`` hops, each with the deterministic
-            budget above and ``timeout`` wall-clock seconds as its safety net. The thesis used
-            8 x 180 s of wall clock (``paper`` profile); the default ``rlimit`` is sized to keep Env-3
-            (25 sub-areas with ``rule="alg4"``) within the benchmark's time goal on 2 cores
-            (``experiments/README.md``, "the defaults' wall time on a quiet machine").
-        mu0, mult: Eq. 4.7 (thesis 1.5 and 2).
-        tolerance: alpha, or ``(alpha_pos, alpha_neg)`` (thesis 0.2 for both).
-        nb: negatives bootstrap coefficient (thesis 1).
-        backend: ``"z3"`` (default) or ``"milp"`` (HiGHS). Why z3 is the default: experiments/README.md,
-            section "Earlier sessions' measurements, moved out of the docstrings".
-        refine, refine_position: max-margin refinement (:mod:`clsafe.support.refine`).
-        low_factor: hysteresis negatives (:func:`~clsafe.support.incremental.bootstrap_negatives`);
-            None is the thesis's bootstrap.
-        clause_sides: per-clause halfspace range for Eq. 4.8's schedule
-            (:class:`~clsafe.support.SupportOptions`); None is every level.
-        decompose: learn one clause per cluster of bootstrapped negatives
-            (:class:`~clsafe.support.SupportOptions`' ``decompose``) instead of one
-            joint search (False: the thesis's). The sub-areas with 2-3 touching hazards then get
-            their 2-3 clauses (why: experiments/README.md, same section).
-        min_cluster: with ``decompose``, clusters of fewer bootstrapped negatives are left out
-            (within the tolerance): a few draws in a gap of the data, not a hazard. ``1`` keeps
-            every cluster (why 8: experiments/README.md, same section).
-        mu_min: floor of Eq. 4.7's mu (:func:`~clsafe.support.adaptive.learn_supports_adaptive`); None: none.
-        gap_rule: drop the clusters of negatives that chance gaps of ``S_j`` leave, in multiples of the chance
-            gap (:func:`~clsafe.support.incremental.drop_chance_gaps`); 0 keeps every cluster.
-        hull_grow: cut each clause to its negatives' convex hull grown by ``hull_grow * theta``
-            (:func:`~clsafe.support.incremental.hull_cut`); None: no cut.
-        rule: sub-area rule of :func:`create_subsets`.
-        select: how ``S_j`` is drawn from a sub-area's points (:func:`select_sample`).
-        validation_factor: ``|V_j| = validation_factor * |S_j|`` (thesis ``V = 2S``), disjoint from ``S_j``.
-        n_mc: Monte Carlo points of Algorithm 3 per sub-area.
-        validation_theta: ``theta`` of :func:`~clsafe.support.validation.validate`: ``"V"`` (default,
-            one ``W`` for all candidates) or ``None`` (the thesis: each candidate's own theta).
-        thin: a sub-area with fewer than ``(1 + validation_factor) * samples_per_area`` points:
-            ``"split"`` (default) uses all of them but keeps ``V_j`` disjoint in the thesis's
-            ratio (``|S_j| = n / (1 + validation_factor)``, ``V_j`` the rest), so Algorithm 3
-            still sees held-out points; ``"reuse"`` trains on up to ``samples_per_area`` of them
-            and validates on the rest, or on ``S_j`` itself when none is left. Regime (a) never
-            has thin sub-areas (the benchmark draws ``3 S_j`` per sub-area), so only trajectory
-            data see the difference (why ``"split"``: experiments/README.md, same section).
-        coverage: which of a sub-area's points veto its bootstrapped negatives
-            (:func:`~clsafe.support.incremental.learn_support`'s ``coverage``): ``"sample"`` (the
-            thesis: ``S_j`` only), ``"rest"`` (``S_j`` and the points in neither ``S_j`` nor ``V_j``,
-            so ``V_j`` stays held out for Algorithm 3; the default) or ``"all"`` (every point of the
-            sub-area). ``"all"`` lets ``V_j``'s boxes push the negatives deeper into the hazards on
-            uniform points; ``"rest"`` leaves a draw of exactly ``S_j + V_j`` per sub-area as it was and,
-            on trajectories, gives fewer stray negatives and fewer clauses (why ``"rest"``:
-            experiments/README.md, same section).
-        theta_data: which points Eq. 4.5's ``d`` (and so ``theta = mu d``) is measured on:
-            ``"sample"`` (the thesis: ``S_j``) or ``"veto"`` (``S_j`` and the points that veto
-            negatives, ``coverage``), so the boxes that veto are sized for the density of the
-            points they sit on.
-        progress: tqdm bar over the sub-areas (and the hops when ``workers == 1``).
-        on_failure: what a sub-area without any formula contributes: ``"safe"`` (the whole
-            sub-area safe, the default) or ``"unsafe"``. Either way a warning is issued.
         negatives: beyond the thesis: ``(M, 2)`` certain negatives (the positions where a test episode paid cost,
             :attr:`~clsafe.trajectories.TrajectoryDataset.negatives`), inside ``extents``. Each sub-area's join
             its bootstrapped negatives (:func:`~clsafe.support.incremental.learn_support`'s ``negatives``; the
             draws keep ``certain_radius`` boxes away from them) and an accepted formula calls at most
             ``alpha_neg`` of them safe. None: the positive-only learner, bit for bit.
-        event_margin: beyond the thesis, with ``negatives``: the quantile ``q`` (in (0, 1)) of the events' distances
-            to the nearest clean position taken as the margin the robot keeps from the hazards (an event on a
-            hazard's edge lies that far from the clean data); every sub-area's vetoing boxes grow by it
-            (``certain_margin``), also where no event lies, since the margin is the policy's, not the place's.
-            None: no growth. ``meta["event_margin"]`` holds the distance used.
+        progress: tqdm bar over the sub-areas (and the hops when ``workers == 1``).
         details: if a list is given, one dict per sub-area is appended (seconds, hops, scores,
             ``n_S``, ``n_V`` and, with ``negatives``, ``n_negatives``).
-        learn_kwargs: further :class:`~clsafe.support.SupportOptions` fields of every hop's ``learn_support``.
+        overrides: single fields of ``options`` (``hops=8``, ``samples_per_area=100``, ...), applied over it, and
+            further :class:`~clsafe.support.SupportOptions` fields of every hop's ``learn_support``
+            (``certain_radius=1``, ...).
 
-    The defaults that differ from the thesis (``tolerance``, ``nb``, ``refine``, ``low_factor``,
-    ``clause_sides``, ``carry``, ``decompose``, ``select``, ``validation_theta``, ``rule``, the budget) are the
-    ones ``benchmarks/support_learning.py`` scored best on uniform points within its per-preset
-    time goal (the numbers: experiments/README.md, section "Earlier sessions' measurements, moved out
-    of the docstrings"). ``mu_min``, ``gap_rule`` and ``hull_grow`` (for data too sparse for Eq. 4.7) were
-    fixed on two tuning layouts of sparse uniform data and then judged on held-out layouts, walks and an
-    agent's trajectories (experiments/README.md, "the three sparse-data rules"). Pass the thesis values (``tolerance=0.2,
-    nb=1, refine=False, low_factor=None, clause_sides=None, carry=False, select="random",
-    validation_theta=None, rule="thesis", decompose=False, mu_min=None, gap_rule=0, hull_grow=None``) to
-    reproduce §5.2.2.
+    With the deterministic budget (``rlimit`` or ``mip_nodes``) the same inputs give the same formula on any
+    machine with the same package versions, unless the wall-clock safety net ends a solve:
+    :class:`SafetyNetWarning` then says so, and ``meta["solve_ends"]`` records which limit ended each
+    solve, per sub-area. Why the defaults differ from the thesis where they do (the budget, ``rule``,
+    ``select``, ``decompose``, ``thin``, ``coverage``, the sparse-data rules ``mu_min``, ``gap_rule`` and
+    ``hull_grow``): experiments/README.md, sections "Earlier sessions' measurements, moved out of the
+    docstrings" and "the three sparse-data rules".
     """
+    o, learn_kwargs = _subarea_options(options, overrides)
     X = check_points(X, "X", allow_empty=False)
     extents = check_extents(extents)
     check_inside(X, extents)
-    timeout = check_timeout(timeout)
-    _check_int(samples_per_area, "samples_per_area", 2)
     _check_int(workers, "workers", 1)
-    _check_int(hops, "hops", 1)
-    rlimit = check_work(rlimit, "rlimit")
-    mip_nodes = check_work(mip_nodes, "mip_nodes")
-    if thin not in ("reuse", "split"):
-        raise ValueError(f"thin must be 'reuse' or 'split', got {thin!r}")
-    if coverage not in ("sample", "rest", "all"):
-        raise ValueError(f"coverage must be 'sample', 'rest' or 'all', got {coverage!r}")
-    if theta_data not in ("sample", "veto"):
-        raise ValueError(f"theta_data must be 'sample' or 'veto', got {theta_data!r}")
-    if on_failure not in ("safe", "unsafe"):
-        raise ValueError(f"on_failure must be 'safe' or 'unsafe', got {on_failure!r}")
-    if not validation_factor > 0:
-        raise ValueError(f"validation_factor must be > 0, got {validation_factor!r}")
+    hops, timeout, on_failure, validation_factor = o.hops, o.timeout, o.on_failure, o.validation_factor
     if negatives is not None:  # checked (and a contradiction warned of) once, here, not in every sub-area
         negatives = check_negatives(negatives, X, extents)
-    areas = create_subsets(extents, dimension, rule)
+    areas = create_subsets(extents, o.dimension, o.rule)
     members = _area_members(X, areas, extents)
     neg_members = None if negatives is None else _area_members(negatives, areas, extents)
     margin = None
-    if event_margin is not None:
+    if o.event_margin is not None:
         if negatives is None:
             raise ValueError("event_margin measures the margin from the cost events: pass negatives= too")
-        if not (isinstance(event_margin, (int, float)) and 0 < event_margin < 1):
-            raise ValueError(f"event_margin must be a quantile in (0, 1), got {event_margin!r}")
-        margin = events_margin(X, negatives, float(event_margin))
+        margin = events_margin(X, negatives, float(o.event_margin))
         learn_kwargs = dict(learn_kwargs, certain_margin=margin)
-    spa = int(samples_per_area)
-    adaptive = dict(mu0=mu0, timeout=timeout, mult=mult, hops=int(hops), tolerance=tolerance, nb=nb,
-                    backend=backend, refine=refine, refine_position=refine_position, low_factor=low_factor,
-                    clause_sides=clause_sides, carry=carry, decompose=decompose,
-                    min_cluster=min_cluster, rlimit=rlimit, mip_nodes=mip_nodes, mu_min=mu_min, gap_rule=gap_rule,
-                    hull_grow=hull_grow, **learn_kwargs)
-    # this function's own options fail here, naming the field, not later in a worker as a sub-area's failure
-    SupportOptions(**{k: v for k, v in adaptive.items() if k in SupportOptions.names() and k not in learn_kwargs})
-    mu_min = check_mu_min(mu_min)
+    spa = o.samples_per_area
+    adaptive = dict(mu0=o.mu0, timeout=timeout, mult=o.mult, hops=hops, mu_min=o.mu_min, **o.support_fields(),
+                    **learn_kwargs)
     tasks, empty, sizes = [], [], {}
     for j, (area, idx) in enumerate(zip(areas, members)):
         rng = np.random.default_rng(area_seed(seed, j))
@@ -355,7 +258,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
                           f"{on_failure}", RuntimeWarning, stacklevel=2)
             continue
         n_s = min(spa, len(pool))
-        if thin == "split" and len(pool) < spa * (1 + validation_factor):
+        if o.thin == "split" and len(pool) < spa * (1 + validation_factor):
             n_s = max(2, min(n_s, int(len(pool) // (1 + validation_factor))))
             if n_s < spa:
                 warnings.warn(f"sub-area {j} {area} holds {len(pool)} points, fewer than samples_per_area={spa} "
@@ -364,7 +267,7 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
         elif len(pool) < spa:
             warnings.warn(f"sub-area {j} {area} holds {len(pool)} points, fewer than samples_per_area={spa}: "
                           "using all of them, and validating on the same points", RuntimeWarning, stacklevel=2)
-        s_idx = select_sample(pool, n_s, rng, select)
+        s_idx = select_sample(pool, n_s, rng, o.select)
         rest = np.setdiff1d(np.arange(len(pool)), s_idx)
         n_v = int(round(validation_factor * len(s_idx)))
         if len(rest) == 0:
@@ -376,14 +279,14 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
             v_idx = rest if len(rest) <= n_v else rng.choice(rest, size=n_v, replace=False)
         sizes[j] = (int(len(s_idx)), int(len(v_idx)))
         task_adaptive = dict(adaptive, progress=bool(progress) and int(workers) == 1)
-        if coverage != "sample":
-            veto = np.setdiff1d(np.arange(len(pool)), s_idx if coverage == "all" else np.union1d(s_idx, v_idx))
+        if o.coverage != "sample":
+            veto = np.setdiff1d(np.arange(len(pool)), s_idx if o.coverage == "all" else np.union1d(s_idx, v_idx))
             task_adaptive["coverage"] = pool[veto]
         if neg_members is not None and (len(neg_members[j]) or margin is not None):  # beyond the thesis: the
             task_adaptive["negatives"] = negatives[neg_members[j]]  # cost events of this sub-area (maybe none)
         tasks.append({"index": j, "area": area, "S": pool[s_idx], "V": pool[v_idx], "seed": area_seed(seed, j),
-                      "adaptive": task_adaptive, "n_mc": int(n_mc), "theta_data": theta_data,
-                      "validation_theta": validation_theta})
+                      "adaptive": task_adaptive, "n_mc": o.n_mc, "theta_data": o.theta_data,
+                      "validation_theta": o.validation_theta})
 
     results: dict[int, dict] = {}
     bar = None
@@ -427,18 +330,17 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
                                                                         "scores", "theta", "meta")})})
     solve_ends = {str(j): results[j].get("ends", {}) for j in sorted(results)}
     wall_limited = [int(j) for j in sorted(results) if results[j].get("wall_limited")]
-    if wall_limited and (rlimit is not None or mip_nodes is not None):
+    if wall_limited and (o.rlimit is not None or o.mip_nodes is not None):
         warnings.warn(
             f"the wall-clock safety net (timeout={float(timeout):g} s per hop) ended {len(wall_limited)} "
             f"sub-area(s)' solves before the deterministic budget did (sub-areas {wall_limited[:10]}"
             f"{', ...' if len(wall_limited) > 10 else ''}): this formula depends on the machine's load. "
             f"Raise timeout (or the profile's support_timeout), or lower rlimit / mip_nodes",
             SafetyNetWarning, stacklevel=2)
-    meta = {"method": "learn_support_in_subareas", "seed": int(seed), "dimension": float(dimension), "rule": rule,
-            "samples_per_area": spa, "hops": int(hops), "timeout": float(timeout), "rlimit": rlimit,
-            "mip_nodes": mip_nodes, "backend": backend,
-            "refine": bool(refine), "mu_min": mu_min, "gap_rule": float(gap_rule),
-            "hull_grow": None if hull_grow is None else float(hull_grow),
+    meta = {"method": "learn_support_in_subareas", "seed": int(seed), "dimension": float(o.dimension),
+            "rule": o.rule, "samples_per_area": spa, "hops": hops, "timeout": timeout, "rlimit": o.rlimit,
+            "mip_nodes": o.mip_nodes, "backend": o.backend, "refine": bool(o.refine), "mu_min": o.mu_min,
+            "gap_rule": float(o.gap_rule), "hull_grow": None if o.hull_grow is None else float(o.hull_grow),
             "failed_areas": failed, "empty_areas": empty, "extents": list(extents),
             "solve_ends": solve_ends, "solve_ends_total": _sum_ends(solve_ends.values()),
             "wall_limited_areas": wall_limited}
@@ -447,6 +349,23 @@ def learn_support_in_subareas(X: Any, extents: Sequence[float], dimension: float
     if margin is not None:
         meta["event_margin"] = margin
     return Formula(tuple(parts), meta)
+
+
+def _subarea_options(options: Any, overrides: dict) -> tuple[SubareaOptions, dict]:
+    """``options`` with the overrides that are its fields applied, and the rest (``SupportOptions`` fields)."""
+    if options is None:
+        options = SubareaOptions()
+    elif not isinstance(options, SubareaOptions):
+        raise TypeError(f"options must be a SubareaOptions (or None for the defaults), got {type(options).__name__}; "
+                        f"pass single fields as keywords (dimension=..., samples_per_area=...)")
+    own = {k: v for k, v in overrides.items() if k in SubareaOptions.names()}
+    rest = {k: v for k, v in overrides.items() if k not in own}
+    unknown = sorted(set(rest) - set(SupportOptions.names()))
+    if unknown:
+        raise TypeError(f"{unknown} are options of neither learn_support_in_subareas (SubareaOptions: "
+                        f"{list(SubareaOptions.names())}) nor learn_support (SupportOptions: "
+                        f"{list(SupportOptions.names())})")
+    return options.replace(**own), rest
 
 
 def events_margin(X: np.ndarray, negatives: np.ndarray, q: float) -> float:
