@@ -4,6 +4,7 @@ Command line::
 
     python -m clsafe.book run [--profile P] [--chapters 01,02] [--build-dir DIR]
                               [--executor local|ray] [--address auto|HOST:PORT] [--workers N] [--grid-only]
+                              [--load-only]
     python -m clsafe.book plan [--profile P] [--workers N]
     python -m clsafe.book validate
     python -m clsafe.book list
@@ -13,7 +14,8 @@ With ``--executor`` the run first builds every artifact the chapters need as the
 :mod:`clsafe.grid` -- ``local``: the embedded process pool of ``--workers`` processes; ``ray``: Ray
 core tasks on an embedded Ray (no ``--address``) or on a cluster (``--address auto`` or
 ``HOST:PORT``) -- and then executes the chapters, which find everything in the store. Without
-``--executor`` the chapters build what they miss themselves, one stage after another. ``plan`` prints the grid:
+``--executor`` the chapters build what they miss themselves, one stage after another; with ``--load-only`` they
+build nothing, and a chapter that asks for an artifact the store lacks fails naming it. ``plan`` prints the grid:
 tasks and core-hours per stage (the cost model of ``clsafe/grid_costs.json``) and the wall time
 for N workers.
 """
@@ -46,6 +48,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_run.add_argument("--workers", type=int, default=None,
                        help="local: processes (default the profile's agent_workers); ray: most tasks in flight")
     p_run.add_argument("--grid-only", action="store_true", help="build the grid's artifacts, execute no chapter")
+    p_run.add_argument("--load-only", action="store_true",
+                       help="the chapters only load artifacts (after the grid, or from an earlier run); one that "
+                            "asks for a missing artifact fails, naming it")
     p_plan = sub.add_parser("plan", help="print the grid: tasks and core-hours per stage, wall time for N workers")
     p_plan.add_argument("--profile", default=None, help=f"profile name (default ${PROFILE_ENV} or {DEFAULT_PROFILE})")
     p_plan.add_argument("--workers", type=int, action="append", default=None,
@@ -75,11 +80,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             if args.executor is None and (args.address or args.workers or args.grid_only):
                 raise BookError("--address, --workers and --grid-only need --executor local or --executor ray")
+            if args.grid_only and args.load_only:
+                raise BookError("--load-only is how the chapters run; --grid-only runs none: pass one of them")
             if args.executor is not None:
                 build_grid(book.profile(args.profile), args.executor, address=args.address, workers=args.workers,
                            build=args.build_dir)
             if not args.grid_only:
-                run_book(args.profile, args.chapters.split(",") if args.chapters else None, args.build_dir, book=book)
+                run_book(args.profile, args.chapters.split(",") if args.chapters else None, args.build_dir, book=book,
+                         load_only=args.load_only)
     except (BookError, ChapterFailed) as e:
         print(f"error: {e}", file=sys.stderr, flush=True)
         return 1

@@ -173,11 +173,11 @@ def formula_config(prof: Mapping[str, Any], env: str, seed: int, dataset=None, *
     extra = dict(settings or {})
     import inspect
 
-    from clsafe.support import SupportOptions
+    from clsafe.support import SubareaOptions, SupportOptions
 
     known = set(inspect.signature(learn_support_in_subareas).parameters) | set(inspect.signature(learn_support).parameters)
-    known |= set(SupportOptions.names())
-    unknown = sorted(set(extra) - known - {"hops"})
+    known |= set(SupportOptions.names()) | set(SubareaOptions.names())
+    unknown = sorted(set(extra) - known)
     if unknown:
         raise ValueError(f"settings {unknown} are not options of learn_support_in_subareas / learn_support")
     if extra:

@@ -185,6 +185,37 @@ def test_cli_exit_status_and_profile_flag(tiny_book):
     assert unknown.returncode == 1 and "unknown profile 'nope'" in unknown.stderr
 
 
+def test_cli_load_only_builds_nothing(tmp_path):
+    """``run --load-only``: a chapter that asks the store for a missing artifact fails naming it, and nothing is
+    built; without the flag the same chapter builds it; the flag with ``--grid-only`` is refused."""
+    nbdir = tmp_path / "notebooks"
+    nbdir.mkdir()
+    nbformat.write(_nb("from clsafe import book, config\n"
+                       "def build(out):\n    (out / 'x.txt').write_text('built')\n"
+                       "print(config.store(book.profile()).get_or_build('probe', {'n': 1}, build))"),
+                   nbdir / "00_store.ipynb")
+    (tmp_path / "book.toml").write_text(_toml([("00_store.ipynb", 60)], {"smoke": {"description": "s"},
+                                                                       "standard": {"description": "st"}}))
+    env = dict(os.environ, CLSAFE_ROOT=str(tmp_path), PYTHONPATH=str(ROOT), CLSAFE_ARTIFACTS_DIR=str(tmp_path / "a"))
+    env.pop(book.PROFILE_ENV, None)
+    env.pop("CLSAFE_LOAD_ONLY", None)
+    run = [sys.executable, "-m", "clsafe.book", "run", "--profile", "smoke"]
+    bad = subprocess.run(run + ["--load-only"], env=env, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 1 and "00_store.ipynb failed" in bad.stderr
+    executed = nbformat.read(tmp_path / "build" / "smoke" / "00_store.ipynb", as_version=4)
+    shown = json.dumps([c.get("outputs", []) for c in executed.cells])
+    assert "ArtifactMissing" in shown and "probe" in shown
+    assert not list((tmp_path / "a").rglob("x.txt"))
+    ok = subprocess.run(run, env=env, capture_output=True, text=True, timeout=120)
+    assert ok.returncode == 0, ok.stderr
+    assert len(list((tmp_path / "a").rglob("x.txt"))) == 1
+    again = subprocess.run(run + ["--load-only"], env=env, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0, again.stderr  # now it is there: loading only is enough
+    both = subprocess.run(run + ["--load-only", "--grid-only", "--executor", "local"], env=env, capture_output=True,
+                          text=True, timeout=60)
+    assert both.returncode == 1 and "--load-only" in both.stderr
+
+
 # ---------------------------------------------------------------------------- the artifact store
 def test_store_hit_miss_and_atomicity(tmp_path, capsys):
     store = ArtifactStore(tmp_path)

@@ -61,3 +61,17 @@ PINNED_KEYS = {
     "PointGoal3": ["formula:5e36e67714fb449b", "formula:30cca7c2384acdcd", "whole_area:c28a134ed30cb002"],
 }
 PINNED_DEFAULTS = ("ef05c57d570a4827", "a1c647ae4302da5d")
+
+
+def test_settings_may_name_either_options_dataclass_and_nothing_else():
+    """A formula's settings are SubareaOptions or SupportOptions fields (the cost events' settings name both);
+    any other name fails naming it, before anything is learned."""
+    from clsafe.pipeline import formulas
+    from clsafe.support import NEGATIVE_SETTINGS, SubareaOptions, SupportOptions
+
+    prof = book.profile("standard")
+    assert set(NEGATIVE_SETTINGS) & set(SubareaOptions.names()) and set(NEGATIVE_SETTINGS) & set(SupportOptions.names())
+    cfg = formulas.formula_config(prof, "PointGoal1", 0, settings=NEGATIVE_SETTINGS)
+    assert cfg["settings"] == dict(NEGATIVE_SETTINGS)
+    with pytest.raises(ValueError, match=r"\['event_margins'\]"):
+        formulas.formula_config(prof, "PointGoal1", 0, settings={"event_margins": 0.25})

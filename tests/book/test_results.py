@@ -1,10 +1,11 @@
-"""clsafe.results: the goal checks and the results record written by chapter 06."""
+"""clsafe.results: the goal checks, the results record written by chapter 07, and the tables built from the stages."""
 
 import json
 
 import pytest
 
 from clsafe import results
+from clsafe.results import record
 
 
 def _t(cost, safe, ret):
@@ -153,4 +154,4 @@ def test_the_goals_text_survives_results_md():
     texts = [g["goal"] for g in results.first_agent_goals(5.0, [_o(5, 70, 11, 2)], [_o(200, 10, 20, 1)])]
     texts += [g["goal"] for g in results.second_agent_goals("P = 0.1", [_o(4, 80, 18, 2)], [_o(6, 60, 20, 1)], 5.0)]
     for text in texts:
-        assert results._plain(text) == text, text
+        assert record._plain(text) == text, text
