@@ -29,7 +29,7 @@ Every run also prints the data's ceiling (:func:`clsafe.support.coverage_ceiling
 the ratio F1 / ceiling beside the F1.
 
 Goals: macro F1 >= 0.90 on every preset in regime (a), <= 120 s wall per preset
-on 2 cores. Issue 19: F1 >= 0.95 x the ceiling in both regimes, >= 0.90 at 200 uniform
+on 2 cores. The sparse-data goals: F1 >= 0.95 x the ceiling in both regimes, >= 0.90 at 200 uniform
 points per sub-area, <= 60 s per preset. Thesis Table 5.4: 0.848 / 0.771 / 0.769.
 
     python benchmarks/support_learning.py                       # defaults, z3, all presets x 3 seeds

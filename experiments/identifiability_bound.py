@@ -1,4 +1,5 @@
-"""Issue 19: the best any single boundary offset can do in both data regimes (an idealised upper bound).
+"""The identifiability bound of positive-only data: the best any single boundary offset can do in both data
+regimes (an idealised upper bound).
 
 Positive-only data leave a hole of radius R + m around a hazard of radius R that the robot kept a margin m from.
 This script scores the idealised learner that knows the hazards are disks at the true centres and places every

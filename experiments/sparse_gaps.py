@@ -1,4 +1,4 @@
-"""Issue 19 item 1, sparse uniform data: trials against the clauses that gaps in the data leave.
+"""Sparse uniform data: trials against the clauses that gaps in the data leave.
 
 At 200 uniform safe points per sub-area ("u200", ``S_j`` = 66 of them) the sub-area learner calls much safe
 ground unsafe. Plots of the learned formulas show why: besides the hazards' polygons it learns clauses that hold
