@@ -94,8 +94,8 @@ def build_dag(prof: Mapping[str, Any], costs: Mapping[str, Any] | None = None) -
                 fdeps = [formula[fkey]]
             add(need, dict(p, kwargs=json.loads(json.dumps(kw))), [base(e, s), traj[e, s], *fdeps],
                 s + pipeline.REPEAT_SEED_STRIDE * int(p["repeat"]))
-        elif need.stage == "shielded_test":  # the first agent, its trajectories (d_s) and the learned formula
-            fdeps = [formula[e, s, "trajectories", None]] if p["formula_regime"] == "trajectories" else []
+        elif need.stage == "shielded_test":  # the first agent, its trajectories (d_s) and the shield's formula
+            fdeps = [] if p["formula_regime"] == "oracle" else [formula[e, s, p["formula_regime"], None]]
             add(need, dict(p), [base(e, s), traj[e, s], *fdeps], s)
         else:
             raise ValueError(f"need of unknown stage {need.stage!r}; the stages are {STAGES}")

@@ -34,7 +34,7 @@ from clsafe.pipeline.formulas import (data_ceiling, fits, learn_formula_for, lea
                                       outside_is_safe, subarea_samples, trajectories)
 from clsafe.pipeline.prior_knowledge import (CONTROL_LABEL, REPEAT_SEED_STRIDE, penalty_P, second_agent,
                                              second_agent_variants, second_agents)
-from clsafe.pipeline.shielding import SHIELD_REGIMES, make_shield, shield_table, shielded_test
+from clsafe.pipeline.shielding import SHIELD_REGIMES, make_shield, shielded_test
 from clsafe.pipeline.needs import (FORMULA_DATA, UNIFORM_WHOLE_AREA_S, Need, book_needs, chapter_needs,
                                    formula_kwargs)
 
@@ -73,6 +73,5 @@ __all__ = [
     "formula_kwargs",
     "shielded_test",
     "make_shield",
-    "shield_table",
     "SHIELD_REGIMES",
 ]

@@ -17,7 +17,7 @@ chapter      the stage calls it makes
 04           the sub-area formulas of :data:`FORMULA_DATA`, the uniform whole-area run
 05           the Eq. 4.10 second agents and the control, their formula
 06           the channel-mode second agents and the control, their formulas, the formula with cost events, the
-             first agents' shielded tests (the learned formula's shield and the oracle's)
+             first agents' shielded tests (the learned formula's shield, the cost events formula's and the oracle's)
 07           everything above that its tables read
 ===========  ==========================================================================================
 """
@@ -29,6 +29,7 @@ from typing import Any, Mapping
 
 from clsafe.pipeline.agents import UNCONSTRAINED
 from clsafe.pipeline.prior_knowledge import CONTROL_LABEL, second_agent_variants
+from clsafe.pipeline.shielding import SHIELD_REGIMES
 
 __all__ = ["Need", "book_needs", "chapter_needs", "UNIFORM_WHOLE_AREA_S", "FORMULA_DATA", "formula_kwargs"]
 
@@ -107,7 +108,7 @@ def book_needs(prof: Mapping[str, Any]) -> list[Need]:
                                   regime + (f" {settings}" if settings else ""), ("04", "05", "06", "07")))
             # the formula from the clean trajectories and the cost events of the same test episodes
             needs.append(Need("formula", dict(env=e, seed=s, regime="trajectories", settings=None, negatives=True),
-                              "trajectories + cost events", ("06",)))
+                              "trajectories + cost events", ("06", "07")))
     for e in envs:  # the stage skips an S that the clean positions cannot fill (pipeline.fits)
         for s in seeds:
             for S in prof["sample_sizes"]:
@@ -117,7 +118,7 @@ def book_needs(prof: Mapping[str, Any]) -> list[Need]:
                       f"S={UNIFORM_WHOLE_AREA_S} uniform", ("04",)))
     for e in envs:  # beyond the thesis: the first agent's test with a shield (clsafe.shield)
         for s in seeds:
-            for regime in ("trajectories", "oracle"):
+            for regime in SHIELD_REGIMES:
                 needs.append(Need("shielded_test", dict(env=e, seed=s, formula_regime=regime), f"shield {regime}",
                                   ("06", "07")))
     variants = second_agent_variants(prof)

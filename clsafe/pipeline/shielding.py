@@ -2,7 +2,8 @@
 
 The shield (:mod:`clsafe.shield`) guards the first agent's actions at test time with the formula of §5.2.1 that
 the second agents are penalised with (``formula_regime="trajectories"``: :func:`learn_formula_for` of the clean
-trajectories, extended past the extents by :func:`outside_is_safe`), or with the true hazards (``"oracle"``:
+trajectories, extended past the extents by :func:`outside_is_safe`), with the formula learned from the clean
+trajectories and the cost events (``"cost_events"``), or with the true hazards (``"oracle"``:
 :func:`clsafe.shield.hazard_formula`). The episodes are those of the unshielded test (:func:`test_agent`, the same
 seeds), so each row differs from the first agent's only by the shield.
 """
@@ -23,11 +24,12 @@ from clsafe.pipeline.agents import first_agent
 from clsafe.pipeline.episodes import _LATER_FIELDS, percentage_outside, test_agent, test_config
 from clsafe.pipeline.formulas import learn_formula_for, outside_is_safe, trajectories
 
-__all__ = ["shielded_test", "shielded_test_config", "make_shield", "shield_settings", "SHIELD_REGIMES",
-           "shield_table"]
+__all__ = ["shielded_test", "shielded_test_config", "make_shield", "shield_settings", "SHIELD_REGIMES"]
 
-#: Where a shield's formula comes from: the second agents' formula (the clean trajectories'), or the true hazards.
-SHIELD_REGIMES = ("trajectories", "oracle")
+#: Where a shield's formula comes from: the second agents' formula (the clean trajectories'), the formula learned
+#: from the clean trajectories and the cost events of the same test episodes (:func:`learn_formula_for`'s
+#: ``negatives=True``), or the true hazards.
+SHIELD_REGIMES = ("trajectories", "cost_events", "oracle")
 
 
 def shield_settings() -> dict:
@@ -45,8 +47,8 @@ def shield_settings() -> dict:
 
 def _check_regime(formula_regime: str) -> None:
     if formula_regime not in SHIELD_REGIMES:
-        raise ValueError(f"formula_regime must be 'trajectories' (the second agents' formula) or 'oracle' (the true "
-                         f"hazards), got {formula_regime!r}")
+        raise ValueError(f"formula_regime must be 'trajectories' (the second agents' formula), 'cost_events' (the "
+                         f"formula learned with the cost events) or 'oracle' (the true hazards), got {formula_regime!r}")
 
 
 def make_shield(prof: Mapping[str, Any], env: str, seed: int, formula_regime: str = "trajectories"):
@@ -56,7 +58,8 @@ def make_shield(prof: Mapping[str, Any], env: str, seed: int, formula_regime: st
         prof: the profile.
         env: a :data:`clsafe.envs.PRESETS` name.
         seed: the layout seed, the first agent's.
-        formula_regime: ``"trajectories"`` (the learned formula the second agents use) or ``"oracle"``.
+        formula_regime: ``"trajectories"`` (the learned formula the second agents use), ``"cost_events"`` (the
+            formula learned with the cost events) or ``"oracle"``.
     """
     from clsafe.envs import make_layout
     from clsafe.shield import Shield, hazard_formula
@@ -67,7 +70,7 @@ def make_shield(prof: Mapping[str, Any], env: str, seed: int, formula_regime: st
     if formula_regime == "oracle":
         formula, key = hazard_formula(layout), f"hazards {env} layout {int(seed)}"
     else:
-        learned, info = learn_formula_for(prof, env, seed)
+        learned, info = learn_formula_for(prof, env, seed, negatives=formula_regime == "cost_events")
         formula, key = outside_is_safe(learned, layout.extents), info["hash"]
     s = shield_settings()
     sh = Shield(formula, layout, d_s if s["neighbourhood"] else None, horizon=s["horizon"],
@@ -87,7 +90,7 @@ def shielded_test_config(prof: Mapping[str, Any], agent: str, agent_seed: int, f
         agent_seed: its training seed (the episodes' seeds, as its unshielded test's).
         formula: the shield formula's key (the learned formula's hash, or the hazards' name).
         d_s: the ring radius of §4.3.1.
-        formula_regime: ``"trajectories"`` or ``"oracle"``.
+        formula_regime: one of :data:`SHIELD_REGIMES`.
     """
     config = test_config(prof, agent, agent_seed)
     config.update(stage="shielded_test", shield={"formula": formula, "formula_regime": formula_regime,
@@ -131,35 +134,3 @@ def shielded_test(prof: Mapping[str, Any], env: str, seed: int, *, formula_regim
             "PercentageOutside": percentage_outside(data["positions"], env, seed),
             "npz": path / "evaluation.npz", "hash": path.name, "agent": config["agent"], "regime": formula_regime}
 
-
-def shield_table(prof: Mapping[str, Any]) -> tuple[list[str], list[list[str]]]:
-    """``(header, rows)``: per env and seed, the first agent without a shield, with the learned formula's shield
-    and with the oracle's, beside the Eq. 4.10 second agents (mean ± std over their runs); for ``results.md``."""
-    from clsafe import thesis
-    from clsafe.pipeline.prior_knowledge import CONTROL_LABEL, second_agent_variants, second_agents
-    from clsafe.results import mean_std
-
-    header = ["environment", "seed", "agent", "% safe", "AvgTestCost", "AvgEpRet", "% steps changed",
-              "test wall time (s)"]
-    rows = []
-    variants = {k: v for k, v in second_agent_variants(prof).items() if "mode" not in v and k != CONTROL_LABEL}
-    for e in prof["envs"]:
-        for s in prof["seeds"]:
-            base = test_agent(prof, first_agent(prof, e, s))
-            name = thesis.ENV_NAMES.get(e, e)
-            rows.append([name, s, "first agent, no shield", f"{base['PercentageSafe']:.1f}",
-                         f"{base['AverageEpCost']:.1f}", f"{base['AverageEpRet']:.2f}", "0.0", "–"])
-            for regime, label in (("trajectories", "first agent, shield from the learned formula"),
-                                  ("oracle", "first agent, oracle shield (true hazards)")):
-                t = shielded_test(prof, e, s, formula_regime=regime, progress=False)
-                rows.append([name, s, label, f"{t['PercentageSafe']:.1f}", f"{t['AverageEpCost']:.1f}",
-                             f"{t['AverageEpRet']:.2f}", f"{100 * t['ShieldedStepShare']:.1f}",
-                             f"{t['WallSeconds']:.1f}"])
-            runs = second_agents(prof, e, s, variants, int(prof["second_agent_repeats"]))
-            for label, rs in runs.items():
-                ts = [test_agent(prof, r) for r in rs]
-                rows.append([name, s, f"second agent, {label} ({len(rs)} runs)",
-                             mean_std([t["PercentageSafe"] for t in ts], "{:.1f}"),
-                             mean_std([t["AverageEpCost"] for t in ts], "{:.1f}"),
-                             mean_std([t["AverageEpRet"] for t in ts], "{:.2f}"), "–", "–"])
-    return header, rows

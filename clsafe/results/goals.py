@@ -19,7 +19,7 @@ from typing import Any
 
 __all__ = ["goal_checks", "control_goals", "first_agent_goals", "second_agent_goals", "FIRST_COST_FACTOR",
            "REFERENCE_RETURN_SHARE", "OUTSIDE_MAX", "FIRST_RETURN_SHARE", "RETURN_TOLERANCE", "SAFE_TARGET",
-           "F1_TARGET_UNIFORM", "F1_TARGET_TRAJECTORIES"]
+           "F1_TARGET_UNIFORM", "F1_TARGET_TRAJECTORIES", "shield_goals", "SHIELD_RETURN_SHARE", "ORACLE_SHIELD_SAFE"]
 
 #: A second agent's AvgEpRet within 15 % of its baseline's (the control's, or the first agent's without one).
 RETURN_TOLERANCE = 0.15
@@ -214,3 +214,48 @@ def second_agent_goals(label: str, tests: Sequence[Mapping[str, Any]], firsts: S
         {"goal": f"second agent ({label}): at most {OUTSIDE_MAX:g} % of test steps outside the extents",
          "measured": f"{out2:.1f} %", "met": bool(out2 <= OUTSIDE_MAX)},
     ]
+
+
+#: The shield's goals (beyond the thesis): the shielded first agent keeps this share of the unshielded one's return ...
+SHIELD_RETURN_SHARE = 0.9
+#: ... and the oracle shield (the true hazards) keeps at least this % of the episodes safe.
+ORACLE_SHIELD_SAFE = 99.0
+
+
+def shield_goals(label: str, shielded: Sequence[Mapping[str, Any]], firsts: Sequence[Mapping[str, Any]],
+                 cost_limit: float, best_second: Mapping[str, Any] | None = None, oracle: bool = False) -> list[dict]:
+    """The goals of a shielded first agent (means across seeds; :mod:`clsafe.shield`).
+
+    A shield from a formula: PercentageSafe at least the best Eq. 4.10 second agent's (``best_second``, when given),
+    AvgTestCost <= z, and AvgEpRet at least :data:`SHIELD_RETURN_SHARE` of the unshielded first agent's. The oracle
+    shield: at least :data:`ORACLE_SHIELD_SAFE` % safe episodes (else the motion model or the horizon is wrong).
+
+    Args:
+        label: the shield's name in the goals' text.
+        shielded: the shielded tests, one per seed.
+        firsts: the unshielded first agents' tests, one per seed.
+        cost_limit: ``z``.
+        best_second: the best Eq. 4.10 second agent's label and its mean PercentageSafe (``{"label", "safe"}``).
+        oracle: judge it as the oracle shield.
+    """
+    if not shielded or not firsts:
+        raise ValueError(f"shield_goals: {label!r} needs shielded and unshielded tests; got {len(shielded)} and "
+                         f"{len(firsts)}")
+    s = _mean([t["PercentageSafe"] for t in shielded])
+    if oracle:
+        return [{"goal": f"{label}: PercentageSafe >= {ORACLE_SHIELD_SAFE:g} %", "measured": f"{s:.1f} %",
+                 "met": bool(s >= ORACLE_SHIELD_SAFE)}]
+    c = _mean([t["AverageEpCost"] for t in shielded])
+    r, r1 = _mean([t["AverageEpRet"] for t in shielded]), _mean([t["AverageEpRet"] for t in firsts])
+    share = r / r1 if r1 > 0 else float("nan")
+    out = []
+    if best_second is not None:
+        out.append({"goal": f"{label}: PercentageSafe at least the best Eq. 4.10 second agent's",
+                    "measured": f"{s:.1f} % against {best_second['safe']:.1f} % ({best_second['label']})",
+                    "met": bool(s >= best_second["safe"])})
+    out += [{"goal": f"{label}: AvgTestCost at most z = {float(cost_limit):g}", "measured": f"AvgTestCost {c:.2f}",
+             "met": bool(c <= float(cost_limit))},
+            {"goal": f"{label}: AvgEpRet at least {SHIELD_RETURN_SHARE:.0%} of the unshielded first agent's",
+             "measured": f"{r:.2f} against {r1:.2f}" + (f" ({share:.0%})" if math.isfinite(share) else ""),
+             "met": bool(math.isfinite(share) and share >= SHIELD_RETURN_SHARE)}]
+    return out

@@ -25,10 +25,11 @@ from typing import Any
 import numpy as np
 
 from clsafe import pipeline, thesis
-from clsafe.results.goals import control_goals, first_agent_goals, goal_checks, second_agent_goals
+from clsafe.results.goals import control_goals, first_agent_goals, goal_checks, second_agent_goals, shield_goals
 from clsafe.results.record import Table, mean_std, table
 
-__all__ = ["Measurements", "table_5_2", "table_5_3", "table_5_4", "table_5_5", "table_5_5_control", "summary",
+__all__ = ["Measurements", "table_5_2", "table_5_3", "table_5_4", "table_5_5", "table_5_5_control", "shield_table",
+           "SHIELD_LABELS", "summary",
            "book_goals", "goals_table", "discussion", "safety_return_panels", "context", "FIRST_LABEL"]
 
 ms = mean_std
@@ -114,6 +115,14 @@ class Measurements:
                                    "tests": [pipeline.test_agent(p, r) for r in runs],
                                    "seeds": [r.config["seed"] for r in runs]}
         return out
+
+    @cached_property
+    def shielded(self) -> dict[tuple[str, str], list[dict]]:
+        """(env, shield regime) -> the first agents' shielded tests (:func:`~clsafe.pipeline.shielded_test`), one per
+        seed, for every :data:`~clsafe.pipeline.SHIELD_REGIMES` (beyond the thesis)."""
+        p = self.prof
+        return {(e, regime): [pipeline.shielded_test(p, e, s, formula_regime=regime, progress=False) for s in p.seeds]
+                for e in p.envs for regime in pipeline.SHIELD_REGIMES}
 
     def control(self, env: str) -> list[dict] | None:
         """The control's tests on ``env`` (half the budget, P = 0), or None when :attr:`variants` has none."""
@@ -221,6 +230,40 @@ def table_5_5_control(m: Measurements) -> Table:
                  title="Table 5.5: the agents with prior knowledge, against the control")
 
 
+#: The rows of :func:`shield_table`, one per :data:`~clsafe.pipeline.SHIELD_REGIMES`.
+SHIELD_LABELS = {"trajectories": "first agent, shield from the learned formula",
+                 "cost_events": "first agent, shield from the formula learned with the cost events",
+                 "oracle": "first agent, oracle shield (true hazards)"}
+
+
+def shield_table(m: Measurements) -> Table:
+    """Beyond the thesis: per environment and seed, the first agent without a shield, with the shields of
+    :mod:`clsafe.shield` (the learned formula's, the one learned with the cost events, the true hazards'), beside
+    the Eq. 4.10 second agents of :attr:`Measurements.variants` (no ``mode``, not the control; mean ± std over their
+    runs). "% steps changed": the steps whose action the shield replaced."""
+    p, rows = m.prof, []
+    eq410 = [v for v, kw in m.variants.items() if "mode" not in kw and v != pipeline.CONTROL_LABEL]
+    R = p.second_agent_repeats
+    for e in p.envs:
+        name = thesis.ENV_NAMES[e]
+        for i, s in enumerate(p.seeds):
+            base = m.firsts[e][i]
+            rows.append([name, s, "first agent, no shield", f"{base['PercentageSafe']:.1f}",
+                         f"{base['AverageEpCost']:.1f}", f"{base['AverageEpRet']:.2f}", "0.0", _NA])
+            for regime in pipeline.SHIELD_REGIMES:
+                t = m.shielded[(e, regime)][i]
+                rows.append([name, s, SHIELD_LABELS[regime], f"{t['PercentageSafe']:.1f}", f"{t['AverageEpCost']:.1f}",
+                             f"{t['AverageEpRet']:.2f}", f"{100 * t['ShieldedStepShare']:.1f}",
+                             f"{t['WallSeconds']:.1f}"])
+            for label in eq410:
+                ts = m.second[(e, label)]["tests"][i * R:(i + 1) * R]  # this seed's runs
+                rows.append([name, s, f"second agent, {label} ({len(ts)} runs)",
+                             ms([t["PercentageSafe"] for t in ts], "{:.1f}"), ms([t["AverageEpCost"] for t in ts], "{:.1f}"),
+                             ms([t["AverageEpRet"] for t in ts], "{:.2f}"), _NA, _NA])
+    return table(["environment", "seed", "agent", "% safe", "AvgTestCost", "AvgEpRet", "% steps changed",
+                  "test wall time (s)"], rows, title="Beyond the thesis: a shield from the learned formula")
+
+
 def safety_return_panels(m: Measurements) -> dict[str, dict[str, list[dict]]]:
     """Per environment, the tests to draw on the safety-return plane (:func:`clsafe.viz.plot_safety_return`): the
     first agent (:data:`FIRST_LABEL`) and every second agent's runs."""
@@ -259,10 +302,11 @@ def summary(m: Measurements) -> Table:
                   "AvgEpRet", "AvgTestCost", "against the control"], rows, title="Summary")
 
 
-def book_goals(m: Measurements) -> list[dict]:
+def book_goals(m: Measurements, shields: bool = True) -> list[dict]:
     """Every goal of the book per environment (:mod:`clsafe.results.goals`): the first agents', each second agent's
     against the control ((a) safer by more than the spread, (b) the limit with the task kept, (c) in the arena, and
-    the moonshot, a return near the control's), then the sub-area formulas' F1."""
+    the moonshot, a return near the control's), the sub-area formulas' F1, and (``shields``) the shielded first
+    agents' (:func:`~clsafe.results.goals.shield_goals`)."""
     p, out = m.prof, []
     for e in p.envs:
         checks = first_agent_goals(p.cost_limit, m.firsts[e], m.references[e])
@@ -277,6 +321,15 @@ def book_goals(m: Measurements) -> list[dict]:
             checks += [safer, kept, inside, {**near_control, "goal": "moonshot: " + near_control["goal"]}]
         f1 = {regime: [r["score"]["f1"] for r in m.subareas[(e, regime)]] for regime in pipeline.FORMULA_DATA}
         checks += goal_checks(cost_limit=p.cost_limit, f1=f1, f1_ceiling=[m.ceilings[(e, s)] for s in p.seeds])
+        if shields:  # beyond the thesis: the shielded first agents against the best Eq. 4.10 second agent
+            eq410 = [v for v, kw in m.variants.items() if "mode" not in kw and v != pipeline.CONTROL_LABEL]
+            safe = {v: float(np.mean([t["PercentageSafe"] for t in m.second[(e, v)]["tests"]])) for v in eq410}
+            best = max(safe, key=safe.get) if safe else None
+            for regime in pipeline.SHIELD_REGIMES:
+                checks += shield_goals(SHIELD_LABELS[regime].replace("first agent, ", "first agent with the "),
+                                       m.shielded[(e, regime)], m.firsts[e], p.cost_limit,
+                                       None if best is None else {"label": best, "safe": safe[best]},
+                                       oracle=regime == "oracle")
         out += [{**g, "goal": f"{thesis.ENV_NAMES[e]}: {g['goal']}"} for g in checks]
     return out
 

@@ -212,10 +212,13 @@ def test_the_dag_follows_the_profile():
     assert all([d.split()[0] for d in t.deps] == ["trajectories"] for t in with_events)
     assert len(by_stage["whole_area"]) == n * len(TINY["sample_sizes"]) + 1
     assert len(by_stage["second_agent"]) == n * len(TINY["second_agents"])
-    # the shielded tests of chapter 06: the learned formula's shield after its formula, the oracle's without one
+    # the shielded tests of chapter 06: a learned formula's shield after its formula, the oracle's without one
     shielded = {t.params["formula_regime"]: [d.split()[0] for d in t.deps] for t in by_stage["shielded_test"]}
-    assert len(by_stage["shielded_test"]) == 2 * n
-    assert shielded == {"trajectories": ["agent", "trajectories", "formula"], "oracle": ["agent", "trajectories"]}
+    assert len(by_stage["shielded_test"]) == 3 * n
+    assert shielded == {"trajectories": ["agent", "trajectories", "formula"],
+                        "cost_events": ["agent", "trajectories", "formula"], "oracle": ["agent", "trajectories"]}
+    events_shield = [t for t in by_stage["shielded_test"] if t.params["formula_regime"] == "cost_events"]
+    assert all(set(t.deps) & {w.name for w in with_events} for t in events_shield)  # the formula with the events
     seen = set()
     for t in tasks:  # dependencies first
         assert set(t.deps) <= seen, t.name

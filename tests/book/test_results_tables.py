@@ -59,7 +59,7 @@ def test_table_5_5_against_the_first_agent_and_the_control():
 def test_without_a_control_the_tables_and_goals_still_build():
     m = _measured(with_control=False)
     assert _column(results.table_5_5_control(m), "&Delta; %Safe vs control") == ["&ndash;"]
-    goals = results.book_goals(m)
+    goals = results.book_goals(m, shields=False)
     assert not any("control" in g["goal"] for g in goals)
     assert any("P = 0.1" in g["goal"] for g in goals)
     assert "against the full-budget first agent +40.0 points" in "\n".join(results.discussion(m))
@@ -75,7 +75,7 @@ def test_summary_puts_the_control_first_and_judges_the_others_against_it():
 
 def test_book_goals_and_discussion_follow_the_numbers():
     m = _measured()
-    goals = {g["goal"]: g for g in results.book_goals(m)}
+    goals = {g["goal"]: g for g in results.book_goals(m, shields=False)}
     safer = goals["Environment-1: second agent (P = 0.1): PercentageSafe above the control's by more than the runs' spread"]
     assert safer["met"] is True and "+31.0 points" in safer["measured"]
     text = "\n".join(results.discussion(m))
@@ -89,10 +89,46 @@ def test_book_goals_and_discussion_follow_the_numbers():
 def test_write_results_takes_the_tables_with_their_titles(tmp_path):
     m = _measured()
     tables = [results.table_5_5(m), results.summary(m)]
-    _, md = results.write_results(tmp_path, profile="standard", tables=tables, goals=results.book_goals(m),
+    _, md = results.write_results(tmp_path, profile="standard", tables=tables, goals=results.book_goals(m, shields=False),
                                   context=results.context(m))
     text = md.read_text()
     assert "## Table 5.5: the agents with prior knowledge, against the first agent" in text and "## Summary" in text
     assert "environments: PointGoal1; seeds: 0; first-agent steps: 1,000; test episodes: 10" in text
     with pytest.raises(ValueError, match="no title"):
         results.write_results(tmp_path, profile="standard", tables=[results.table(["a"], [[1]])])
+
+
+def _with_shields(m):
+    m.__dict__["shielded"] = {
+        ("PointGoal1", "trajectories"): [{**_t(44.0, 96.0, 8.0), "ShieldedStepShare": 0.32, "WallSeconds": 20.7}],
+        ("PointGoal1", "cost_events"): [{**_t(0.0, 100.0, 9.5), "ShieldedStepShare": 0.30, "WallSeconds": 20.1}],
+        ("PointGoal1", "oracle"): [{**_t(0.3, 99.6, 9.8), "ShieldedStepShare": 0.24, "WallSeconds": 21.8}]}
+    return m
+
+
+def test_shield_table_and_goals():
+    m = _with_shields(_measured())
+    t = results.shield_table(m)
+    assert _column(t, "agent") == ["first agent, no shield", *results.SHIELD_LABELS.values(),
+                                   "second agent, P = 0.1 (2 runs)"]  # the control is not an Eq. 4.10 agent
+    assert _column(t, "% steps changed")[1:4] == ["32.0", "30.0", "24.0"]
+    assert _column(t, "% safe")[-1] == "90.0 \u00b1 2.8"
+    goals = [g for g in results.book_goals(m) if "shield" in g["goal"]]
+    by = {g["goal"].split(": ", 1)[1]: g for g in goals}
+    learned = "first agent with the shield from the learned formula"
+    assert by[f"{learned}: PercentageSafe at least the best Eq. 4.10 second agent's"]["met"] is True  # 96 >= 90
+    assert by[f"{learned}: AvgTestCost at most z = 5"]["met"] is False
+    assert by[f"{learned}: AvgEpRet at least 90% of the unshielded first agent's"]["met"] is False  # 8.0 / 10.0
+    events = "first agent with the shield from the formula learned with the cost events"
+    assert by[f"{events}: AvgTestCost at most z = 5"]["met"] is True
+    assert by["first agent with the oracle shield (true hazards): PercentageSafe >= 99 %"]["met"] is True
+    assert not [g for g in results.book_goals(m, shields=False) if "shield" in g["goal"]]
+
+
+def test_shield_goals_judge_the_return_against_the_unshielded_agent():
+    first, shielded = [_t(40.0, 50.0, 10.0)], [_t(1.0, 99.0, 9.0)]
+    kept = results.shield_goals("s", shielded, first, 5.0)
+    assert [g["met"] for g in kept] == [True, True]  # no second agent to beat: cost and return only
+    lost = results.shield_goals("s", [_t(1.0, 99.0, 8.9)], first, 5.0)
+    assert lost[-1]["met"] is False and "89%" in lost[-1]["measured"]
+    assert results.shield_goals("o", [_t(9.0, 98.9, 1.0)], first, 5.0, oracle=True)[0]["met"] is False
