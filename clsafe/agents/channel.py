@@ -51,7 +51,8 @@ class ChannelRolloutBuffer(CostRolloutBuffer):
 
     Args:
         penalty_weight: ``w`` (> 0), the weight of ``A_p`` in the combined advantage.
-        Remaining arguments as :class:`~clsafe.agents.buffers.CostRolloutBuffer`.
+
+    Remaining arguments as :class:`~clsafe.agents.buffers.CostRolloutBuffer`.
     """
 
     penalties: np.ndarray
@@ -125,7 +126,8 @@ class PPOLagrangianChannel(ChannelMixin, PPOLagrangian):
 
     Args:
         penalty_advantage_weight: ``w`` (> 0), the weight of the penalty's advantage ``A_p``.
-        Remaining arguments as :class:`~clsafe.agents.PPOLagrangian`.
+
+    Remaining arguments as :class:`~clsafe.agents.PPOLagrangian`.
     """
 
 
@@ -134,5 +136,6 @@ class TRPOLagrangianChannel(ChannelMixin, TRPOLagrangian):
 
     Args:
         penalty_advantage_weight: ``w`` (> 0), the weight of the penalty's advantage ``A_p``.
-        Remaining arguments as :class:`~clsafe.agents.TRPOLagrangian`.
+
+    Remaining arguments as :class:`~clsafe.agents.TRPOLagrangian`.
     """

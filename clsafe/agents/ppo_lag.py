@@ -44,7 +44,9 @@ class PPOLagrangian(ConstrainedOnPolicyMixin, PPO):
     With the neighbourhood penalty as its own advantage term (beyond the thesis):
     :class:`~clsafe.agents.channel.PPOLagrangianChannel`.
 
-    Args (only those whose default differs from SB3's ``PPO`` or that are new):
+    The arguments below are only those whose default differs from SB3's ``PPO`` or that are new.
+
+    Args:
         n_steps: steps per env per epoch; 30 000 as the thesis (§5.1) and Safety Gym's
             ``scripts/experiment.py`` (``steps_per_epoch=30000``).
         batch_size: minibatch size; 1000 keeps SB3's default of 2048/64 = 32 minibatches

@@ -1,10 +1,11 @@
-"""The headless runner: each chapter executed with nbclient, its pages written, the run's timings recorded.
+"""The headless runner: each chapter executed with nbclient, the run's timings recorded, then the site built.
 
 The runner executes each chapter with nbclient (kernel ``python3``, working directory ``notebooks/``, an
-explicit per-chapter wall-clock limit), always writes the executed notebook and its HTML under
-``build/<profile>/`` -- in a ``finally``, so a failed chapter can be read -- and writes an ``index.html``
-table of contents (:mod:`clsafe.book.pages`). A failing cell fails the run (:class:`ChapterFailed`),
-naming the chapter and the cell.
+explicit per-chapter wall-clock limit) and always writes the executed notebook under ``build/<profile>/`` --
+in a ``finally``, so a failed chapter can be read. A failing cell fails the run (:class:`ChapterFailed`),
+naming the chapter and the cell. ``timings.json`` records each chapter's wall time, the commit it ran at and
+when it finished; then :func:`clsafe.book.pages.build_site` builds the website from the executed notebooks
+(Sphinx, myst-nb, sphinx-book-theme), a failed chapter's page included.
 
 :func:`build_grid` is the step before, with ``--executor``: every artifact the chapters need built as the
 grid of :mod:`clsafe.grid`, its wall time recorded in ``timings.json`` beside the chapters'.
@@ -20,11 +21,11 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from clsafe.artifacts import atomic_write_text
-from clsafe.book.pages import install_mathjax, to_html, write_index
+from clsafe.book.pages import build_site
 from clsafe.book.profiles import load_book
 from clsafe.config import BUILD_ENV, LOAD_ONLY_ENV, PROFILE_ENV, ROOT_ENV, Book, BookError, Chapter, Profile, find_root
 
-__all__ = ["ChapterFailed", "ChapterResult", "run_book", "build_grid", "KERNEL_ENV"]
+__all__ = ["ChapterFailed", "ChapterResult", "run_book", "build_grid", "commit_of", "KERNEL_ENV"]
 
 
 class ChapterFailed(RuntimeError):
@@ -33,6 +34,8 @@ class ChapterFailed(RuntimeError):
 
 @dataclass
 class ChapterResult:
+    """One chapter's run: whether it passed, its wall seconds, the error it stopped on, its page's name in the site."""
+
     chapter: Chapter
     ok: bool
     seconds: float
@@ -76,11 +79,8 @@ def _execute(book: Book, chapter: Chapter, prof: Profile, out_dir: Path, timeout
         error = f"chapter {chapter.file} could not run: {type(e).__name__}: {e}"
     finally:
         seconds = time.perf_counter() - t0
-        out_nb = out_dir / chapter.file
-        atomic_write_text(out_nb, nbformat.writes(nb))
-        html_name = chapter.stem + ".html"
-        atomic_write_text(out_dir / html_name, to_html(nb, book, chapter))
-    return ChapterResult(chapter, not error, seconds, error, html_name)
+        atomic_write_text(out_dir / chapter.file, nbformat.writes(nb))
+    return ChapterResult(chapter, not error, seconds, error, chapter.stem + ".html")
 
 
 def _cell_source(nb, index: int | None) -> str:
@@ -92,9 +92,24 @@ def _cell_source(nb, index: int | None) -> str:
     return f"  cell {index} source:\n{shown}"
 
 
-def _write_timings(out_dir: Path, prof: Profile, results: dict[str, ChapterResult], total: float) -> None:
-    """``timings.json``: wall seconds per chapter of this run, merged with earlier runs of other chapters."""
+def commit_of(root: Path) -> str:
+    """The commit the chapters run at (``git describe --always --dirty``), or "" outside a git checkout."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=10"],
+                             capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired):
+        return ""
+    return out.stdout.strip() if out.returncode == 0 else ""
+
+
+def _write_timings(out_dir: Path, prof: Profile, results: dict[str, ChapterResult], total: float,
+                   commit: str = "") -> None:
+    """``timings.json``: per chapter of this run its wall seconds, result, commit and end time (UTC), merged with
+    earlier runs of other chapters."""
     import json
+    from datetime import datetime, timezone
 
     from clsafe.artifacts import atomic_write_json
 
@@ -104,8 +119,9 @@ def _write_timings(out_dir: Path, prof: Profile, results: dict[str, ChapterResul
     except (FileNotFoundError, json.JSONDecodeError):
         old = {}
     chapters = dict(old.get("chapters", {}))
+    finished = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     for name, r in results.items():
-        chapters[name] = {"seconds": round(r.seconds, 1), "ok": r.ok}
+        chapters[name] = {"seconds": round(r.seconds, 1), "ok": r.ok, "commit": commit, "finished": finished}
     record = {"profile": prof.name, "chapters": chapters,
               "total_seconds": round(sum(c["seconds"] for c in chapters.values()), 1),
               "last_run_seconds": round(total, 1)}
@@ -144,8 +160,11 @@ def _write_grid_timings(out_dir: Path, prof: Profile, result, executor: str, wor
 
 
 def run_book(profile_name: str | None = None, chapters: Sequence[str] | None = None, build: str | os.PathLike | None = None,
-             *, book: Book | None = None, stream=None, load_only: bool = False) -> list[ChapterResult]:
-    """Execute chapters in order; raises :class:`ChapterFailed` on the first failing chapter.
+             *, book: Book | None = None, stream=None, load_only: bool = False, site: bool = True) -> list[ChapterResult]:
+    """Execute chapters in order, then build the site; raises :class:`ChapterFailed` on the first failing chapter.
+
+    ``site``: build the website from the executed notebooks when the chapters end, however they end
+    (:func:`clsafe.book.pages.build_site`); False leaves it to the caller (the tests build it once for all chapters).
 
     ``load_only``: the chapters' store builds nothing (``$CLSAFE_LOAD_ONLY`` for their kernels): a chapter that
     asks for an artifact the grid (:func:`build_grid`) did not build fails (:class:`clsafe.artifacts.ArtifactMissing`).
@@ -156,7 +175,6 @@ def run_book(profile_name: str | None = None, chapters: Sequence[str] | None = N
     selected = book.select(chapters)
     out_dir = Path(build) if build is not None else book.root / "build" / prof.name
     out_dir.mkdir(parents=True, exist_ok=True)
-    install_mathjax(out_dir)
     saved = {k: os.environ.get(k) for k in KERNEL_ENV}  # restored when the run ends, however it ends
     # the kernels inherit these: the chapters see the same profile, root and build folder
     os.environ[PROFILE_ENV] = prof.name
@@ -171,7 +189,7 @@ def run_book(profile_name: str | None = None, chapters: Sequence[str] | None = N
     # MuJoCo's offscreen renderer for the episode videos where EGL exists; clsafe.viz falls back to top-down
     os.environ.setdefault("MUJOCO_GL", "egl")
     try:
-        return _run_chapters(book, prof, selected, out_dir, stream)
+        return _run_chapters(book, prof, selected, out_dir, stream, site)
     finally:
         _restore_environ(saved)
 
@@ -189,11 +207,12 @@ def _restore_environ(saved: dict[str, str | None]) -> None:
             os.environ[key] = value
 
 
-def _run_chapters(book: Book, prof: Profile, selected, out_dir: Path, stream) -> list[ChapterResult]:
-    """The chapter loop of :func:`run_book`, in the environment it has set."""
+def _run_chapters(book: Book, prof: Profile, selected, out_dir: Path, stream, site: bool) -> list[ChapterResult]:
+    """The chapter loop of :func:`run_book`, in the environment it has set, and the site after it."""
     scale = float(prof.get("timeout_scale", 1.0))
     results: dict[str, ChapterResult] = {}
     t_all = time.perf_counter()
+    commit = commit_of(book.root)
     print(f"[book] profile {prof.name}: {len(selected)} chapter(s) -> {out_dir}", file=stream, flush=True)
     try:
         for i, ch in enumerate(selected, 1):
@@ -204,8 +223,18 @@ def _run_chapters(book: Book, prof: Profile, selected, out_dir: Path, stream) ->
             if not r.ok:
                 raise ChapterFailed(r.error)
     finally:
-        write_index(book, prof, out_dir, results)
-        _write_timings(out_dir, prof, results, time.perf_counter() - t_all)
+        _write_timings(out_dir, prof, results, time.perf_counter() - t_all, commit)
+        if site:
+            failed = any(not r.ok for r in results.values())
+            t_site = time.perf_counter()
+            try:
+                build_site(book, prof, out_dir, stream=stream)
+            except BookError as e:
+                if not failed:  # a chapter's failure is the error to raise; the site's is printed beside it
+                    raise
+                print(f"[book] the site was not built: {e}", file=stream, flush=True)
+            else:
+                print(f"[book] site built in {time.perf_counter() - t_site:.1f} s", file=stream, flush=True)
     print(f"[book] done in {time.perf_counter() - t_all:.1f} s; open with: python -m http.server -d {out_dir}", file=stream, flush=True)
     return list(results.values())
 

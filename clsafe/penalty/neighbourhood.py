@@ -55,7 +55,7 @@ POINTS_PER_RING = 16
 """Points on each circle (thesis Fig. 4.5: 32 samples on two circumferences)."""
 
 NEIGHBOURHOOD_SIZE = 2 * POINTS_PER_RING
-"""|N(i)| = 32 in Eq. 4.9."""
+"""``|N(i)|`` = 32 in Eq. 4.9."""
 
 OUTER_RING_ROTATION = math.pi / POINTS_PER_RING
 """Rotation of the outer ring: half the angular step (11.25 deg), so the rings interleave."""

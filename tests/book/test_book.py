@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[2]
 # ---------------------------------------------------------------------------- helpers
 def _nb(*sources: str) -> nbformat.NotebookNode:
     nb = nbformat.v4.new_notebook()
-    nb.cells = [nbformat.v4.new_markdown_cell("# A tiny chapter")] + [nbformat.v4.new_code_cell(s) for s in sources]
+    nb.cells = [nbformat.v4.new_markdown_cell("# A tiny chapter\n\nWith an equation, $x^2$.")] + [nbformat.v4.new_code_cell(s) for s in sources]
     nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
     return nb
 
@@ -144,8 +144,8 @@ def test_runner_executes_in_notebooks_dir_with_profile(tiny_book):
     assert timings["profile"] == "smoke" and timings["chapters"]["00_ok.ipynb"]["ok"] is True
     html_page = (out / "00_ok.html").read_text()
     assert not re.search(r'<script[^>]+src="https?://', html_page)  # readable offline: no remote scripts
-    assert 'src="mathjax/MathJax.js' in html_page
-    assert (out / "mathjax" / "MathJax.js").is_file()
+    assert 'src="_static/mathjax/MathJax.js' in html_page
+    assert (out / "_static" / "mathjax" / "MathJax.js").is_file()
 
 
 def test_runner_fails_names_cell_and_still_writes_notebook(tiny_book):
@@ -164,7 +164,7 @@ def test_runner_fails_names_cell_and_still_writes_notebook(tiny_book):
 def test_runner_enforces_chapter_timeout(tiny_book):
     b = book.load_book(tiny_book)
     with pytest.raises(book.ChapterFailed, match=r"02_slow.ipynb exceeded its 3 s limit"):
-        book.run_book("smoke", ["02"], tiny_book / "build", book=b)
+        book.run_book("smoke", ["02"], tiny_book / "build", book=b, site=False)
 
 
 def test_cli_exit_status_and_profile_flag(tiny_book):
