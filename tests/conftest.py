@@ -12,7 +12,8 @@
   first (:func:`clsafe.book.build_grid`, the local pool); the chapters then run with a store that only
   loads (``run_book(load_only=True)``), so a chapter that loads what the grid did not build fails.
   Each chapter runs at most once per session; the chapter
-  tests (``book`` marker) and the browser tests (``browser`` marker) share those runs. Browser
+  tests (``book`` marker) and the browser tests (``browser`` marker) share those runs. The chapters run without
+  the site; :meth:`SmokeBook.site` builds it once, from every executed chapter, with Sphinx's warnings as errors. Browser
   tests are collected last (by their marker, whatever their file's name), so they find the
   chapters already built; run alone, they build the book themselves.
 """
@@ -71,6 +72,7 @@ class SmokeBook:
         results: chapter file -> its :class:`clsafe.book.ChapterResult` (this session's run).
         figures: chapter file -> the figures (PNG and GIF paths) that its run wrote or rewrote.
         grid: the :class:`clsafe.grid.GridResult` of the smoke grid, built before the first chapter ran.
+        built_site: the :class:`clsafe.book.pages.SiteBuild` of :meth:`site`, once it ran.
     """
 
     build: Path
@@ -78,6 +80,7 @@ class SmokeBook:
     results: dict = field(default_factory=dict)
     figures: dict = field(default_factory=dict)
     grid: object = None
+    built_site: object = None
 
     def build_grid(self):
         """Build the smoke grid into this book's store (once): every artifact a chapter loads."""
@@ -106,7 +109,7 @@ class SmokeBook:
         saved = os.environ.get(book.ARTIFACTS_ENV)
         os.environ[book.ARTIFACTS_ENV] = str(self.artifacts)
         try:
-            result = book.run_book("smoke", [chapter], self.build, book=self.book, load_only=True)[0]
+            result = book.run_book("smoke", [chapter], self.build, book=self.book, load_only=True, site=False)[0]
         except book.ChapterFailed as exc:
             result = book.ChapterResult(self.book.select([chapter])[0], False, 0.0, str(exc))
         finally:
@@ -124,6 +127,15 @@ class SmokeBook:
         for ch in self.book.chapters:
             self.run(ch.file)
         return self.results
+
+    def site(self):
+        """The website of every chapter (run first), built once with Sphinx's warnings as errors (``-W``)."""
+        if self.built_site is None:
+            from clsafe.book.pages import build_site
+
+            self.run_all()
+            self.built_site = build_site(self.book, self.book.profile("smoke"), self.build, strict=True)
+        return self.built_site
 
 
 def _stamps(folder: Path) -> dict[str, tuple[int, int]]:

@@ -472,7 +472,7 @@ def build_site(book: Book, prof: Profile, out_dir: str | os.PathLike, *, strict:
     cmd = [sys.executable, "-m", "sphinx", "-b", "html", "-q", "-j", "1", "-c", str(stage), "-d",
            str(stage / ".doctrees"), str(stage), str(out_dir)]
     if strict:
-        cmd[4:4] = ["-W", "--keep-going"]
+        cmd[3:3] = ["-W", "--keep-going"]
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(book.root), *filter(None, [env.get("PYTHONPATH")])])
     env.setdefault("MPLBACKEND", "Agg")

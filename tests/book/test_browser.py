@@ -1,16 +1,19 @@
-"""The HTML book in a real browser: headless Debian Chromium driven by selenium.
+"""The book's website in a real browser: headless Debian Chromium driven by selenium.
 
 The built book comes from the session's ``smoke_book`` fixture (``tests/conftest.py``): a fresh
-temporary build of this session, never a stale ``build/smoke``. The ``browser`` marker makes
-conftest collect these tests last, so they find the chapters the chapter tests built; run
-alone, the fixture builds the smoke book first. Two kinds of test:
+temporary build of this session, never a stale ``build/smoke``, its site built once by Sphinx with
+warnings as errors (``SmokeBook.site``). The ``browser`` marker makes conftest collect these tests
+last, so they find the chapters the chapter tests built; run alone, the fixture builds the smoke book
+first. Two kinds of test:
 
-* a small page made here the way the book makes its chapters (a notebook executed by
-  nbclient, exported by nbconvert's lab template) holding a figure, a GIF and a meshcat
-  scene -- it checks the viz helpers survive the notebook -> HTML chain, and calibrates
-  the "scene is not blank" measure against an empty scene;
-* the built smoke book: the index lists every chapter of book.toml, every chapter page
-  loads with no JavaScript error and no network request, every ``<img>`` has loaded, and
+* a small chapter made here the way the book makes its pages (a notebook executed by nbclient, its
+  page built by :func:`clsafe.book.pages.build_site`) holding a figure, a GIF and a meshcat scene --
+  it checks the viz helpers survive the notebook -> site chain, and calibrates the "scene is not
+  blank" measure against an empty scene;
+* the built smoke site: the sidebar lists every chapter of book.toml, "next" leads from chapter 00 to
+  01, the search finds "Lagrangian" in chapter 01, an equation renders as MathJax output, the API page
+  of ``clsafe.support`` lists ``learn_support_in_subareas``, every chapter page loads with no
+  JavaScript error and no request to a host other than 127.0.0.1, every ``<img>`` has loaded, and
   every meshcat scene draws something. Screenshots go to ``screenshots/`` in that build folder.
 
 Everything has a hard time limit (page load, script, polling loops, the http server).
@@ -25,6 +28,7 @@ import functools
 import http.server
 import io
 import os
+import re
 import shutil
 import socketserver
 import tempfile
@@ -35,6 +39,8 @@ from typing import Iterator
 
 import numpy as np
 import pytest
+
+from clsafe import book as _book
 
 pytestmark = pytest.mark.browser
 
@@ -218,11 +224,19 @@ def check_page(drv, url: str, shots: Path, stem: str) -> dict:
 
 # ---------------------------------------------------------------------------- a page made here
 def _fake_chapter(folder: Path) -> Path:
-    """Execute a notebook that shows a figure, a GIF and a scene; export it like the book does."""
+    """Execute a notebook that shows a figure, a GIF and a scene; build its page as the book does (the site)."""
     import nbformat
     from nbclient import NotebookClient
-    from nbconvert import HTMLExporter
 
+    from clsafe.book.pages import build_site
+
+    out = folder / "build"
+    (folder / "notebooks").mkdir(parents=True)
+    out.mkdir()
+    (folder / "book.toml").write_text(
+        '[book]\ntitle = "A test book"\nauthors = ["t"]\ndescription = "d"\nsrc = "notebooks"\n\n[clsafe]\n'
+        'chapters = [{ file = "00_chapter.ipynb", timeout = 60 }]\n\n[clsafe.defaults]\n\n'
+        '[clsafe.profiles.standard]\ndescription = "st"\n')
     setup = (
         "import numpy as np\n"
         "from clsafe.envs.layout import Layout\n"
@@ -230,7 +244,7 @@ def _fake_chapter(folder: Path) -> Path:
         "from clsafe import viz\n"
         "layout = Layout(np.array([[0.5, 0.5], [-1.0, 1.0], [1.2, -1.0]]), 0.4, (-2, -2, 2, 2))\n"
         "chi = Formula.cnf([[1, 0, 0], [-1, 0, -1], [0, 1, 0], [0, -1, -1]], [(0, 1, 2, 3)])\n"
-        f"OUT = {str(folder)!r}\n"
+        f"OUT = {str(out)!r}\n"
     )
     cells = [
         nbformat.v4.new_markdown_cell("# A test chapter\n\nWith math $x^2$."),
@@ -247,6 +261,8 @@ def _fake_chapter(folder: Path) -> Path:
                                   "blank['/Axes'].set_property('visible', False)\nblank.iframe(height=200)"),
     ]
     nb = nbformat.v4.new_notebook(cells=cells)
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    nbformat.write(nb, folder / "notebooks" / "00_chapter.ipynb")
     env_backup = {k: os.environ.get(k) for k in ("MPLBACKEND", "PYTHONPATH")}
     os.environ["MPLBACKEND"] = "Agg"  # as clsafe.book.run_book sets it for the chapters
     os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env_backup["PYTHONPATH"]]))
@@ -258,23 +274,19 @@ def _fake_chapter(folder: Path) -> Path:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
-    # the lab template's require.js and MathJax come from a CDN by default; point them at local files
-    (folder / "require.js").write_text("")
-    (folder / "mathjax.js").write_text("")
-    body, _ = HTMLExporter(template_name="lab", require_js_url="require.js", mathjax_url="mathjax.js"
-                           ).from_notebook_node(nb)
-    page = folder / "chapter.html"
-    page.write_text(body, encoding="utf-8")
-    return page
+    nbformat.write(nb, out / "00_chapter.ipynb")
+    tiny = _book.load_book(folder / "book.toml")
+    build_site(tiny, tiny.profile("standard"), out, strict=True)
+    return out / "00_chapter.html"
 
 
 def test_viz_outputs_survive_the_notebook_html_chain(driver, tmp_path):
     page = _fake_chapter(tmp_path)
     html = page.read_text()
     assert html.count('class="clsafe-scene"') == 2 and "data:image/gif;base64," in html
-    assert "data:image/png;base64," in html  # save_figure's return value shows the PNG inline
-    with serve(tmp_path) as base:
-        seen = check_page_allowing_blank(driver, f"{base}/chapter.html", tmp_path / "shots")
+    assert re.search(r'<img[^>]+src="_images/[^"]+\.png"', html)  # save_figure's PNG, as a file of the site
+    with serve(page.parent) as base:
+        seen = check_page_allowing_blank(driver, f"{base}/{page.name}", tmp_path / "shots")
     assert seen["images"] == 2  # the figure and the GIF
     real, empty = seen["scenes"]
     assert real > BLANK_THRESHOLD, f"the layout scene should show detail, got {real:.2f}"
@@ -312,17 +324,17 @@ def test_the_page_checks_can_fail(driver, tmp_path):
 
 
 # ---------------------------------------------------------------------------- the built smoke book
-from clsafe import book as _book  # noqa: E402
-
 BOOK = _book.load_book(ROOT / "book.toml")
 
 
 @pytest.fixture(scope="module")
 def built_book(smoke_book) -> Path:
-    """The session's smoke book, every chapter built (those the chapter tests ran are reused)."""
+    """The session's smoke book, every chapter built (those the chapter tests ran are reused), and its site."""
     results = smoke_book.run_all()
     failed = [name for name, r in results.items() if not r.ok]
     assert not failed, f"chapters failed to build, see tests/book/test_chapters.py: {failed}"
+    site = smoke_book.site()  # Sphinx with -W: a warning fails here
+    assert not (site.failed or site.stale or site.missing), site
     return smoke_book.build
 
 
@@ -332,17 +344,98 @@ def book_url(built_book) -> Iterator[str]:
         yield base
 
 
-def test_index_lists_every_chapter(driver, built_book, book_url):
+def _open(drv, url: str, what: str) -> None:
+    drv.get_log("browser")  # drop entries of earlier pages
+    drv.get(url)
+    _wait(lambda: drv.execute_script("return document.readyState") == "complete", WAIT_TIMEOUT, f"{what} to load")
+
+
+def _hrefs(drv, css: str) -> list[str]:
     from selenium.webdriver.common.by import By
 
-    driver.get_log("browser")
-    driver.get(f"{book_url}/index.html")
-    links = {a.get_attribute("href").rsplit("/", 1)[-1] for a in driver.find_elements(By.CSS_SELECTOR, "#toc a")}
-    missing = [c.file for c in BOOK.chapters if f"{c.stem}.html" not in links]
-    assert not missing, f"index.html does not link these chapters of book.toml: {missing}"
+    return [a.get_attribute("href") for a in drv.find_elements(By.CSS_SELECTOR, css)]
+
+
+def _page(href: str) -> str:
+    """``http://127.0.0.1:PORT/api/x.html#frag`` -> ``api/x.html``."""
+    return href.split("#", 1)[0].split("?", 1)[0].split("/", 3)[-1]
+
+
+def test_sidebar_lists_every_chapter(driver, built_book, book_url):
+    _open(driver, f"{book_url}/index.html", "the landing page")
+    linked = {_page(h) for h in _hrefs(driver, ".bd-sidebar-primary nav a")}
+    missing = [c.file for c in BOOK.chapters if f"{c.stem}.html" not in linked]
+    assert not missing, f"the sidebar does not link these chapters of book.toml: {missing} (it links {sorted(linked)})"
+    assert "api/index.html" in linked
+    text = driver.find_element("css selector", "article").text
+    assert "make book" in text and "make test" in text  # the two commands
+    assert "Summary of the results" in text and "Environment-1" in text  # results.md's Summary table
     (built_book / "screenshots").mkdir(parents=True, exist_ok=True)
     driver.save_screenshot(str(built_book / "screenshots" / "index.png"))
+    assert not driver.execute_script(_EXTERNAL_JS)
     assert not severe_errors(driver)
+
+
+def test_next_goes_from_chapter_00_to_01(driver, book_url):
+    from selenium.webdriver.common.by import By
+
+    first, second = BOOK.chapters[0].stem, BOOK.chapters[1].stem
+    _open(driver, f"{book_url}/{first}.html", first)
+    nxt = driver.find_element(By.CSS_SELECTOR, "a.right-next")
+    driver.execute_script("arguments[0].scrollIntoView({block: 'center'});", nxt)
+    nxt.click()
+    _wait(lambda: _page(driver.current_url) == f"{second}.html", WAIT_TIMEOUT, f"'next' to open {second}")
+    prev = _hrefs(driver, "a.left-prev")
+    assert [_page(h) for h in prev] == [f"{first}.html"]
+
+
+def test_search_finds_lagrangian_in_chapter_01(driver, book_url):
+    _open(driver, f"{book_url}/search.html?q=Lagrangian", "the search page")
+    chapter = f"{BOOK.chapters[1].stem}.html"
+    found = _wait(lambda: [_page(h) for h in _hrefs(driver, "#search-results a")], WAIT_TIMEOUT,
+                  "search results for 'Lagrangian'")
+    assert chapter in found, f"the search for 'Lagrangian' does not list {chapter}: {found}"
+    assert not driver.execute_script(_EXTERNAL_JS)
+    assert not severe_errors(driver)
+
+
+def test_an_equation_renders_with_mathjax_offline(driver, book_url):
+    stem = BOOK.chapters[1].stem  # the first agent: Eq. 4.3 and 4.4
+    _open(driver, f"{book_url}/{stem}.html", stem)
+    rendered = _wait(lambda: driver.execute_script(
+        "return window.MathJax && MathJax.Hub && MathJax.Hub.queue.pending === 0 && MathJax.Hub.queue.running === 0"
+        " && document.querySelectorAll('span.MathJax, div.MathJax_Display').length"), WAIT_TIMEOUT,
+        "MathJax to typeset the page")
+    assert rendered > 0
+    assert not driver.find_elements("css selector", ".MathJax_Error, merror"), "MathJax reports a TeX error"
+    served = driver.execute_script("return performance.getEntriesByType('resource').map(r => r.name)"
+                                   ".filter(u => u.includes('/_static/mathjax/'))")
+    assert served, "MathJax did not come from the site's _static/mathjax/"
+    assert not driver.execute_script(_EXTERNAL_JS), "a request left 127.0.0.1"
+    assert not severe_errors(driver)
+
+
+def test_api_page_of_support_lists_learn_support_in_subareas(driver, book_url):
+    from selenium.webdriver.common.by import By
+
+    _open(driver, f"{book_url}/api/clsafe.support.html", "the API page of clsafe.support")
+    listed = [a.text for a in driver.find_elements(By.CSS_SELECTOR, "table a.reference code, table a.reference")]
+    assert "learn_support_in_subareas" in listed, listed
+    entry = driver.find_elements(By.ID, "clsafe.support.learn_support_in_subareas")
+    assert entry, "the page has no entry for clsafe.support.learn_support_in_subareas"
+    assert "§5.2.1" in entry[0].find_element(By.XPATH, "..").text  # its thesis reference
+    assert not severe_errors(driver)
+
+
+def test_chapter_source_is_a_download(driver, built_book, book_url):
+    import nbformat
+
+    stem = BOOK.chapters[1].stem
+    _open(driver, f"{book_url}/{stem}.html", stem)
+    links = [_page(h) for h in _hrefs(driver, "a[href$='.ipynb']")]
+    assert f"_sources/{stem}.ipynb" in links, links
+    nb = nbformat.read(built_book / "_sources" / f"{stem}.ipynb", as_version=4)
+    assert any(c.get("outputs") for c in nb.cells if c.cell_type == "code"), "the download has no outputs"
 
 
 @pytest.mark.parametrize("chapter", [c.stem for c in BOOK.chapters])

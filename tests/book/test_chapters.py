@@ -5,7 +5,7 @@ a fresh temporary build folder and artifact store (``CLSAFE_ARTIFACTS_DIR``) per
 a code change is always exercised, never hidden by agents or formulas an older version cached.
 Each chapter is its own test, so a failure names it. For each chapter it checks:
 
-* it ran, and its executed notebook and HTML page exist and are linked from ``index.html``;
+* it ran, and its executed notebook exists (the site built from it is checked in ``test_browser.py``);
 * every figure it saves (``save_figure`` PNGs, ``save_gif`` episodes) exists and is not blank
   (more than one colour, and more than a sliver of the image differs from its background);
   every ``save_figure`` / ``save_gif`` call site of the chapter wrote at least one file;
@@ -105,9 +105,8 @@ def test_chapter_runs_and_shows_what_it_should(smoke_book, chapter):
         smoke_book.run(earlier)
     result = smoke_book.run(chapter)
     assert result.ok, result.error
-    build, stem = smoke_book.build, Path(chapter).stem
-    assert (build / chapter).exists() and (build / f"{stem}.html").exists()
-    assert f'href="{stem}.html"' in (build / "index.html").read_text()
+    build = smoke_book.build
+    assert (build / chapter).exists()  # its page is the site's, built once for all chapters (test_browser.py)
 
     figures = smoke_book.figures[chapter]
     src = _source(chapter)
