@@ -149,16 +149,46 @@ def test_runner_executes_in_notebooks_dir_with_profile(tiny_book):
 
 
 def test_runner_fails_names_cell_and_still_writes_notebook(tiny_book):
+    import io
+
     b = book.load_book(tiny_book)
     out = tiny_book / "build"
+    nbformat.write(_nb("print('not a chapter')"), tiny_book / "notebooks" / "99_draft.ipynb")
+    lines = io.StringIO()
     with pytest.raises(book.ChapterFailed) as err:
-        book.run_book("smoke", ["00", "01"], out, book=b)
+        book.run_book("smoke", ["00", "01"], out, book=b, stream=lines)
     msg = str(err.value)
     assert "01_fail.ipynb" in msg and "cell 2" in msg and "boom in cell two" in msg
     executed = nbformat.read(out / "01_fail.ipynb", as_version=4)
     assert any(o.get("ename") == "ValueError" for o in executed.cells[2].outputs)
-    assert (out / "01_fail.html").exists()
+    # the failed chapter still gets its page, the failing cell and its traceback shown, and says it failed
+    page = (out / "01_fail.html").read_text()
+    assert "This chapter failed to execute in cell 2" in page and "boom in cell two" in page
     assert "FAILED" in (out / "index.html").read_text()
+    printed = lines.getvalue()
+    assert "[site] 01_fail.ipynb failed to execute" in printed
+    # the notebook book.toml does not list is named in one line, and has no page
+    assert [ln for ln in printed.splitlines() if "99_draft.ipynb" in ln] == [
+        "[site] notebooks/99_draft.ipynb is not in book.toml's chapter list: it is not in the site"]
+    assert not (out / "99_draft.html").exists()
+    # a chapter never executed is shown as its source, marked so, not left out of the sidebar
+    assert "Not executed in this build" in (out / "02_slow.html").read_text()
+
+
+def test_site_marks_a_chapter_whose_source_changed_as_stale(tiny_book):
+    from clsafe.book.pages import build_site
+
+    b = book.load_book(tiny_book)
+    out = tiny_book / "build"
+    book.run_book("smoke", ["00"], out, book=b, site=False)
+    src = tiny_book / "notebooks" / "00_ok.ipynb"
+    nb = nbformat.read(src, as_version=4)
+    nb.cells[1].source += "\nprint('changed')"
+    nbformat.write(nb, src)
+    report = build_site(b, b.profile("smoke"), out)
+    assert report.stale == ["00_ok.ipynb"] and report.failed == []
+    page = (out / "00_ok.html").read_text()
+    assert "Stale: this chapter" in page and "profile smoke" in (out / "00_ok.ipynb").read_text()
 
 
 def test_runner_enforces_chapter_timeout(tiny_book):
