@@ -7,7 +7,7 @@ say. The rooms behind these names:
 * :mod:`clsafe.config` -- book.toml's chapters and profiles, the store and the build folders (below the stages);
 * :mod:`clsafe.book.profiles` -- :func:`load_book` and :func:`profile`, with the ``second_agents`` lists checked;
 * :mod:`clsafe.book.runner` -- nbclient execution, the run's ``timings.json``, the grid step (:func:`build_grid`);
-* :mod:`clsafe.book.pages` -- the HTML pages, MathJax beside them, ``index.html``;
+* :mod:`clsafe.book.pages` -- the website: Sphinx, myst-nb and sphinx-book-theme over the executed chapters;
 * :mod:`clsafe.book.cli` -- ``python -m clsafe.book run|plan|validate|list|doctor``.
 """
 

@@ -183,7 +183,7 @@ def _stage_chapter(book: Book, ch, out_dir: Path, stage: Path, profile: str, tim
         elif rec.get("commit") and commit and rec["commit"] != commit:
             note = _run_note("warning", f"**Executed at an earlier commit** than the book's ({_describe_run(profile, rec)}; "
                                         f"now `{commit}`): the last run did not execute it again.")
-            status = f"ok at an earlier commit"
+            status = "ok at an earlier commit"
             report.earlier.append(ch.file)
         else:
             note = _run_note("note", f"Executed by `make book`: {_describe_run(profile, rec)}.")
@@ -195,14 +195,14 @@ def _stage_chapter(book: Book, ch, out_dir: Path, stage: Path, profile: str, tim
         report.missing.append(ch.file)
     first = nb.cells[0] if nb.cells else None
     at = 1 if first is not None and first.cell_type == "markdown" and first.source.lstrip().startswith("#") else 0
-    nb.cells.insert(at, nbformat.v4.new_markdown_cell(note))
+    nb.cells.insert(at, nbformat.v4.new_markdown_cell(note, id="clsafe-run-note"))  # a fixed id: same text, same file
     nb.metadata.pop("widgets", None)
     _write_if_changed(stage / ch.file, nbformat.writes(nb))
     return _title(nb, ch.stem), status
 
 
 def _results_summary(out_dir: Path) -> str:
-    """The ``## Summary`` section of ``results.md`` (chapter 07), its heading one level down."""
+    """The body of the ``## Summary`` section of ``results.md`` (chapter 07), without its heading."""
     try:
         text = (out_dir / "results.md").read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -239,8 +239,8 @@ public name of the helper package with the thesis's equation or algorithm it imp
 ## Two commands
 
 ```bash
-make book      # creates .venv, installs requirements.txt, runs every chapter (standard profile), builds this site
-make test      # the same set-up, then pytest: unit tests + every chapter in the smoke profile
+make book   # .venv and requirements.txt, every chapter (standard profile), this site
+make test   # the same set-up, then pytest: unit tests + every chapter in the smoke profile
 ```
 
 Open the site with `python -m http.server -d build/{prof.name}` and browse <http://localhost:8000>.
@@ -264,7 +264,6 @@ From `results.md`, which chapter 07 writes beside this page:
 ```
 
 ```{{toctree}}
-:caption: API reference
 :hidden:
 :maxdepth: 1
 
@@ -318,7 +317,7 @@ author = {", ".join(book.authors)!r}
 extensions = ["myst_nb", "sphinx.ext.autodoc", "sphinx.ext.napoleon", "sphinx.ext.mathjax"]
 exclude_patterns = [".doctrees", "jupyter_execute", "**.ipynb_checkpoints"]
 nb_execution_mode = "off"
-nb_output_stderr = "remove"
+nb_output_stderr = "show"
 nb_merge_streams = True
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence"]
 myst_update_mathjax = False
