@@ -6,7 +6,8 @@ executed notebooks of ``build/<profile>/`` into the site in that same folder, wi
 each page's table of contents and the full-text search; what is left here is what Sphinx does not know:
 
 * the sources it reads, staged in ``build/<profile>/.site/``: each executed chapter with a note of its run
-  (profile, commit, wall time from ``timings.json``; a failed, stale or unexecuted chapter says so in red),
+  (profile, commit, wall time from ``timings.json``; a failed, stale or unexecuted chapter says so in red, one
+  executed at an earlier commit in yellow),
   the landing page (what the book is, the two commands, the chapters' runs and the Summary of ``results.md``),
   and one API page per package (:data:`API_PACKAGES`, written by :func:`write_api_pages` inside Sphinx);
 * MathJax 2.7 from the ``jupyter-server-mathjax`` wheel, copied once into ``_static/mathjax/`` (:func:`install_mathjax`),
@@ -52,7 +53,7 @@ MATHJAX2_CONFIG = {
     "menuSettings": {"assistiveMML": False},
     "messageStyle": "none",
 }
-SITE_TIMEOUT = 900.0  # seconds: the Sphinx child's limit (a full build of the standard book takes well under a minute)
+SITE_TIMEOUT = 900.0  # seconds: the Sphinx child's hard limit, a safety net far above a build's time
 
 
 @dataclass
