@@ -32,8 +32,8 @@ from typing import Any, Mapping
 from clsafe.artifacts import atomic_write_text
 from clsafe.config import Book, BookError, Profile
 
-__all__ = ["API_PACKAGES", "MATHJAX_DIR", "MATHJAX_PATH", "SITE_DIR", "SiteBuild", "build_site", "install_mathjax",
-           "stage_sources", "unlisted_notebooks", "write_api_pages"]
+__all__ = ["API_PACKAGES", "MATHJAX_DIR", "MATHJAX_PATH", "SITE_DIR", "SiteBuild", "api_page", "build_site",
+           "install_mathjax", "setup_sphinx", "stage_sources", "unlisted_notebooks", "write_api_pages"]
 
 #: The packages of the API reference, one page each (``api/clsafe.<name>.html``).
 API_PACKAGES = ("envs", "agents", "support", "penalty", "pipeline", "viz", "results")
@@ -322,7 +322,6 @@ nb_output_stderr = "show"
 nb_merge_streams = True
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence"]
 myst_update_mathjax = False
-suppress_warnings = ["myst.header", "mystnb.unknown_mime_type"]
 mathjax_path = {MATHJAX_PATH!r}
 mathjax2_config = {MATHJAX2_CONFIG!r}
 autodoc_default_options = {{"members": True, "show-inheritance": True}}
