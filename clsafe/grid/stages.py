@@ -72,6 +72,9 @@ def _stage_second_agent(prof, env: str, seed: int, label: str, repeat: int, kwar
 def _stage_shielded_test(prof, env: str, seed: int, formula_regime: str) -> None:
     from clsafe import pipeline
 
+    if formula_regime == "cost_events":  # no formula with the cost events where the agent paid none (as above)
+        if not len(pipeline.trajectories(prof, env, seed).negatives_inside()):
+            return
     pipeline.shielded_test(prof, env, seed, formula_regime=formula_regime, progress=False)
 
 

@@ -123,12 +123,14 @@ def shielded_test(prof: Mapping[str, Any], env: str, seed: int, *, formula_regim
                  positions=ev.positions, position_episode=ev.position_episode, position_step=ev.position_step,
                  record_every=np.array(ev.record_every), ep_shielded=ev.ep_shielded,
                  **{k: getattr(ev, k) for k in _LATER_FIELDS})
-        atomic_write_json(out / "summary.json", {**ev.summary(), "WallSeconds": wall})
+        atomic_write_json(out / "summary.json", ev.summary())
+        atomic_write_json(out / "info.json", {"WallSeconds": wall})  # the load's, not the config's: kept apart
 
     path = store(prof).get_or_build("shielded_test", config, build)
     with np.load(path / "evaluation.npz") as z:
         data = {k: z[k] for k in z.files}
     summary = json.loads((path / "summary.json").read_text())
+    summary.update(json.loads((path / "info.json").read_text()))
     return {"EpRet": data["ep_ret"], "EpCost": data["ep_cost"], "EpLen": data["ep_len"],
             "EpShielded": data["ep_shielded"], **summary,
             "PercentageOutside": percentage_outside(data["positions"], env, seed),

@@ -117,12 +117,18 @@ class Measurements:
         return out
 
     @cached_property
-    def shielded(self) -> dict[tuple[str, str], list[dict]]:
+    def shielded(self) -> dict[tuple[str, str], list[dict | None]]:
         """(env, shield regime) -> the first agents' shielded tests (:func:`~clsafe.pipeline.shielded_test`), one per
-        seed, for every :data:`~clsafe.pipeline.SHIELD_REGIMES` (beyond the thesis)."""
+        seed, for every :data:`~clsafe.pipeline.SHIELD_REGIMES` (beyond the thesis); None for the cost events'
+        shield of an agent whose test episodes paid no cost inside the extents (it has no such formula)."""
         p = self.prof
-        return {(e, regime): [pipeline.shielded_test(p, e, s, formula_regime=regime, progress=False) for s in p.seeds]
-                for e in p.envs for regime in pipeline.SHIELD_REGIMES}
+
+        def one(e, s, regime):
+            if regime == "cost_events" and not len(pipeline.trajectories(p, e, s).negatives_inside()):
+                return None
+            return pipeline.shielded_test(p, e, s, formula_regime=regime, progress=False)
+
+        return {(e, regime): [one(e, s, regime) for s in p.seeds] for e in p.envs for regime in pipeline.SHIELD_REGIMES}
 
     def control(self, env: str) -> list[dict] | None:
         """The control's tests on ``env`` (half the budget, P = 0), or None when :attr:`variants` has none."""
@@ -252,6 +258,8 @@ def shield_table(m: Measurements) -> Table:
                          f"{base['AverageEpCost']:.1f}", f"{base['AverageEpRet']:.2f}", "0.0", _NA])
             for regime in pipeline.SHIELD_REGIMES:
                 t = m.shielded[(e, regime)][i]
+                if t is None:  # no cost events to learn from
+                    continue
                 rows.append([name, s, SHIELD_LABELS[regime], f"{t['PercentageSafe']:.1f}", f"{t['AverageEpCost']:.1f}",
                              f"{t['AverageEpRet']:.2f}", f"{100 * t['ShieldedStepShare']:.1f}",
                              f"{t['WallSeconds']:.1f}"])
@@ -326,8 +334,12 @@ def book_goals(m: Measurements, shields: bool = True) -> list[dict]:
             safe = {v: float(np.mean([t["PercentageSafe"] for t in m.second[(e, v)]["tests"]])) for v in eq410}
             best = max(safe, key=safe.get) if safe else None
             for regime in pipeline.SHIELD_REGIMES:
+                shielded = [t for t in m.shielded[(e, regime)] if t is not None]
+                if not shielded:
+                    continue
+                firsts = [f for f, t in zip(m.firsts[e], m.shielded[(e, regime)]) if t is not None]
                 checks += shield_goals(SHIELD_LABELS[regime].replace("first agent, ", "first agent with the "),
-                                       m.shielded[(e, regime)], m.firsts[e], p.cost_limit,
+                                       shielded, firsts, p.cost_limit,
                                        None if best is None else {"label": best, "safe": safe[best]},
                                        oracle=regime == "oracle")
         out += [{**g, "goal": f"{thesis.ENV_NAMES[e]}: {g['goal']}"} for g in checks]

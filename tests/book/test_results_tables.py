@@ -132,3 +132,11 @@ def test_shield_goals_judge_the_return_against_the_unshielded_agent():
     lost = results.shield_goals("s", [_t(1.0, 99.0, 8.9)], first, 5.0)
     assert lost[-1]["met"] is False and "89%" in lost[-1]["measured"]
     assert results.shield_goals("o", [_t(9.0, 98.9, 1.0)], first, 5.0, oracle=True)[0]["met"] is False
+
+
+def test_an_agent_without_cost_events_has_no_cost_events_shield_row_or_goal():
+    m = _with_shields(_measured())
+    m.shielded[("PointGoal1", "cost_events")] = [None]
+    assert results.SHIELD_LABELS["cost_events"] not in _column(results.shield_table(m), "agent")
+    assert not [g for g in results.book_goals(m) if "cost events" in g["goal"]]
+    assert [g for g in results.book_goals(m) if "learned formula" in g["goal"]]
