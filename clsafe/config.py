@@ -41,6 +41,7 @@ __all__ = [
     "BUILD_ENV",
     "ARTIFACTS_ENV",
     "LOAD_ONLY_ENV",
+    "commit_of",
     "PROFILE_OWN_KNOBS",
 ]
 
@@ -340,3 +341,14 @@ def store(prof: Profile | str | None = None) -> ArtifactStore:
         base = Path(os.environ[ARTIFACTS_ENV]) if os.environ.get(ARTIFACTS_ENV) else find_root() / "artifacts"
     return ArtifactStore(base / f"v{STORE_VERSION}" / name, may_build=getattr(prof, "may_build", True))
 
+
+def commit_of(root: Path) -> str:
+    """The commit the chapters run at (``git describe --always --dirty``), or "" outside a git checkout."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=10"],
+                             capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired):
+        return ""
+    return out.stdout.strip() if out.returncode == 0 else ""

@@ -459,7 +459,7 @@ def build_site(book: Book, prof: Profile, out_dir: str | os.PathLike, *, strict:
 
     Raises :class:`clsafe.config.BookError` when Sphinx fails, with its last lines.
     """
-    from clsafe.book.runner import commit_of
+    from clsafe.config import commit_of
 
     stream = stream or sys.stdout
     out_dir = Path(out_dir)

@@ -23,9 +23,10 @@ from typing import Any, Sequence
 from clsafe.artifacts import atomic_write_text
 from clsafe.book.pages import build_site
 from clsafe.book.profiles import load_book
-from clsafe.config import BUILD_ENV, LOAD_ONLY_ENV, PROFILE_ENV, ROOT_ENV, Book, BookError, Chapter, Profile, find_root
+from clsafe.config import (BUILD_ENV, LOAD_ONLY_ENV, PROFILE_ENV, ROOT_ENV, Book, BookError, Chapter, Profile,
+                           commit_of, find_root)
 
-__all__ = ["ChapterFailed", "ChapterResult", "run_book", "build_grid", "commit_of", "KERNEL_ENV"]
+__all__ = ["ChapterFailed", "ChapterResult", "run_book", "build_grid", "KERNEL_ENV"]
 
 
 class ChapterFailed(RuntimeError):
@@ -90,18 +91,6 @@ def _cell_source(nb, index: int | None) -> str:
     lines = src.splitlines()
     shown = "\n".join("    " + ln for ln in lines[:15]) + ("\n    ..." if len(lines) > 15 else "")
     return f"  cell {index} source:\n{shown}"
-
-
-def commit_of(root: Path) -> str:
-    """The commit the chapters run at (``git describe --always --dirty``), or "" outside a git checkout."""
-    import subprocess
-
-    try:
-        out = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=10"],
-                             capture_output=True, text=True, timeout=30)
-    except (OSError, subprocess.TimeoutExpired):
-        return ""
-    return out.stdout.strip() if out.returncode == 0 else ""
 
 
 def _write_timings(out_dir: Path, prof: Profile, results: dict[str, ChapterResult], total: float,
