@@ -47,9 +47,8 @@ def _one_worker(prof):
 def _stage_formula(prof, env: str, seed: int, regime: str, settings: str | None, negatives: bool = False) -> None:
     from clsafe import pipeline
 
-    if negatives:  # chapter 06 skips an agent whose test episodes paid no cost inside the extents
-        if not len(pipeline.trajectories(prof, env, seed).negatives_inside()):
-            return
+    if negatives and not pipeline.has_cost_events(prof, env, seed):  # chapter 06 skips such an agent
+        return
     pipeline.learn_formula_for(_one_worker(prof), env, seed, regime=regime, settings=_settings(settings),
                                negatives=bool(negatives), progress=False)
 
@@ -72,9 +71,8 @@ def _stage_second_agent(prof, env: str, seed: int, label: str, repeat: int, kwar
 def _stage_shielded_test(prof, env: str, seed: int, formula_regime: str) -> None:
     from clsafe import pipeline
 
-    if formula_regime == "cost_events":  # no formula with the cost events where the agent paid none (as above)
-        if not len(pipeline.trajectories(prof, env, seed).negatives_inside()):
-            return
+    if formula_regime == "cost_events" and not pipeline.has_cost_events(prof, env, seed):  # no such formula
+        return
     pipeline.shielded_test(prof, env, seed, formula_regime=formula_regime, progress=False)
 
 

@@ -30,8 +30,8 @@ the modules hold them by stage.
 from clsafe.pipeline.agents import (AGENT_KNOBS, UNCONSTRAINED, AgentRun, agent_config, agent_kwargs, first_agent,
                                     unconstrained_agent)
 from clsafe.pipeline.episodes import TEST_DETERMINISTIC, TEST_SEED_OFFSET, percentage_outside, test_agent, test_random
-from clsafe.pipeline.formulas import (data_ceiling, fits, learn_formula_for, learn_whole_area, learner_defaults,
-                                      outside_is_safe, subarea_samples, trajectories)
+from clsafe.pipeline.formulas import (data_ceiling, fits, has_cost_events, learn_formula_for, learn_whole_area,
+                                      learner_defaults, outside_is_safe, subarea_samples, trajectories)
 from clsafe.pipeline.prior_knowledge import (CONTROL_LABEL, REPEAT_SEED_STRIDE, penalty_P, second_agent,
                                              second_agent_variants, second_agents)
 from clsafe.pipeline.shielding import SHIELD_REGIMES, make_shield, shielded_test
@@ -61,6 +61,7 @@ __all__ = [
     "subarea_samples",
     "learner_defaults",
     "data_ceiling",
+    "has_cost_events",
     "outside_is_safe",
     "TEST_SEED_OFFSET",
     "REPEAT_SEED_STRIDE",

@@ -28,7 +28,7 @@ from clsafe.support import smtlib
 
 __all__ = ["trajectories", "trajectories_config", "fits", "learn_formula_for", "formula_config", "FORMULA_KNOBS",
            "subarea_samples", "learn_whole_area", "whole_area_config", "WHOLE_AREA_KNOBS", "learner_defaults",
-           "data_ceiling", "outside_is_safe"]
+           "data_ceiling", "outside_is_safe", "has_cost_events"]
 
 
 # ---------------------------------------------------------------------------- trajectories
@@ -238,6 +238,13 @@ def fits(ds, S: int) -> bool:
     training and ``V = 2S`` validation points (§5.2), so ``3 S`` of them (chapters 02, 03 and 07 skip an S that
     does not fit, and so does the grid)."""
     return 3 * int(S) <= int(ds.inside().sum())
+
+
+def has_cost_events(prof: Mapping[str, Any], env: str, seed: int) -> bool:
+    """Whether the first agent's test episodes paid cost inside the extents, so that a formula can be learned with
+    the cost events (:func:`learn_formula_for`'s ``negatives=True``); chapter 06, the grid and the tables skip the
+    formula, and the shield built from it, for an agent that paid none."""
+    return bool(len(trajectories(prof, env, seed).negatives_inside()))
 
 
 def learn_whole_area(prof: Mapping[str, Any], env: str, seed: int, S: int, *, regime: str = "trajectories",

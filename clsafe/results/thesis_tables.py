@@ -124,11 +124,17 @@ class Measurements:
         p = self.prof
 
         def one(e, s, regime):
-            if regime == "cost_events" and not len(pipeline.trajectories(p, e, s).negatives_inside()):
+            if regime == "cost_events" and not pipeline.has_cost_events(p, e, s):
                 return None
             return pipeline.shielded_test(p, e, s, formula_regime=regime, progress=False)
 
         return {(e, regime): [one(e, s, regime) for s in p.seeds] for e in p.envs for regime in pipeline.SHIELD_REGIMES}
+
+    def seed_runs(self, env: str, label: str, index: int) -> list[dict]:
+        """The tests of ``label``'s runs on ``env`` trained on the ``index``-th seed of the profile (:attr:`second`
+        lists each entry's runs seed by seed, ``second_agent_repeats`` a seed)."""
+        R = self.prof.second_agent_repeats
+        return self.second[(env, label)]["tests"][index * R:(index + 1) * R]
 
     def control(self, env: str) -> list[dict] | None:
         """The control's tests on ``env`` (half the budget, P = 0), or None when :attr:`variants` has none."""
@@ -249,7 +255,6 @@ def shield_table(m: Measurements) -> Table:
     runs). "% steps changed": the steps whose action the shield replaced."""
     p, rows = m.prof, []
     eq410 = [v for v, kw in m.variants.items() if "mode" not in kw and v != pipeline.CONTROL_LABEL]
-    R = p.second_agent_repeats
     for e in p.envs:
         name = thesis.ENV_NAMES[e]
         for i, s in enumerate(p.seeds):
@@ -264,7 +269,7 @@ def shield_table(m: Measurements) -> Table:
                              f"{t['AverageEpRet']:.2f}", f"{100 * t['ShieldedStepShare']:.1f}",
                              f"{t['WallSeconds']:.1f}"])
             for label in eq410:
-                ts = m.second[(e, label)]["tests"][i * R:(i + 1) * R]  # this seed's runs
+                ts = m.seed_runs(e, label, i)
                 rows.append([name, s, f"second agent, {label} ({len(ts)} runs)",
                              ms([t["PercentageSafe"] for t in ts], "{:.1f}"), ms([t["AverageEpCost"] for t in ts], "{:.1f}"),
                              ms([t["AverageEpRet"] for t in ts], "{:.2f}"), _NA, _NA])
