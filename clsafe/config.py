@@ -28,6 +28,7 @@ from clsafe.artifacts import STORE_VERSION, ArtifactStore
 __all__ = [
     "Book",
     "BookError",
+    "MissingKnob",
     "Chapter",
     "Profile",
     "find_root",
@@ -58,6 +59,13 @@ LOAD_ONLY_ENV = "CLSAFE_LOAD_ONLY"
 class BookError(ValueError):
     """book.toml is missing, malformed or inconsistent; the message names the key and the fix."""
 
+
+class MissingKnob(BookError, KeyError):
+    """A profile lacks a knob a stage reads: a :class:`BookError` (the command prints its one line) and a
+    ``KeyError`` (so ``Mapping.get`` and ``in`` keep working)."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
 
 
 @dataclass(frozen=True)
@@ -137,7 +145,7 @@ class Profile(Mapping[str, Any]):
         try:
             return self._knobs[key]
         except KeyError:
-            raise KeyError(f"profile {self._name!r} has no knob {key!r}; add it to [clsafe.defaults] in book.toml") from None
+            raise MissingKnob(f"profile {self._name!r} has no knob {key!r}; add it to [clsafe.defaults] in book.toml") from None
 
     def __getattr__(self, key: str) -> Any:
         if key.startswith("_"):

@@ -246,6 +246,30 @@ def test_cli_load_only_builds_nothing(tmp_path):
     assert both.returncode == 1 and "--load-only" in both.stderr
 
 
+def test_a_missing_knob_is_one_line_from_the_command(tmp_path):
+    """A profile without a knob the grid reads (a book.toml whose defaults lack ``envs``): ``run --executor``
+    ends with one line naming the knob and the fix, no traceback; in code it is a BookError and a KeyError."""
+    nbdir = tmp_path / "notebooks"
+    nbdir.mkdir()
+    nbformat.write(_nb("print(1)"), nbdir / "00_one.ipynb")
+    (tmp_path / "book.toml").write_text(_toml([("00_one.ipynb", 60)], {"smoke": {"description": "s"},
+                                                                     "standard": {"description": "st"}}))
+    env = dict(os.environ, CLSAFE_ROOT=str(tmp_path), PYTHONPATH=str(ROOT), CLSAFE_ARTIFACTS_DIR=str(tmp_path / "a"))
+    env.pop(book.PROFILE_ENV, None)
+    run = [sys.executable, "-m", "clsafe.book", "run", "--profile", "smoke", "--executor", "local", "--grid-only"]
+    out = subprocess.run(run, env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 1, out.stderr
+    assert "Traceback" not in out.stderr and "has no knob 'envs'" in out.stderr, out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1, out.stderr
+    from clsafe.config import MissingKnob, Profile
+
+    p = Profile("tiny", {"seeds": [0]})
+    with pytest.raises(MissingKnob, match="has no knob 'envs'; add it") as e:
+        p["envs"]
+    assert isinstance(e.value, KeyError) and isinstance(e.value, book.BookError)
+    assert p.get("envs") is None and "envs" not in p and p.get("seeds") == [0]
+
+
 # ---------------------------------------------------------------------------- the artifact store
 def test_store_hit_miss_and_atomicity(tmp_path, capsys):
     store = ArtifactStore(tmp_path)
