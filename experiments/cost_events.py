@@ -50,6 +50,16 @@ VARIANTS = {
     "margin10_rp05": dict(certain_radius=1.0, event_margin=0.1, refine_position=0.5),
     "margin10_r0": dict(certain_radius=0.0, event_margin=0.1),
     "margin25_hg025": dict(certain_radius=1.0, event_margin=0.25, hull_grow=0.25),
+    # the margin as disks beside the boxes of Eq. 4.6 instead of grown boxes (certain_veto), everywhere or only
+    # within certain_reach theta of an event
+    "disk25_hg025": dict(certain_radius=1.0, event_margin=0.25, hull_grow=0.25, certain_veto="disk"),
+    "near25_hg025_r3": dict(certain_radius=1.0, event_margin=0.25, hull_grow=0.25, certain_veto="near",
+                            certain_reach=3.0),
+    "near25_hg025_r5": dict(certain_radius=1.0, event_margin=0.25, hull_grow=0.25, certain_veto="near",
+                            certain_reach=5.0),
+    # "near" only in sub-areas whose theta is below the margin read (positions dense at the margin's scale)
+    "dense25_hg025_r5": dict(certain_radius=1.0, event_margin=0.25, hull_grow=0.25, certain_veto="near_dense",
+                             certain_reach=5.0),
 }
 
 

@@ -3,6 +3,8 @@
     python experiments/cost_events_table.py experiments/results/cost_events.jsonl [VARIANT ...]
 
 Rows of the same case (preset, layout seed, margin, depth) are merged; a variant run twice keeps its last record.
+Also reads ``experiments/cost_events_agent_layouts.py``'s records (an agent's data: no margin or depth). The last
+row is each variant's mean F1 over the cases it ran on (and how many).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ def main() -> None:
     cases: dict[tuple, dict] = {}
     for line in open(path):
         r = json.loads(line)
-        key = (r["preset"], r["layout_seed"], r["margin"], r["depth"])
+        key = (r["preset"], r["layout_seed"], r.get("margin"), r.get("depth"))
         c = cases.setdefault(key, {"n_clean": r["n_clean"], "n_events": r["n_events"], "ceiling_pos": r["ceiling_pos"],
                                    "ceiling_neg": r["ceiling_neg"], "runs": {}})
         c["runs"].update({k: v for k, v in r.items() if isinstance(v, dict)})
@@ -32,6 +34,11 @@ def main() -> None:
             cells.append("–" if run is None else f"{run['f1']:.3f} ({run['f1'] / ceil:.2f}), {run['seconds']:.0f}")
         print(f"| {preset} | {seed} | {c['n_clean']} / {c['n_events']} | {c['ceiling_pos']:.3f} | "
               f"{c['ceiling_neg']:.3f} | " + " | ".join(cells) + " |")
+    means = []
+    for v in variants:
+        f1 = [c["runs"][v]["f1"] for c in cases.values() if v in c["runs"]]
+        means.append(f"mean {sum(f1) / len(f1):.3f} ({len(f1)})" if f1 else "–")
+    print("| mean | | | | | " + " | ".join(means) + " |")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,45 @@
+"""The standard book's first agents: their formula learned with the cost events, the margin vetoing the bootstrapped
+draws as grown boxes (``certain_veto="grow"``) against disks near the events (``"near"``), same data and budget.
+
+Each environment prints one JSON line: both formulas' macro F1 (Eq. 5.1), negative precision / recall, the margin
+read from the events, the wall time, and the data's ceilings (clean only, clean + events). The formulas land in the
+profile's store (keyed by their settings), so a later book run with the chosen settings reuses them.
+
+    PYTHONPATH=. python experiments/cost_events_veto_book.py [--profile standard] [--reach 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from clsafe import book
+from clsafe.pipeline import data_ceiling, learn_formula_for
+
+#: The cost events' settings before the disks (certain_veto's default "grow"), as the book's stored formulas hold them.
+GROW = {"certain_radius": 1.0, "event_margin": 0.25, "hull_grow": 0.25}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--profile", default="standard")
+    ap.add_argument("--reach", type=float, default=5.0)
+    ap.add_argument("--veto", default="near", help="the certain_veto to compare with 'grow'")
+    a = ap.parse_args()
+    prof = book.profile(a.profile)
+    grow = dict(GROW)
+    near = {**GROW, "certain_veto": a.veto, "certain_reach": a.reach}
+    for env in prof["envs"]:
+        row = {"env": env, "ceiling_clean": round(data_ceiling(prof, env, 0)["f1"], 4),
+               "ceiling_events": round(data_ceiling(prof, env, 0, negatives=True)["f1"], 4)}
+        for name, settings in (("grow", grow), (f"{a.veto}_r{a.reach:g}", near)):
+            f, info = learn_formula_for(prof, env, 0, negatives=True, settings=settings, progress=False)
+            sc = info["score"]
+            row[name] = {"f1": round(sc["f1"], 4), "precision_neg": round(sc["precision_neg"], 3),
+                         "recall_neg": round(sc["recall_neg"], 3), "event_margin": f.meta.get("event_margin"),
+                         "seconds": round(info["wall_seconds"], 1), "n_negatives": info["n_negatives"]}
+        print(json.dumps(row), flush=True)
+
+
+if __name__ == "__main__":
+    main()
