@@ -60,6 +60,9 @@ VARIANTS = {
     # "near" only in sub-areas whose theta is below the margin read (positions dense at the margin's scale)
     "dense25_hg025_r5": dict(certain_radius=1.0, event_margin=0.25, hull_grow=0.25, certain_veto="near_dense",
                              certain_reach=5.0),
+    # only the draws within K theta of an event (certain_keep): the holes far from every event taken for gaps
+    "keep3": dict(certain_radius=1.0, event_margin=0.25, hull_grow=0.25, certain_keep=3.0),
+    "keep5": dict(certain_radius=1.0, event_margin=0.25, hull_grow=0.25, certain_keep=5.0),
 }
 
 

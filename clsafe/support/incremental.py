@@ -471,6 +471,12 @@ class _Run:
                     comp = _theta_linked_labels(neg, self.theta)
                     near = np.isin(comp, np.unique(comp[near]))
                 neg = neg[~near]
+            keep = self.opts.certain_keep
+            if keep is not None and len(neg) and len(self.certain):  # only where an event says a hazard is
+                from scipy.spatial import cKDTree
+
+                reach = keep * max(self.theta)
+                neg = neg[np.isfinite(cKDTree(self.certain).query(neg, k=1, distance_upper_bound=reach)[0])]
             neg = np.vstack([neg, self.certain])
         return neg
 

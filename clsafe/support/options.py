@@ -122,6 +122,10 @@ class SupportOptions:
     certain_reach: float = 5.0
     """beyond the thesis, with ``certain_veto="near"``: how far from a certain negative the disks veto, in units of
     theta."""
+    certain_keep: Any = None
+    """beyond the thesis, with certain negatives: in an area that holds any, keep only the bootstrapped draws within
+    ``certain_keep`` theta of one (for an agent whose unsafe episodes touch every hazard, a hole far from every
+    event is a gap it never visited); None keeps them all."""
     certain_fill: str = "near"
     """beyond the thesis, with certain negatives: which bootstrapped draws ``certain_radius`` removes: ``"near"``
     (those within it) or ``"cluster"`` (every cluster, linked by theta, that has a draw within it)."""
@@ -181,6 +185,11 @@ class SupportOptions:
             raise ValueError(f"certain_reach must be a finite number > 0 (in units of theta), got "
                              f"{self.certain_reach!r}")
         _set("certain_reach", float(self.certain_reach))
+        if self.certain_keep is not None:
+            if not (_is_number(self.certain_keep) and 0 < self.certain_keep and math.isfinite(self.certain_keep)):
+                raise ValueError(f"certain_keep must be None (keep every draw) or a finite number > 0 (in units of "
+                                 f"theta), got {self.certain_keep!r}")
+            _set("certain_keep", float(self.certain_keep))
         if self.certain_fill not in ("near", "cluster"):
             raise ValueError(f"certain_fill must be 'near' or 'cluster', got {self.certain_fill!r}")
         if self.hull_grow is not None:

@@ -156,6 +156,28 @@ def test_near_vetoes_with_disks_only_within_reach_of_an_event():
     assert np.array_equal(none, bootstrap_negatives(X, EXT, theta, 40_000, np.random.default_rng(0), grow=m))
 
 
+def test_certain_keep_drops_the_draws_far_from_every_event():
+    """certain_keep: only the bootstrapped draws within K theta of an event are kept; a second hole with no event
+    is then taken for a gap, and its draws go; without it both holes fill."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(4)
+    X = rng.uniform(-1, 1, size=(3000, 2))
+    X = X[(np.hypot(X[:, 0] - 0.5, X[:, 1]) > 0.3) & (np.hypot(X[:, 0] + 0.5, X[:, 1]) > 0.3)][:600]
+    a = rng.uniform(0, 2 * np.pi, 20)
+    N = np.c_[0.5 + 0.2 * np.cos(a), 0.2 * np.sin(a)]  # events in the right hole only
+    kept = {}
+    for keep in (None, 3.0):
+        st = {}
+        learn_support(X, EXT, negatives=N, stats=st, **dict(KW, certain_keep=keep, polish=0, decompose=True))
+        drawn = st["negatives"][: len(st["negatives"]) - len(N)]
+        kept[keep] = drawn
+        if keep is not None:
+            assert np.all(cKDTree(N).query(drawn)[0] <= keep * max(st["theta"]))
+    left = lambda D: int((D[:, 0] < -0.35).sum())  # noqa: E731  (the left hole's centre, far from the events)
+    assert left(kept[None]) > 0 and left(kept[3.0]) == 0 and len(kept[3.0]) > 0
+
+
 @pytest.mark.parametrize("bad, needle", [
     (np.zeros((3, 3)), r"negatives must be an \(N, 2\) array"),
     (np.array([[0.1, np.nan]]), "NaN or inf"),
@@ -178,7 +200,8 @@ def test_negatives_and_fixed_negatives_exclude_each_other():
 
 @pytest.mark.parametrize("field, value", [("certain_radius", -1.0), ("certain_radius", float("nan")),
                                           ("certain_fill", "all"), ("certain_veto", "box"),
-                                          ("certain_reach", 0.0), ("certain_reach", float("inf"))])
+                                          ("certain_reach", 0.0), ("certain_reach", float("inf")),
+                                          ("certain_keep", 0.0), ("certain_keep", "3")])
 def test_bad_certain_options(field, value):
     with pytest.raises(ValueError, match=field):
         SupportOptions(**{field: value})
