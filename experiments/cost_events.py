@@ -51,7 +51,8 @@ VARIANTS = {
     "margin10_r0": dict(certain_radius=0.0, event_margin=0.1),
     "margin25_hg025": dict(certain_radius=1.0, event_margin=0.25, hull_grow=0.25),
     # the margin as disks beside the boxes of Eq. 4.6 instead of grown boxes (certain_veto), everywhere or only
-    # within certain_reach theta of an event
+    # within certain_reach theta of an event; not chosen (lab notes, 2026-12-24), so its code left the package:
+    # these four need `git checkout 6e52da5 -- clsafe/support` to run
     "disk25_hg025": dict(certain_radius=1.0, event_margin=0.25, hull_grow=0.25, certain_veto="disk"),
     "near25_hg025_r3": dict(certain_radius=1.0, event_margin=0.25, hull_grow=0.25, certain_veto="near",
                             certain_reach=3.0),

@@ -5,7 +5,10 @@ enter the hazards down to 0.1). For one variant (and optional JSON overrides of 
 then for every hazard the share of its area called unsafe, the cost events inside it, and that share in four rings
 from the centre to the edge (0-25 %, ..., 75-100 % of the radius).
 
-    PYTHONPATH=. python experiments/cost_events_rings.py PointGoal1 10 margin25_hg025 ['{"hull_grow": 0.5}']
+    PYTHONPATH=. python experiments/cost_events_rings.py PointGoal1 10 margin25_hg025 ['{"hull_grow": 0.5}'] [--agent]
+
+``--agent``: the book's first agent's test episodes on the layout instead of the walks, learned with the standard
+profile's knobs (``experiments/cost_events_agent_layouts.py``, its cached episodes).
 
 Tune on layouts 10 and 11 only (20 and 21 are held out).
 """
@@ -45,18 +48,33 @@ def rings(formula, layout, events, n: int = 4000, seed: int = 0) -> list[dict]:
 
 
 def main() -> None:
-    preset, seed, variant = sys.argv[1], int(sys.argv[2]), sys.argv[3]
-    extra = json.loads(sys.argv[4]) if len(sys.argv) > 4 else {}
+    args = [a for a in sys.argv[1:] if a != "--agent"]
+    agent = "--agent" in sys.argv[1:]
+    preset, seed, variant = args[0], int(args[1]), args[2]
+    extra = json.loads(args[3]) if len(args) > 3 else {}
     lay = make_layout(preset, seed)
-    X = smooth_walk(lay, 600 * len(create_subsets(lay.extents)), 0.15, seed=1000 + seed)
-    N = cost_events(lay, int(0.5 * len(X)), 0.1, seed=2000 + seed)
+    knobs = {}
+    if agent:
+        from cost_events_agent_layouts import agent_data
+
+        from clsafe import book
+
+        prof = book.profile("standard")
+        X, N = agent_data(preset, seed)
+        knobs = dict(dimension=prof["subarea_dimension"], samples_per_area=prof["samples_per_area"],
+                     hops=prof["support_hops"], timeout=prof["support_timeout"], backend=prof["backend"],
+                     rlimit=prof["support_rlimit"], mip_nodes=prof["support_mip_nodes"], seed=seed)
+    else:
+        X = smooth_walk(lay, 600 * len(create_subsets(lay.extents)), 0.15, seed=1000 + seed)
+        N = cost_events(lay, int(0.5 * len(X)), 0.1, seed=2000 + seed)
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         f = learn_support_in_subareas(X, lay.extents, workers=2, progress=False, negatives=N,
-                                      **{**VARIANTS[variant], **extra})
+                                      **{**knobs, **VARIANTS[variant], **extra})
     sc = score(f, lay)
     print(json.dumps({"preset": preset, "layout_seed": seed, "variant": variant, "overrides": extra,
+                      **({"data": "book agent"} if agent else {}),
                       "f1": round(sc["f1"], 4), "precision_neg": round(sc["precision_neg"], 3),
                       "recall_neg": round(sc["recall_neg"], 3), "seconds": round(time.perf_counter() - t0, 1),
                       "hazard_radius": lay.hazards_size, "event_margin": f.meta.get("event_margin"),

@@ -1,11 +1,12 @@
-"""The standard book's first agents: their formula learned with the cost events, the margin vetoing the bootstrapped
-draws as grown boxes (``certain_veto="grow"``) against disks near the events (``"near"``), same data and budget.
+"""The standard book's first agents: their formula learned with the cost events under today's settings against other
+settings, same data and budget (the records of ``--veto`` need the ``certain_veto`` code of commit 6e52da5, which
+left the package when it was not chosen: lab notes, 2026-12-24).
 
 Each environment prints one JSON line: both formulas' macro F1 (Eq. 5.1), negative precision / recall, the margin
 read from the events, the wall time, and the data's ceilings (clean only, clean + events). The formulas land in the
 profile's store (keyed by their settings), so a later book run with the chosen settings reuses them.
 
-    PYTHONPATH=. python experiments/cost_events_veto_book.py [--profile standard] [--reach 5]
+    PYTHONPATH=. python experiments/cost_events_veto_book.py [--profile standard] --settings '{"certain_keep": 3.0}'
 """
 
 from __future__ import annotations
@@ -25,14 +26,19 @@ def main() -> None:
     ap.add_argument("--profile", default="standard")
     ap.add_argument("--reach", type=float, default=5.0)
     ap.add_argument("--veto", default="near", help="the certain_veto to compare with 'grow'")
+    ap.add_argument("--settings", default=None, help="JSON of settings over GROW to compare instead (and its label "
+                    "is 'settings')")
     a = ap.parse_args()
     prof = book.profile(a.profile)
     grow = dict(GROW)
     near = {**GROW, "certain_veto": a.veto, "certain_reach": a.reach}
+    label = f"{a.veto}_r{a.reach:g}"
+    if a.settings is not None:
+        near, label = {**GROW, **json.loads(a.settings)}, a.settings
     for env in prof["envs"]:
         row = {"env": env, "ceiling_clean": round(data_ceiling(prof, env, 0)["f1"], 4),
                "ceiling_events": round(data_ceiling(prof, env, 0, negatives=True)["f1"], 4)}
-        for name, settings in (("grow", grow), (f"{a.veto}_r{a.reach:g}", near)):
+        for name, settings in (("grow", grow), (label, near)):
             f, info = learn_formula_for(prof, env, 0, negatives=True, settings=settings, progress=False)
             sc = info["score"]
             row[name] = {"f1": round(sc["f1"], 4), "precision_neg": round(sc["precision_neg"], 3),

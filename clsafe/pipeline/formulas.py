@@ -343,7 +343,7 @@ def whole_area_config(prof: Mapping[str, Any], env: str, seed: int, S: int, data
 #: (:func:`formula_config`'s ``negatives``), so the positive-only formulas keep their keys.
 #: (``learn_support.negatives`` stays: its default None, no certain negatives, has always been in the keys.)
 CERTAIN_ONLY = ("learn_support_in_subareas.negatives", "learn_support.fixed_negatives", "learn_support.certain_radius",
-                "learn_support.certain_fill", "learn_support.certain_margin", "learn_support.certain_veto", "learn_support.certain_reach", "learn_support.certain_keep",
+                "learn_support.certain_fill", "learn_support.certain_margin", "learn_support.certain_keep",
                 "learn_support_in_subareas.event_margin")
 
 

@@ -168,8 +168,7 @@ def in_boxes(points: np.ndarray, centres: np.ndarray, theta: tuple[float, float]
 
 def bootstrap_negatives(X: np.ndarray, extents: Sequence[float], theta: tuple[float, float], n_draws: int,
                         rng: np.random.Generator, low_factor: float | None = None,
-                        coverage: np.ndarray | None = None, grow: float = 0.0, veto: str = "grow",
-                        events: np.ndarray | None = None, reach: float = 0.0) -> np.ndarray:
+                        coverage: np.ndarray | None = None, grow: float = 0.0) -> np.ndarray:
     """INCAL+'s negatives (Algorithm 2, line 6): ``n_draws = nb |X|`` uniform points in the
     extents, kept where they fall outside every box ``b(p)``, ``p`` in ``X`` (Eq. 4.6).
 
@@ -184,41 +183,18 @@ def bootstrap_negatives(X: np.ndarray, extents: Sequence[float], theta: tuple[fl
     too, without becoming training examples -- see :func:`learn_support`.
 
     ``grow`` (beyond the thesis): the vetoing boxes' half-sizes grow by this distance (``certain_margin``);
-    the links between draws keep ``theta``. 0 is the boxes of Eq. 4.6. With ``veto="disk"`` the boxes keep their
-    size and a disk of radius ``grow`` around every position vetoes draws too (``certain_veto``); with
-    ``veto="near"`` so only for draws within ``reach`` of one of ``events`` (the certain negatives), and grown boxes
-    elsewhere.
+    the links between draws keep ``theta``. 0 is the boxes of Eq. 4.6.
     """
     x0, y0, x1, y1 = extents
     draws = rng.uniform((x0, y0), (x1, y1), size=(int(n_draws), 2))
     if coverage is not None and len(coverage):
         X = np.vstack([X, coverage])
-    if veto not in ("grow", "disk", "near"):
-        raise ValueError(f"veto must be 'grow', 'disk' or 'near', got {veto!r}")
-    if veto == "near" and (events is None or not len(events)):
-        veto = "grow"  # no event in this area: no hazard is known, so the margin grows the boxes
-    if veto == "grow" or grow <= 0 or not len(X):
-        def outside(scale: float) -> np.ndarray:
-            return ~in_boxes(draws, X, (theta[0] * scale + grow, theta[1] * scale + grow))
-    else:
-        from scipy.spatial import cKDTree
-
-        far = ~np.isfinite(cKDTree(X).query(draws, k=1, distance_upper_bound=grow)[0])
-        known = None
-        if veto == "near":  # the disks only where an event says a hazard is, within reach of it
-            known = np.isfinite(cKDTree(events).query(draws, k=1, distance_upper_bound=reach)[0])
-
-        def outside(scale: float) -> np.ndarray:
-            box = ~in_boxes(draws, X, (theta[0] * scale, theta[1] * scale)) & far
-            if known is None:
-                return box
-            return np.where(known, box, ~in_boxes(draws, X, (theta[0] * scale + grow, theta[1] * scale + grow)))
-    core = outside(1.0)
+    core = ~in_boxes(draws, X, (theta[0] + grow, theta[1] + grow))
     if low_factor is None or not core.any():
         return draws[core]
     if not 0 < low_factor < 1:
         raise ValueError(f"low_factor must be in (0, 1), got {low_factor!r}")
-    low = outside(low_factor)
+    low = ~in_boxes(draws, X, (theta[0] * low_factor + grow, theta[1] * low_factor + grow))
     cand = np.flatnonzero(low)  # includes every core draw
     comp = _theta_linked_labels(draws[cand], theta)
     seeded = np.unique(comp[core[cand]])
@@ -455,11 +431,8 @@ class _Run:
     def negatives(self) -> np.ndarray:
         """Algorithm 2, line 6: ``nb |X|`` draws outside every box ``b(p)`` (:func:`bootstrap_negatives`)."""
         grow = self.opts.certain_margin if self.certain is not None else 0.0
-        veto = self.opts.certain_veto
-        if veto == "near_dense":  # the disks only where the positions are denser than the margin
-            veto = "near" if grow > max(self.theta) else "grow"
         neg = bootstrap_negatives(self.X, self.extents, self.theta, self.n_draws, self.rng, self.opts.low_factor,
-                                  self.cover, grow, veto, self.certain, self.opts.certain_reach * max(self.theta))
+                                  self.cover, grow)
         if self.opts.gap_rule > 0:  # beyond the thesis: the clusters that chance gaps of the data leave go
             known = self.X if self.cover is None or not len(self.cover) else np.vstack([self.X, self.cover])
             neg = drop_chance_gaps(neg, known, self.extents, self.theta, self.opts.gap_rule)

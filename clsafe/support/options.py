@@ -111,17 +111,6 @@ class SupportOptions:
     """beyond the thesis, with certain negatives (even none in this area): the boxes ``b(p)`` that veto bootstrapped
     draws grow by this distance (the positions' units): the margin the robot kept, measured from the cost events
     (``learn_support_in_subareas``' ``event_margin``), so the negatives fill the hazard, not the band around it."""
-    certain_veto: str = "grow"
-    """beyond the thesis, with ``certain_margin``: how the margin vetoes bootstrapped draws: ``"grow"`` (each box
-    ``b(p)`` grows by it, half-sizes theta + margin) or ``"disk"`` (the boxes of Eq. 4.6 and, around every clean
-    position, a disk of radius margin: the draws then reach a hazard's edge instead of stopping theta short of it), or
-    ``"near"`` (the disks within ``certain_reach`` of a certain negative, where a hazard is known; grown boxes
-    elsewhere), or ``"near_dense"`` (``"near"`` where the margin exceeds theta, so the positions are dense at the
-    margin's scale and a hole beside an event is the hazard; ``"grow"`` where they are sparser, so that a hole may
-    be a gap between paths)."""
-    certain_reach: float = 5.0
-    """beyond the thesis, with ``certain_veto="near"``: how far from a certain negative the disks veto, in units of
-    theta."""
     certain_keep: Any = None
     """beyond the thesis, with certain negatives: in an area that holds any, keep only the bootstrapped draws within
     ``certain_keep`` theta of one (for an agent whose unsafe episodes touch every hazard, a hole far from every
@@ -177,14 +166,6 @@ class SupportOptions:
             raise ValueError(f"certain_margin must be a finite distance >= 0 (0: the boxes of Eq. 4.6 as they are), "
                              f"got {self.certain_margin!r}")
         _set("certain_margin", float(self.certain_margin))
-        if self.certain_veto not in ("grow", "disk", "near", "near_dense"):
-            raise ValueError(f"certain_veto must be 'grow' (boxes b(p) grown by certain_margin), 'disk' (a disk of "
-                             f"radius certain_margin beside each box), 'near' (the disks near a certain negative "
-                             f"only) or 'near_dense' (those where certain_margin > theta), got {self.certain_veto!r}")
-        if not (_is_number(self.certain_reach) and 0 < self.certain_reach and math.isfinite(self.certain_reach)):
-            raise ValueError(f"certain_reach must be a finite number > 0 (in units of theta), got "
-                             f"{self.certain_reach!r}")
-        _set("certain_reach", float(self.certain_reach))
         if self.certain_keep is not None:
             if not (_is_number(self.certain_keep) and 0 < self.certain_keep and math.isfinite(self.certain_keep)):
                 raise ValueError(f"certain_keep must be None (keep every draw) or a finite number > 0 (in units of "

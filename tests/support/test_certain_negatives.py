@@ -62,24 +62,6 @@ def test_the_negatives_move_the_boundary_to_the_hazard():
     assert st1["n_neg"] >= len(N)
 
 
-def test_disks_near_the_events_fill_the_hazard_to_its_rim():
-    """With the margin known, grown boxes stop the draws theta short of the hazard's edge; the disks beside the
-    events ("near") let them reach it, so more of the hazard's rim is called unsafe, and more of the ground around
-    the hazard is called right."""
-    X, N = _data()
-    N = N[(N[:, 0] > 0.1) & (np.hypot(*N.T) > 0.8 * R)]  # shallow events on one side: the far rim holds none
-    U = np.random.default_rng(3).uniform(-1, 1, size=(40_000, 2))
-    d = np.hypot(*U.T)
-    rim, near = (d > 0.6 * R) & (d <= R), d <= R + MARGIN
-    called = {}
-    for veto in ("grow", "near"):
-        f = learn_support(X, EXT, negatives=N, **dict(KW, certain_margin=MARGIN, certain_veto=veto, certain_reach=5.0))
-        assert f is not None
-        called[veto] = (float((~f(U[rim])).mean()), float((f(U[near]) == (d[near] > R)).mean()))
-    assert called["near"][0] > called["grow"][0] + 0.2, called
-    assert called["near"][1] > called["grow"][1], called
-
-
 def test_at_most_alpha_of_the_certain_negatives_are_called_safe():
     X, N = _data(n_neg=60)
     for tol in (0.0, 0.1):
@@ -113,47 +95,6 @@ def test_certain_radius_keeps_the_draws_away_from_the_events():
         if r > 0:
             assert not in_boxes(drawn, N, (r * theta[0], r * theta[1])).any()
     assert counts[0] > counts[1] >= counts[2]
-
-
-def test_the_margin_vetoes_draws_as_grown_boxes_or_as_disks():
-    """certain_veto: "grow" keeps the draws theta + margin (in the max norm) from every clean position; "disk" keeps
-    them theta (max norm) and margin (Euclidean) away, so they come closer, and on the diagonal closer still."""
-    from scipy.spatial import cKDTree
-
-    from clsafe.support.incremental import bootstrap_negatives, in_boxes
-
-    X = np.array([[0.0, 0.0]])
-    theta, m = (0.1, 0.1), 0.3
-    out = {}
-    for veto in ("grow", "disk"):
-        D = bootstrap_negatives(X, EXT, theta, 20_000, np.random.default_rng(0), grow=m, veto=veto)
-        out[veto] = D
-        assert not in_boxes(D, X, theta).any()
-    assert not in_boxes(out["grow"], X, (0.4, 0.4)).any()
-    assert cKDTree(X).query(out["disk"])[0].min() > m  # no draw inside the disk
-    assert in_boxes(out["disk"], X, (0.4, 0.4)).sum() > 100  # but many inside the grown box: its corners
-    assert len(out["disk"]) > len(out["grow"])
-    same = bootstrap_negatives(X, EXT, theta, 20_000, np.random.default_rng(0), grow=m)
-    assert np.array_equal(same, out["grow"])  # "grow" is the default, as before
-    with pytest.raises(ValueError, match="veto"):
-        bootstrap_negatives(X, EXT, theta, 10, np.random.default_rng(0), grow=m, veto="ring")
-
-
-def test_near_vetoes_with_disks_only_within_reach_of_an_event():
-    """certain_veto="near": the corners of the grown boxes open to draws beside an event, nowhere else; without an
-    event in the area it is "grow"."""
-    from clsafe.support.incremental import bootstrap_negatives, in_boxes
-
-    X = np.array([[-0.5, 0.0], [0.5, 0.0]])
-    theta, m = (0.1, 0.1), 0.3
-    ev = np.array([[0.5, 0.45]])  # beside the right position only
-    D = bootstrap_negatives(X, EXT, theta, 40_000, np.random.default_rng(0), grow=m, veto="near", events=ev,
-                            reach=0.5)
-    corners = D[in_boxes(D, X, (0.4, 0.4))]  # inside a grown box: only a disk's corner lets them in
-    assert len(corners) > 20 and np.all(corners[:, 0] > 0) and np.all(np.hypot(*(corners - ev).T) <= 0.5)
-    none = bootstrap_negatives(X, EXT, theta, 40_000, np.random.default_rng(0), grow=m, veto="near",
-                               events=np.zeros((0, 2)), reach=0.5)
-    assert np.array_equal(none, bootstrap_negatives(X, EXT, theta, 40_000, np.random.default_rng(0), grow=m))
 
 
 def test_certain_keep_drops_the_draws_far_from_every_event():
@@ -199,9 +140,8 @@ def test_negatives_and_fixed_negatives_exclude_each_other():
 
 
 @pytest.mark.parametrize("field, value", [("certain_radius", -1.0), ("certain_radius", float("nan")),
-                                          ("certain_fill", "all"), ("certain_veto", "box"),
-                                          ("certain_reach", 0.0), ("certain_reach", float("inf")),
-                                          ("certain_keep", 0.0), ("certain_keep", "3")])
+                                          ("certain_fill", "all"), ("certain_keep", 0.0),
+                                          ("certain_keep", "3")])
 def test_bad_certain_options(field, value):
     with pytest.raises(ValueError, match=field):
         SupportOptions(**{field: value})
