@@ -185,11 +185,13 @@ def _learn_one_area(task: dict) -> dict:
 
 
 #: The sub-area learner's settings beside certain negatives (the cost events), for the book's formula with them and
-#: the command's ``--negatives``: the draws kept a box away from each event, the robot's margin read as the lower
-#: quartile of the events' distances to the clean data, and each clause cut to its negatives' hull grown by a
-#: quarter of theta (half without events), as the negatives now reach the hazards' edges (chosen on the tuning
-#: layouts: experiments/README.md, "cost events as certain negatives").
-NEGATIVE_SETTINGS = {"certain_radius": 1.0, "event_margin": 0.25, "hull_grow": 0.25}
+#: the command's ``--negatives``: the draws kept a box away from each event and, in a sub-area with events, only
+#: within 3 theta of one (a hole far from every event is taken for a gap the agent never visited), the robot's
+#: margin read as the lower quartile of the events' distances to the clean data, and each clause cut to its
+#: negatives' hull grown by a quarter of theta (half without events), as the negatives now reach the hazards'
+#: edges (chosen on the tuning layouts, walks and an agent's own data: experiments/README.md, "cost events as
+#: certain negatives" and "the same settings on an agent's own data").
+NEGATIVE_SETTINGS = {"certain_radius": 1.0, "event_margin": 0.25, "hull_grow": 0.25, "certain_keep": 3.0}
 
 
 def learn_support_in_subareas(X: Any, extents: Sequence[float], options: SubareaOptions | None = None, *,
