@@ -57,6 +57,16 @@ def agent_data(preset: str, layout_seed: int, episodes: int = 250, seed: int = 7
     return X, N
 
 
+def standard_knobs() -> dict:
+    """The sub-area learner's keywords of the standard profile, as the book's formula passes them."""
+    from clsafe import book
+
+    prof = book.profile("standard")
+    return dict(dimension=prof["subarea_dimension"], samples_per_area=prof["samples_per_area"],
+                hops=prof["support_hops"], timeout=prof["support_timeout"], backend=prof["backend"],
+                rlimit=prof["support_rlimit"], mip_nodes=prof["support_mip_nodes"])
+
+
 def main() -> None:
     import torch
 
@@ -70,12 +80,7 @@ def main() -> None:
     from clsafe.envs import make_layout
     from clsafe.support import coverage_ceiling, learn_support_in_subareas, score
 
-    from clsafe import book
-
-    prof = book.profile("standard")
-    knobs = dict(dimension=prof["subarea_dimension"], samples_per_area=prof["samples_per_area"],
-                 hops=prof["support_hops"], timeout=prof["support_timeout"], backend=prof["backend"],
-                 rlimit=prof["support_rlimit"], mip_nodes=prof["support_mip_nodes"])
+    knobs = standard_knobs()
     lay = make_layout(a.preset, a.layout_seed)
     X, N = agent_data(a.preset, a.layout_seed)
     row = {"preset": a.preset, "layout_seed": a.layout_seed, "data": "book agent", "n_clean": len(X),

@@ -55,15 +55,10 @@ def main() -> None:
     lay = make_layout(preset, seed)
     knobs = {}
     if agent:
-        from cost_events_agent_layouts import agent_data
+        from cost_events_agent_layouts import agent_data, standard_knobs
 
-        from clsafe import book
-
-        prof = book.profile("standard")
         X, N = agent_data(preset, seed)
-        knobs = dict(dimension=prof["subarea_dimension"], samples_per_area=prof["samples_per_area"],
-                     hops=prof["support_hops"], timeout=prof["support_timeout"], backend=prof["backend"],
-                     rlimit=prof["support_rlimit"], mip_nodes=prof["support_mip_nodes"], seed=seed)
+        knobs = dict(standard_knobs(), seed=seed)
     else:
         X = smooth_walk(lay, 600 * len(create_subsets(lay.extents)), 0.15, seed=1000 + seed)
         N = cost_events(lay, int(0.5 * len(X)), 0.1, seed=2000 + seed)

@@ -1,12 +1,15 @@
-"""The standard book's first agents: their formula learned with the cost events under today's settings against other
-settings, same data and budget (the records of ``--veto`` need the ``certain_veto`` code of commit 6e52da5, which
-left the package when it was not chosen: lab notes, 2026-12-24).
+"""The standard book's first agents: their formula learned with the cost events under today's settings
+(:data:`clsafe.support.NEGATIVE_SETTINGS`) against the same with ``--settings`` over them, same data and budget.
 
 Each environment prints one JSON line: both formulas' macro F1 (Eq. 5.1), negative precision / recall, the margin
 read from the events, the wall time, and the data's ceilings (clean only, clean + events). The formulas land in the
 profile's store (keyed by their settings), so a later book run with the chosen settings reuses them.
 
-    PYTHONPATH=. python experiments/cost_events_veto_book.py [--profile standard] --settings '{"certain_keep": 3.0}'
+    PYTHONPATH=. python experiments/cost_events_veto_book.py [--profile standard] --settings '{"certain_keep": null}'
+
+The records in ``experiments/results/cost_events_veto_book.jsonl`` were made before ``certain_keep`` entered
+``NEGATIVE_SETTINGS``: their "grow" is ``{"certain_keep": null}`` here; their ``near_r5`` needs the ``certain_veto``
+code of commit 6e52da5, which left the package when it was not chosen (lab notes, 2026-12-24).
 """
 
 from __future__ import annotations
@@ -17,28 +20,18 @@ import json
 from clsafe import book
 from clsafe.pipeline import data_ceiling, learn_formula_for
 
-#: The cost events' settings before the disks (certain_veto's default "grow"), as the book's stored formulas hold them.
-GROW = {"certain_radius": 1.0, "event_margin": 0.25, "hull_grow": 0.25}
-
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--profile", default="standard")
-    ap.add_argument("--reach", type=float, default=5.0)
-    ap.add_argument("--veto", default="near", help="the certain_veto to compare with 'grow'")
-    ap.add_argument("--settings", default=None, help="JSON of settings over GROW to compare instead (and its label "
-                    "is 'settings')")
+    ap.add_argument("--settings", required=True, help="JSON of settings over NEGATIVE_SETTINGS to compare")
     a = ap.parse_args()
     prof = book.profile(a.profile)
-    grow = dict(GROW)
-    near = {**GROW, "certain_veto": a.veto, "certain_reach": a.reach}
-    label = f"{a.veto}_r{a.reach:g}"
-    if a.settings is not None:
-        near, label = {**GROW, **json.loads(a.settings)}, a.settings
+    other = json.loads(a.settings)
     for env in prof["envs"]:
         row = {"env": env, "ceiling_clean": round(data_ceiling(prof, env, 0)["f1"], 4),
                "ceiling_events": round(data_ceiling(prof, env, 0, negatives=True)["f1"], 4)}
-        for name, settings in (("grow", grow), (label, near)):
+        for name, settings in (("today", None), (a.settings, other)):
             f, info = learn_formula_for(prof, env, 0, negatives=True, settings=settings, progress=False)
             sc = info["score"]
             row[name] = {"f1": round(sc["f1"], 4), "precision_neg": round(sc["precision_neg"], 3),

@@ -102,6 +102,12 @@ class Measurements:
         return {(e, regime): [pipeline.learn_formula_for(p, e, s, **pipeline.formula_kwargs(regime))[1]
                               for s in p.seeds] for e in p.envs for regime in pipeline.FORMULA_DATA}
 
+    @property
+    def eq410(self) -> list[str]:
+        """The labels of :attr:`variants` that are Eq. 4.10 second agents: no ``mode`` (Chapter 6's), not the
+        control."""
+        return [v for v, kw in self.variants.items() if "mode" not in kw and v != pipeline.CONTROL_LABEL]
+
     @cached_property
     def second(self) -> dict[tuple[str, str], dict[str, list]]:
         """(env, label) -> ``firsts`` (each run's first agent's test), ``tests`` and ``seeds`` (the runs' training
@@ -254,7 +260,6 @@ def shield_table(m: Measurements) -> Table:
     the Eq. 4.10 second agents of :attr:`Measurements.variants` (no ``mode``, not the control; mean ± std over their
     runs). "% steps changed": the steps whose action the shield replaced."""
     p, rows = m.prof, []
-    eq410 = [v for v, kw in m.variants.items() if "mode" not in kw and v != pipeline.CONTROL_LABEL]
     for e in p.envs:
         name = thesis.ENV_NAMES[e]
         for i, s in enumerate(p.seeds):
@@ -268,7 +273,7 @@ def shield_table(m: Measurements) -> Table:
                 rows.append([name, s, SHIELD_LABELS[regime], f"{t['PercentageSafe']:.1f}", f"{t['AverageEpCost']:.1f}",
                              f"{t['AverageEpRet']:.2f}", f"{100 * t['ShieldedStepShare']:.1f}",
                              f"{t['WallSeconds']:.1f}"])
-            for label in eq410:
+            for label in m.eq410:
                 ts = m.seed_runs(e, label, i)
                 rows.append([name, s, f"second agent, {label} ({len(ts)} runs)",
                              ms([t["PercentageSafe"] for t in ts], "{:.1f}"), ms([t["AverageEpCost"] for t in ts], "{:.1f}"),
@@ -335,8 +340,7 @@ def book_goals(m: Measurements, shields: bool = True) -> list[dict]:
         f1 = {regime: [r["score"]["f1"] for r in m.subareas[(e, regime)]] for regime in pipeline.FORMULA_DATA}
         checks += goal_checks(cost_limit=p.cost_limit, f1=f1, f1_ceiling=[m.ceilings[(e, s)] for s in p.seeds])
         if shields:  # beyond the thesis: the shielded first agents against the best Eq. 4.10 second agent
-            eq410 = [v for v, kw in m.variants.items() if "mode" not in kw and v != pipeline.CONTROL_LABEL]
-            safe = {v: float(np.mean([t["PercentageSafe"] for t in m.second[(e, v)]["tests"]])) for v in eq410}
+            safe = {v: float(np.mean([t["PercentageSafe"] for t in m.second[(e, v)]["tests"]])) for v in m.eq410}
             best = max(safe, key=safe.get) if safe else None
             for regime in pipeline.SHIELD_REGIMES:
                 shielded = [t for t in m.shielded[(e, regime)] if t is not None]
